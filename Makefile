@@ -1,0 +1,29 @@
+# Two commands do all the set-up on a fresh machine:
+#   make demo   -- create .venv, install, run a headless trial with the simulated leg
+#   make test   -- create .venv, install, run the test suite
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench venv clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	SDL_VIDEODRIVER=$${SDL_VIDEODRIVER:-dummy} $(VENV)/bin/bbw-sim trial --model 4 --situation emergency-wet --seed 1 --out runs/demo
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(VENV)/bin/bbw-sim bench --rig config/rig-ci.yaml --with-plant --seconds 10
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

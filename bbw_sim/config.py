@@ -1,0 +1,393 @@
+"""Configuration: every parameter of the simulator, its unit and its validation.
+
+Each YAML file under ``config/`` (and ``scenarios/``) is validated against one
+of the pydantic models below.  Units are SI and are part of every key name
+that could be read two ways (``mass_kg``, ``time_constant_s``).  Loading
+rejects unknown keys, wrong types and non-physical values with a single
+:class:`~bbw_sim.errors.ConfigError` line naming the file, the key, the value
+and what is allowed.
+
+The documented defaults live in the YAML files themselves (with their source:
+the paper, a reference, or our choice); the models here only state what is
+*allowed*.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import ConfigError
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG_DIR = REPO_ROOT / "config"
+DEFAULT_SCENARIO_DIR = REPO_ROOT / "scenarios"
+
+Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Fraction = Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+# --------------------------------------------------------------------------- vehicle
+class Surface(_Strict):
+    """Burckhardt tyre friction curve mu(s) = c1 (1 - exp(-c2 s)) - c3 s."""
+
+    description: str = ""
+    c1: Pos
+    c2: Pos
+    c3: NonNeg
+    wet_icy: bool = Field(description="what a perfect road sensor (Model 4) reports")
+
+
+class Wheel(_Strict):
+    mass_kg: Pos  # M, eq. 11
+    inertia_kg_m2: Pos  # I, eq. 11
+    radius_m: Pos  # r, eq. 13
+
+
+class Cruise(_Strict):
+    reference_speed_m_s: Pos
+    max_accel_m_s2: Pos
+    speed_gain_1_s: Pos
+    release_stroke_m: NonNeg
+
+
+class LeadCar(_Strict):
+    width_m: Pos
+    road_use_fraction: Fraction
+
+
+class VehicleConfig(_Strict):
+    gravity_m_s2: Pos
+    wheel: Wheel
+    slip_min_speed_m_s: Pos
+    wheel_substeps: Annotated[int, Field(ge=1, le=100)]
+    stop_speed_m_s: Pos
+    cruise: Cruise
+    lead_car: LeadCar
+    surfaces: dict[str, Surface]
+
+    @field_validator("surfaces")
+    @classmethod
+    def _some_surface(cls, v: dict[str, Surface]) -> dict[str, Surface]:
+        if not v:
+            raise ValueError("at least one road surface is needed")
+        return v
+
+
+# --------------------------------------------------------------------------- brake
+class Booster(_Strict):
+    gain_n_per_m: Pos  # K1, eq. 14
+    time_constant_s: Pos  # tau1, eq. 14
+
+
+class Hydraulics(_Strict):
+    gain: Pos  # K2, eq. 15
+    time_constant_s: Pos  # tau2, eq. 15
+
+
+class AbsConfig(_Strict):
+    slip_release: Fraction
+    slip_reapply: Fraction
+    dump_time_constant_s: Pos
+    reapply_time_constant_s: Pos
+    min_speed_m_s: NonNeg
+    release_pressure_pa: NonNeg
+
+    @model_validator(mode="after")
+    def _hysteresis(self) -> "AbsConfig":
+        if not self.slip_reapply < self.slip_release:
+            raise ValueError(
+                f"slip_reapply ({self.slip_reapply}) must be below slip_release ({self.slip_release})"
+            )
+        return self
+
+
+class BrakeConfig(_Strict):
+    booster: Booster
+    master_cylinder_area_m2: Pos
+    hydraulics: Hydraulics
+    brake_gain_nm_per_pa: Pos  # K, eq. 16
+    abs: AbsConfig
+
+
+# --------------------------------------------------------------------------- pedal feel
+class LinearFeel(_Strict):
+    """Eq. 10: F = C1 x + C2 dx/dt (stroke simulator without vacuum booster)."""
+
+    kind: Literal["linear_eq10"]
+    c1_n_per_m: Pos
+    c2_n_s_per_m: NonNeg
+
+
+class BoosterFeel(_Strict):
+    """Eq. 8: F = -C1/(C2 + C3 x) + C4/(C5 - C3 x) + C6 + C7 x + C8 dx/dt + C9 dx/dt^2."""
+
+    kind: Literal["booster_eq8"]
+    c1: Finite
+    c2: Finite
+    c3: Finite
+    c4: Finite
+    c5: Finite
+    c6: Finite
+    c7: Finite
+    c8: Finite
+    c9: Finite
+
+
+class TableFeel(_Strict):
+    """A tabulated impedance surface F(x, dx/dt) (section 2.1.3, Fig. 5)."""
+
+    kind: Literal["table"]
+    stroke_m: list[Finite]
+    velocity_m_s: list[Finite]
+    force_n: list[list[Finite]]
+
+    @model_validator(mode="after")
+    def _grid(self) -> "TableFeel":
+        for name, axis in (("stroke_m", self.stroke_m), ("velocity_m_s", self.velocity_m_s)):
+            if len(axis) < 2 or any(b <= a for a, b in zip(axis, axis[1:])):
+                raise ValueError(f"{name} must hold at least 2 strictly increasing values")
+        if len(self.force_n) != len(self.stroke_m) or any(
+            len(row) != len(self.velocity_m_s) for row in self.force_n
+        ):
+            raise ValueError(
+                f"force_n must be {len(self.stroke_m)} rows (stroke) of "
+                f"{len(self.velocity_m_s)} values (velocity)"
+            )
+        return self
+
+
+Feel = Annotated[Union[LinearFeel, BoosterFeel, TableFeel], Field(discriminator="kind")]
+
+
+class Vibration(_Strict):
+    frequency_hz: Pos
+    amplitude_n: NonNeg
+
+
+class VibrationFilter(_Strict):
+    """Second-order Butterworth low-pass that removes the ABS vibration (Model 5)."""
+
+    cutoff_hz: Pos
+
+
+class PedalConfig(_Strict):
+    max_stroke_m: Pos
+    feels: dict[str, Feel]
+    vibration: Vibration
+    vibration_filter: VibrationFilter
+
+
+# --------------------------------------------------------------------------- the five models
+class SystemModel(_Strict):
+    description: str
+    abs: bool
+    feel: str
+    vibration: Literal["none", "cue", "filtered"]
+    soften_on: Literal["never", "abs_active", "wet_icy_road"]
+    stiffness_scale: Fraction = 1.0
+
+
+class ModelsConfig(_Strict):
+    models: dict[int, SystemModel]
+
+
+# --------------------------------------------------------------------------- driver (leg + decisions)
+class Leg(_Strict):
+    mass_kg: Pos
+    stiffness_n_per_m: Pos
+    damping_n_s_per_m: NonNeg
+    max_force_n: Pos
+    max_pull_n: NonNeg
+    rest_position_m: Annotated[float, Field(lt=0, allow_inf_nan=False)]
+    contact_stiffness_n_per_m: Pos
+    contact_damping_n_s_per_m: NonNeg
+
+
+class EmergencyBraking(_Strict):
+    command_m: Pos
+    movement_time_s: Pos
+
+
+class NormalBraking(_Strict):
+    movement_time_s: Pos
+    max_command_m: Pos
+    decel_per_stroke_m_s2_per_m: Pos
+    decel_gain_m_per_m_s2_s: NonNeg
+    target_stop_gap_m: Pos
+    min_planning_gap_m: Pos
+
+
+class Decision(_Strict):
+    perception_period_s: Pos
+    reaction_time_s: NonNeg
+    looming_threshold_1_s: Pos
+    emergency_decel_m_s2: Pos
+    release_when_stopped: bool
+
+
+class DriverConfig(_Strict):
+    leg: Leg
+    emergency: EmergencyBraking
+    normal: NormalBraking
+    decision: Decision
+
+
+# --------------------------------------------------------------------------- rig and plant
+class BusConfig(_Strict):
+    interface: str
+    channel: str
+    bitrate: Annotated[int, Field(gt=0)] = 1_000_000
+    receive_own_messages: bool = False
+    extra: dict[str, Any] = Field(default_factory=dict)
+
+
+class ControllerConfig(_Strict):
+    lever_arm_m: Pos
+    max_torque_nm: Pos
+    max_slew_nm_per_s: Pos
+    velocity_filter_cutoff_hz: Pos
+    watchdog_s: Pos
+
+
+class RigConfig(_Strict):
+    name: str
+    dbc: str
+    bus: BusConfig
+    controller: ControllerConfig
+    control_rate_hz: Pos
+    display_rate_hz: Pos
+
+
+class PlantConfig(_Strict):
+    pedal_mass_kg: Pos
+    motor_inertia_kg_m2: NonNeg
+    coulomb_friction_n: NonNeg
+    viscous_friction_n_s_per_m: NonNeg
+    end_stop_stiffness_n_per_m: Pos
+    end_stop_damping_n_s_per_m: NonNeg
+    watchdog_s: Pos
+
+
+# --------------------------------------------------------------------------- scenarios
+class LeadBehaviour(_Strict):
+    decel_m_s2: Pos
+
+
+class Situation(_Strict):
+    lead: str
+    road: str
+
+
+class ScenarioConfig(_Strict):
+    initial_speed_m_s: Pos
+    headway_s: Pos
+    lead_brake_time_s: tuple[NonNeg, NonNeg]
+    max_trial_s: Pos
+    stopped_hold_s: NonNeg
+    behaviours: dict[str, LeadBehaviour]
+    situations: dict[str, Situation]
+
+    @model_validator(mode="after")
+    def _refs(self) -> "ScenarioConfig":
+        lo, hi = self.lead_brake_time_s
+        if hi < lo:
+            raise ValueError(f"lead_brake_time_s must be [min, max] with min <= max, got {[lo, hi]}")
+        for name, s in self.situations.items():
+            if s.lead not in self.behaviours:
+                raise ValueError(
+                    f"situation '{name}' names lead behaviour '{s.lead}'; known: {sorted(self.behaviours)}"
+                )
+        return self
+
+
+# --------------------------------------------------------------------------- loading
+def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
+    """Walk ``model`` along ``loc`` (minus its last item) and list the keys allowed there."""
+    cls: Any = model
+    for part in loc[:-1]:
+        if isinstance(cls, type) and issubclass(cls, BaseModel):
+            field = cls.model_fields.get(str(part))
+            if field is None:
+                return None
+            cls = field.annotation
+        else:
+            # dict[str, X] or a union: take the model inside, if any
+            args = getattr(cls, "__args__", ())
+            models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
+            if not models:
+                inner = [getattr(a, "__args__", ()) for a in args]
+                models = [b for grp in inner for b in grp if isinstance(b, type) and issubclass(b, BaseModel)]
+            if len(models) != 1:
+                return None
+            cls = models[0]
+            if str(part) in cls.model_fields:
+                cls = cls.model_fields[str(part)].annotation
+    if isinstance(cls, type) and issubclass(cls, BaseModel):
+        return sorted(cls.model_fields)
+    return None
+
+
+def _describe(model: type[BaseModel], err: dict[str, Any]) -> tuple[str, object, str]:
+    loc = tuple(err.get("loc", ()))
+    key = ".".join(str(p) for p in loc) or "<top level>"
+    value = err.get("input")
+    kind = err.get("type", "")
+    if kind == "extra_forbidden":
+        allowed = _allowed_keys(model, loc)
+        what = "unknown key" + (f"; allowed here: {', '.join(allowed)}" if allowed else "")
+    elif kind == "missing":
+        what = "required key is missing"
+        value = None
+    else:
+        what = err.get("msg", "invalid value")
+        what = what.removeprefix("Value error, ")
+    return key, value, what
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file; any failure is a one-line :class:`ConfigError`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(p, "<file>", str(p), "file not found") from None
+    except OSError as exc:
+        raise ConfigError(p, "<file>", str(p), f"cannot be read ({exc.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "somewhere"
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(p, "<yaml>", where, f"not valid YAML: {problem}") from None
+
+
+def validate(model: type[BaseModel], data: Any, path: str | Path) -> Any:
+    """Validate ``data`` (already parsed) against ``model``, raising one ConfigError line."""
+    if not isinstance(data, dict):
+        raise ConfigError(path, "<top level>", data, "the file must hold a mapping of keys")
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        key, value, what = _describe(model, exc.errors()[0])
+        raise ConfigError(path, key, value, what) from None
+
+
+def load(model: type[BaseModel], path: str | Path) -> Any:
+    """Read and validate one YAML file."""
+    return validate(model, read_yaml(path), path)
+
+
+def finite(x: float) -> bool:
+    return math.isfinite(x)

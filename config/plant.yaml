@@ -1,0 +1,9 @@
+# The virtual pedal-motor plant: what a real rig's mechanics look like to the
+# controller.  Used by `bbw-sim plant` and by simulated-time trials.
+pedal_mass_kg: 0.6               # kg, pedal arm and pad, at the pad (our choice)
+motor_inertia_kg_m2: 0.0004      # kg*m^2, AC motor rotor; reflected to the pad as J / lever_arm^2 (our choice)
+coulomb_friction_n: 2.0          # N, pivot and motor friction at the pad (our choice)
+viscous_friction_n_s_per_m: 5.0  # N*s/m, at the pad (our choice)
+end_stop_stiffness_n_per_m: 200000.0  # N/m, rubber end stops at 0 and max stroke (our choice)
+end_stop_damping_n_s_per_m: 400.0     # N*s/m (our choice)
+watchdog_s: 0.005                # s, no MotorCommand for this long: the plant drops torque (issue 3)
