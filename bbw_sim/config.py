@@ -14,7 +14,6 @@ the paper, a reference, or our choice); the models here only state what is
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -226,11 +225,15 @@ class NormalBraking(_Strict):
     decel_gain_m_per_m_s2_s: NonNeg
     target_stop_gap_m: Pos
     min_planning_gap_m: Pos
+    hold_stroke_m: NonNeg
+    hold_below_speed_m_s: NonNeg
 
 
 class Decision(_Strict):
     perception_period_s: Pos
     reaction_time_s: NonNeg
+    reaction_time_sd_s: NonNeg
+    estimation_window_s: Pos
     looming_threshold_1_s: Pos
     emergency_decel_m_s2: Pos
     release_when_stopped: bool
@@ -276,6 +279,8 @@ class PlantConfig(_Strict):
     viscous_friction_n_s_per_m: NonNeg
     end_stop_stiffness_n_per_m: Pos
     end_stop_damping_n_s_per_m: NonNeg
+    friction_smoothing_m_s: Pos
+    substeps: Annotated[int, Field(ge=1, le=100)]
     watchdog_s: Pos
 
 
@@ -388,6 +393,3 @@ def load(model: type[BaseModel], path: str | Path) -> Any:
     """Read and validate one YAML file."""
     return validate(model, read_yaml(path), path)
 
-
-def finite(x: float) -> bool:
-    return math.isfinite(x)

@@ -3,7 +3,7 @@ name: lab-rig
 dbc: hw/pedal_rig.dbc            # relative to the repository root, or absolute
 bus:
   interface: socketcan           # any python-can interface name
-  channel: can0
+  channel: can0                  # the SocketCAN network interface of the adapter
   bitrate: 1000000               # bit/s; CAN classic at 1 Mbit/s (hw/README.md: bus load)
 controller:
   lever_arm_m: 0.25              # m, motor shaft to pedal pad: torque = force * lever arm (our rig; measure yours)

@@ -1,0 +1,126 @@
+"""Command line: ``bbw-sim trial | plant | bench``.
+
+Every error a user can cause ends in one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import NoReturn, Sequence
+
+from .errors import EXIT_USER_ERROR, UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage too)
+        self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message}\n")
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"bad seed '{text}': a seed is an integer from 0 to 2^63-1") from None
+    if not 0 <= v < 2**63:
+        raise argparse.ArgumentTypeError(f"bad seed {v}: a seed is an integer from 0 to 2^63-1")
+    return v
+
+
+def _model(text: str) -> int:
+    try:
+        return int(text, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"unknown model '{text}': models are numbered 1 to 5") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="bbw-sim", description="Haptic brake-pedal driving simulator (Park 2005, EH-BBW pedal impedance).")
+    p.add_argument("--config-dir", type=Path, default=None, help="folder of the YAML config (default: config/)")
+    p.add_argument("--scenario", type=Path, default=None, help="scenario YAML (default: scenarios/paper.yaml)")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    t = sub.add_parser("trial", help="run one braking trial and write its log")
+    t.add_argument("--model", type=_model, required=True, help="brake system, 1-5 (paper sec. 4.2)")
+    t.add_argument("--situation", required=True, help="gentle-dry, gentle-wet, emergency-dry or emergency-wet")
+    t.add_argument("--seed", type=_seed, default=0, help="random seed (lead brake time, reaction time); default 0")
+    t.add_argument("--out", type=Path, required=True, help="folder for trial.csv and trial.jsonl (never overwritten)")
+    t.add_argument("--rig", type=Path, default=None,
+                   help="rig config (config/rig.yaml or config/rig-ci.yaml): run in real time over CAN")
+    t.add_argument("--with-plant", action="store_true", help="with --rig: start the virtual plant process too")
+    t.add_argument("--quiet", action="store_true", help="print only the outcome line")
+    return p
+
+
+def cmd_trial(args: argparse.Namespace) -> int:
+    from .io.triallog import TrialLogWriter
+    from .study import TrialSpec, load_study, run_trial
+
+    cfg = load_study(args.config_dir, args.scenario, args.rig)
+    spec = TrialSpec(args.model, args.situation, args.seed)
+    spec.validate(cfg)
+    if args.rig is not None:
+        from .rig.loop import run_trial_realtime  # the real-time shell
+
+        return run_trial_realtime(cfg, spec, args.out, with_plant=args.with_plant, quiet=args.quiet)
+    t0 = time.perf_counter()
+    with TrialLogWriter(args.out) as log:
+        from .study import SimCore
+
+        meta = SimCore(cfg, spec).metadata()
+        log.event("trial", t_s=0.0, mode="simulated-time", **meta)
+        result = run_trial(cfg, spec, on_row=log.row,
+                           on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields))
+        log.event("end", t_s=result.duration_s, **result.summary)
+    wall = time.perf_counter() - t0
+    _print_outcome(result.summary, result.metadata, args.out, wall, result.duration_s, args.quiet)
+    return 0
+
+
+def _print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, quiet: bool) -> None:
+    if s["outcome"] == "collision":
+        what = (f"COLLISION at {s['collision_speed_m_s'] * 3.6:.1f} km/h "
+                f"(closing {s['collision_relative_speed_m_s'] * 3.6:.1f} km/h)")
+    elif s["outcome"] == "stopped":
+        what = f"stopped {s['stop_gap_m']:.2f} m behind the lead car"
+    else:
+        what = "timed out (never stopped)"
+    line = (f"model {meta['model']} {meta['situation']} seed {meta['seed']}: {what}; "
+            f"ABS cycles {s['abs_cycles']}; peak stroke {s['peak_stroke_m'] * 1000:.1f} mm")
+    if quiet:
+        print(line)
+        return
+    from rich.console import Console
+
+    con = Console(highlight=False, soft_wrap=True)
+    con.print(f"[bold]{line}[/bold]")
+    con.print(f"  {sim_s:.2f} s of trial in {wall_s:.2f} s wall ({sim_s / wall_s if wall_s > 0 else math.inf:.0f}x real time); "
+              f"log: {out / 'trial.csv'}, {out / 'trial.jsonl'}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handlers = {"trial": cmd_trial}
+    try:
+        extra = _extra_commands()
+        handlers.update(extra)
+        return handlers[args.command](args)
+    except UserError as exc:
+        print(f"bbw-sim: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("bbw-sim: interrupted", file=sys.stderr)
+        return 130
+
+
+def _extra_commands() -> dict:
+    """Commands whose modules are optional at import time (the real-time shell)."""
+    return {}
+
+
+if __name__ == "__main__":
+    sys.exit(main())

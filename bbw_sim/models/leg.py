@@ -1,0 +1,98 @@
+"""The driver's leg (sec. 2.2, Figs. 6-7): equilibrium-point control.
+
+The CNS fires a smooth, preprogrammed kinematic command x0(t) to the
+musculo-skeletal system, a mass-spring-damper with no feedback (Won & Hogan
+1995; Park 1999):
+
+    F_leg = K (x0 - x) + B (dx0/dt - dx/dt),   limited to [-max_pull, max_force]
+
+x0 is built from minimum-jerk point-to-point profiles (symmetric bell-shaped
+speed, Fig. 6b).  Emergency braking is one such reach to a command far beyond
+the maximum stroke; normal braking modulates x0 below 10 cm by adding
+overlapping minimum-jerk submovements (Flash & Henis 1991), so the command is
+smooth however often the driver corrects it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from ..config import Leg
+
+
+def minimum_jerk(tau: float) -> tuple[float, float]:
+    """Normalised minimum-jerk position and velocity (d/dtau) at tau in [0, 1]:
+    s = 10 tau^3 - 15 tau^4 + 6 tau^5."""
+    if tau <= 0.0:
+        return 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0
+    t2 = tau * tau
+    return t2 * tau * (10.0 - 15.0 * tau + 6.0 * t2), 30.0 * t2 * (1.0 - 2.0 * tau + t2)
+
+
+class Submovement(NamedTuple):
+    t_start_s: float
+    amplitude_m: float
+    duration_s: float
+
+
+class CNSCommand(NamedTuple):
+    """x0(t) = base + sum of minimum-jerk submovements (an immutable value)."""
+
+    base_m: float
+    subs: tuple[Submovement, ...] = ()
+
+    @property
+    def final_m(self) -> float:
+        """Where the command comes to rest once every submovement is done."""
+        return self.base_m + sum(s.amplitude_m for s in self.subs)
+
+    def at(self, t: float) -> tuple[float, float]:
+        """(x0, dx0/dt) at time t."""
+        x = self.base_m
+        xd = 0.0
+        for s in self.subs:
+            p, v = minimum_jerk((t - s.t_start_s) / s.duration_s)
+            x += s.amplitude_m * p
+            xd += s.amplitude_m * v / s.duration_s
+        return x, xd
+
+    def toward(self, t: float, target_m: float, duration_s: float) -> "CNSCommand":
+        """Add a submovement starting at t that brings the final command to ``target_m``."""
+        done = [s for s in self.subs if t >= s.t_start_s + s.duration_s]
+        live = tuple(s for s in self.subs if t < s.t_start_s + s.duration_s)
+        base = self.base_m + sum(s.amplitude_m for s in done)
+        cmd = CNSCommand(base, live)
+        return CNSCommand(base, live + (Submovement(t, target_m - cmd.final_m, duration_s),))
+
+
+@dataclass(frozen=True, slots=True)
+class LegParams:
+    mass_kg: float
+    stiffness_n_per_m: float
+    damping_n_s_per_m: float
+    max_force_n: float
+    max_pull_n: float
+    rest_position_m: float
+    contact_stiffness_n_per_m: float
+    contact_damping_n_s_per_m: float
+
+    @classmethod
+    def from_config(cls, c: Leg) -> "LegParams":
+        return cls(**c.model_dump())
+
+    def force(self, x0: float, xd0: float, x: float, xd: float) -> float:
+        """Equilibrium-point leg force on the foot (positive pushes the pedal)."""
+        f = self.stiffness_n_per_m * (x0 - x) + self.damping_n_s_per_m * (xd0 - xd)
+        if f > self.max_force_n:
+            return self.max_force_n
+        if f < -self.max_pull_n:
+            return -self.max_pull_n
+        return f
+
+    def command_for_stroke(self, stroke_m: float, pedal_force_n: float) -> float:
+        """The CNS command that holds the foot at ``stroke_m`` against ``pedal_force_n``
+        at rest: K (x0 - x) = F  =>  x0 = x + F / K (the driver's internal model)."""
+        return stroke_m + pedal_force_n / self.stiffness_n_per_m

@@ -1,0 +1,99 @@
+"""The impedance controller: stroke in, motor torque out, so the pedal renders F(x, dx/dt).
+
+Each control tick (1 kHz):
+
+1. stroke x from the PedalState frame; velocity dx/dt by a backward difference
+   through a first-order low-pass (``velocity_filter_cutoff_hz``);
+2. the active model's pedal feel (:class:`~bbw_sim.models.systems.BrakeSystem`):
+   the impedance surface with its stiffness scale for this tick (Models 3, 4),
+   plus the ABS vibration overlay (Model 2) or its filtered remains (Model 5);
+3. torque = F * lever arm (positive torque pushes the pedal back towards rest),
+   limited to +-max_torque and to max_slew per second on the way up; when the
+   controller is disabled (watchdog, E-stop, fault) the torque is zero at once.
+
+Pure: state in, state out; the tick time is passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from ..config import ControllerConfig
+from ..models.systems import BrakeSystem
+
+
+class ControllerState(NamedTuple):
+    stroke_m: float = 0.0
+    velocity_m_s: float = 0.0
+    torque_nm: float = 0.0
+    abs_on_t_s: float = -1.0  # when ABS last became active (vibration phase), -1 if not active
+    z1: float = 0.0  # vibration filter state
+    z2: float = 0.0
+    primed: bool = False  # a first stroke has been seen (no velocity spike at start)
+
+
+class ControllerOutput(NamedTuple):
+    force_n: float  # the force the feel renders (vibration included, no end stops)
+    torque_nm: float  # the command sent to the motor
+    velocity_m_s: float
+    stiffness_scale: float
+    vibration_n: float
+
+
+@dataclass(frozen=True, slots=True)
+class ImpedanceController:
+    system: BrakeSystem
+    lever_arm_m: float
+    max_torque_nm: float
+    max_step_nm: float  # slew limit per tick
+    vel_alpha: float
+    dt: float
+
+    @classmethod
+    def from_config(cls, system: BrakeSystem, c: ControllerConfig, dt: float) -> "ImpedanceController":
+        return cls(
+            system=system,
+            lever_arm_m=c.lever_arm_m,
+            max_torque_nm=c.max_torque_nm,
+            max_step_nm=c.max_slew_nm_per_s * dt,
+            vel_alpha=1.0 - math.exp(-2.0 * math.pi * c.velocity_filter_cutoff_hz * dt),
+            dt=dt,
+        )
+
+    def step(self, s: ControllerState, stroke_m: float, t: float, abs_active: bool, road_wet_icy: bool,
+             enabled: bool = True) -> tuple[ControllerState, ControllerOutput]:
+        if s.primed:
+            raw = (stroke_m - s.stroke_m) / self.dt
+            vel = s.velocity_m_s + (raw - s.velocity_m_s) * self.vel_alpha
+        else:
+            vel = 0.0
+        feel = self.system.feel
+        scale = self.system.stiffness_scale(abs_active, road_wet_icy)
+        force = feel.impedance(stroke_m, vel, scale)
+        t_on = s.abs_on_t_s
+        if abs_active:
+            if t_on < 0.0:
+                t_on = t
+        else:
+            t_on = -1.0
+        src = feel.vibration_source(t - t_on, abs_active)
+        vib, (z1, z2) = feel.vibration_out((s.z1, s.z2), src)
+        force += vib
+        if not enabled:
+            torque = 0.0
+        else:
+            target = force * self.lever_arm_m
+            lim = self.max_torque_nm
+            target = lim if target > lim else (-lim if target < -lim else target)
+            step = target - s.torque_nm
+            if step > self.max_step_nm:
+                target = s.torque_nm + self.max_step_nm
+            elif step < -self.max_step_nm:
+                target = s.torque_nm - self.max_step_nm
+            torque = target
+        return (
+            ControllerState(stroke_m, vel, torque, t_on, z1, z2, True),
+            ControllerOutput(force, torque, vel, scale, vib),
+        )

@@ -1,0 +1,37 @@
+# The five test models of the paper, sec. 4.2.  Each names its pedal feel
+# (config/pedal.yaml), whether it has ABS, its ABS vibration cue and when its
+# pedal stiffness is scaled (the static part F(x, 0) of the feel is multiplied by
+# stiffness_scale; the damping part is left as it is).
+models:
+  1:
+    description: no ABS
+    abs: false
+    feel: booster
+    vibration: none
+    soften_on: never
+  2:
+    description: conventional ABS; activation cued by pedal vibration
+    abs: true
+    feel: booster
+    vibration: cue
+    soften_on: never
+  3:
+    description: "ABS and a servo on pedal stiffness: 50% softer on ABS activation, no vibration (proposed design 1)"
+    abs: true
+    feel: booster
+    vibration: none
+    soften_on: abs_active
+    stiffness_scale: 0.5           # "softened 50% upon activation of the ABS"
+  4:
+    description: "ABS and a perfect road-surface sensor: 50% softer on a wet/icy road (proposed design 2)"
+    abs: true
+    feel: booster
+    vibration: none                # our reading: design 2 is a BBW pedal like design 1, whose pulsing is filtered out
+    soften_on: wet_icy_road
+    stiffness_scale: 0.5           # "the stiffness of the brake pedal was reduced by 50%"
+  5:
+    description: ABS with the pedal vibration filtered out
+    abs: true
+    feel: booster
+    vibration: filtered
+    soften_on: never
