@@ -1,0 +1,157 @@
+"""The CAN bus from configuration (DESIGN.md: python-can's one ``Bus`` interface, chosen by config).
+
+Public API::
+
+    rig = load_rig_config("config/rig.yaml")           # RigConfig (ConfigError on a bad file)
+    bus = open_bus(rig, source="config/rig.yaml")      # can.BusABC; RigError if it cannot open
+    proto = load_protocol(rig, node="Simulator")       # RigProtocol from the DBC the config names
+    path = resolve_dbc(rig)                            # config 'dbc' relative to the repository root
+    path = ci_rig_config_path()                        # the rig config for the bus tools/ci-bus chose
+
+Any python-can interface works (``socketcan``, ``udp_multicast``, ``pcan``,
+``kvaser``, ``virtual``...): ``bus.interface``, ``bus.channel``,
+``bus.bitrate`` and ``bus.receive_own_messages`` go to :func:`can.Bus`
+together with the interface-specific keys in ``bus.extra``.
+
+The ``udp_multicast`` interface is refused unless this process's network
+namespace has no interface but the loopback (DESIGN.md, "The CAN bus in
+tests": multicast sent in the machine's own namespace would leave the
+machine).  ``tools/ci-bus run -- CMD`` runs CMD in the private ``bbw-ci``
+namespace, which has only ``lo``.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Mapping
+from pathlib import Path
+
+import can
+
+from ..config import DEFAULT_CONFIG_DIR, REPO_ROOT, BusConfig, RigConfig, load
+from ..errors import RigError
+from .codec import NODE_SIMULATOR, RigProtocol
+
+#: python-can's inter-process bus over IP multicast: only where multicast stays local.
+UDP_MULTICAST_INTERFACE = "udp_multicast"
+#: Keys :func:`open_bus` sets itself; ``bus.extra`` must not repeat them.
+_RESERVED_KEYS = ("interface", "channel", "bitrate", "receive_own_messages")
+
+#: Environment set by ``tools/ci-bus run``: which test bus was chosen, and its rig config.
+CI_BUS_ENV = "BBW_CI_BUS"
+CI_RIG_CONFIG_ENV = "BBW_CI_RIG_CONFIG"
+#: The rig config for each ``BBW_CI_BUS`` value.
+CI_RIG_CONFIGS = {
+    "vcan": DEFAULT_CONFIG_DIR / "rig-ci-vcan.yaml",
+    "udp_multicast": DEFAULT_CONFIG_DIR / "rig-ci.yaml",
+}
+
+#: The only network interface a namespace may have for udp_multicast to be allowed.
+LOOPBACK_INTERFACE = "lo"
+
+
+def load_rig_config(path: str | Path) -> RigConfig:
+    """Read and validate a rig YAML file (``config/rig.yaml``); ConfigError on any problem."""
+    rig: RigConfig = load(RigConfig, path)
+    return rig
+
+
+def resolve_dbc(rig_or_path: RigConfig | str | Path) -> Path:
+    """The DBC path from a rig config (key ``dbc``) or a path: absolute, or relative to the repo root."""
+    raw = rig_or_path.dbc if isinstance(rig_or_path, RigConfig) else rig_or_path
+    p = Path(raw).expanduser()
+    return p if p.is_absolute() else REPO_ROOT / p
+
+
+def load_protocol(rig: RigConfig, node: str = NODE_SIMULATOR) -> RigProtocol:
+    """The :class:`RigProtocol` compiled from the DBC ``rig.dbc`` names; RigError if it is bad,
+    or if ``controller.max_torque_nm`` lies beyond what MotorCommand can carry."""
+    proto = RigProtocol.from_dbc(resolve_dbc(rig), node=node)
+    torque = proto.layout("MotorCommand").signal("torque_nm")
+    limit = min(torque.maximum, -torque.minimum)
+    if rig.controller.max_torque_nm > limit:
+        raise RigError(
+            f"rig '{rig.name}': controller.max_torque_nm = {rig.controller.max_torque_nm} N*m exceeds "
+            f"MotorCommand.torque_nm range +-{limit:g} N*m in {proto.path}"
+        )
+    return proto
+
+
+def multicast_stays_local() -> bool:
+    """True if this process's network namespace has no interface but the loopback, so IP
+    multicast cannot leave the machine (true inside ``bbw-ci``, false in the machine's own)."""
+    try:
+        names = [name for _, name in socket.if_nameindex()]
+    except OSError:
+        return False
+    return names == [LOOPBACK_INTERFACE]
+
+
+def _bus_kwargs(bus: BusConfig) -> dict[str, object]:
+    clash = [k for k in _RESERVED_KEYS if k in bus.extra]
+    if clash:
+        raise RigError(f"bus.extra must not repeat {', '.join(clash)}: set them under bus: directly")
+    return {
+        "interface": bus.interface,
+        "channel": bus.channel,
+        "bitrate": bus.bitrate,
+        "receive_own_messages": bus.receive_own_messages,
+        **bus.extra,
+    }
+
+
+def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None) -> can.BusABC:
+    """Open the python-can bus a rig config describes.
+
+    ``source`` (the YAML path) only improves the error message.  A bus that
+    cannot be opened, an unknown interface, or ``udp_multicast`` where
+    multicast could leave the machine is one :class:`RigError` line naming the config,
+    the interface and the channel.
+    """
+    bus_cfg = rig.bus if isinstance(rig, RigConfig) else rig
+    name = rig.name if isinstance(rig, RigConfig) else None
+    where = " ".join(
+        part for part in (f"rig '{name}'" if name else "", f"({source})" if source else "") if part
+    ) or "bus config"
+    what = f"interface '{bus_cfg.interface}', channel '{bus_cfg.channel}'"
+    if bus_cfg.interface == UDP_MULTICAST_INTERFACE and not multicast_stays_local():
+        raise RigError(
+            f"cannot open CAN bus for {where}: {what}: udp_multicast is only allowed in a network namespace "
+            f"with nothing but loopback (multicast would leave the machine); run under 'tools/ci-bus run -- ...'"
+        )
+    try:
+        kwargs = _bus_kwargs(bus_cfg)
+    except RigError as exc:
+        raise RigError(f"cannot open CAN bus for {where}: {what}: {exc}") from None
+    try:
+        return can.Bus(**kwargs)  # type: ignore[arg-type]
+    except can.CanInterfaceNotImplementedError as exc:
+        reason = _first_line(exc) or "unknown or unavailable interface"
+        raise RigError(
+            f"cannot open CAN bus for {where}: {what}: {reason} "
+            f"(python-can interfaces: {', '.join(sorted(can.VALID_INTERFACES))})"
+        ) from None
+    except Exception as exc:  # python-can backends raise OSError, CanError, ValueError, ImportError...
+        raise RigError(f"cannot open CAN bus for {where}: {what}: {_first_line(exc) or type(exc).__name__}") from None
+
+
+def ci_rig_config_path(env: Mapping[str, str] | None = None) -> Path:
+    """The rig config for the test bus ``tools/ci-bus run`` chose (``BBW_CI_RIG_CONFIG``, else
+    from ``BBW_CI_BUS``); RigError if not running under ``tools/ci-bus run``."""
+    env = os.environ if env is None else env
+    explicit = env.get(CI_RIG_CONFIG_ENV)
+    if explicit:
+        return Path(explicit)
+    kind = env.get(CI_BUS_ENV)
+    if kind not in CI_RIG_CONFIGS:
+        raise RigError(
+            f"{CI_BUS_ENV}={kind!r}: not running on a test bus; use 'tools/ci-bus run -- CMD' "
+            f"(known: {', '.join(CI_RIG_CONFIGS)})"
+        )
+    return CI_RIG_CONFIGS[kind]
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0] if lines else ""
