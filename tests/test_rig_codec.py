@@ -361,7 +361,7 @@ def test_cost_per_frame_fits_the_tick(sim, rig, db):
     mc_msg = sim.encode_motor_command(12.34, True)
     ps_db = db.get_message_by_name("PedalState")
     mc_db = db.get_message_by_name("MotorCommand")
-    values = {"torque_nm": 12.34, "enable": 1, "counter": 3, "checksum": 0}
+    values = {"torque_nm": 12.34, "enable": 1, "pedal_counter": 0, "counter": 3, "checksum": 0}
 
     class Feed:  # fresh, valid frames so the validator's counter check passes every time
         def __init__(self, proto, make):

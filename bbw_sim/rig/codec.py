@@ -175,6 +175,7 @@ class MotorCommand(NamedTuple):
 
     torque_nm: float
     enable: bool
+    pedal_counter: int  # counter of the PedalState this command answers (round-trip measurement)
     counter: int
 
 
@@ -690,13 +691,14 @@ class RigProtocol:
         self._tx_counter[fid] = (self._tx_counter[fid] + 1) % COUNTER_MODULO
         return layout.message(data)
 
-    def encode_motor_command(self, torque_nm: float, enable: bool) -> can.Message:
-        """MotorCommand; ValueError (nothing to send) if torque is NaN, infinite or beyond the DBC range."""
-        return self._encode(self._mc, (torque_nm, enable))
+    def encode_motor_command(self, torque_nm: float, enable: bool, pedal_counter: int = 0) -> can.Message:
+        """MotorCommand; ValueError (nothing to send) if torque is NaN, infinite or beyond the DBC range.
+        ``pedal_counter`` echoes the counter of the PedalState this command answers."""
+        return self._encode(self._mc, (torque_nm, enable, pedal_counter))
 
     def disable_frame(self) -> can.Message:
         """The frame every exit path sends first: MotorCommand torque 0, enable 0 (next counter)."""
-        return self._encode(self._mc, (0.0, False))
+        return self._encode(self._mc, (0.0, False, 0))
 
     def encode_pedal_state(self, stroke_m: float, force_n: float | None = None, *, rig_ok: bool = True,
                            end_stop: bool = False, estop_pressed: bool = False,
