@@ -52,6 +52,27 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rig config (config/rig.yaml or config/rig-ci.yaml): run in real time over CAN")
     t.add_argument("--with-plant", action="store_true", help="with --rig: start the virtual plant process too")
     t.add_argument("--quiet", action="store_true", help="print only the outcome line")
+
+    pl = sub.add_parser("plant", help="run the virtual pedal-motor plant (simulated leg) on the bus")
+    pl.add_argument("--rig", type=Path, required=True, help="rig config naming the bus (config/rig-ci.yaml)")
+    pl.add_argument("--model", type=_model, default=1, help="model whose nominal feel the driver has learned")
+    pl.add_argument("--seed", type=_seed, default=0, help="the trial's seed (the driver's reaction time)")
+    pl.add_argument("--seconds", type=float, default=None, help="stop after this long (default: until SIGTERM)")
+    pl.add_argument("--log-dir", type=Path, default=None, help="write plant.csv (applied torque, ...) here")
+    pl.add_argument("--stats", type=Path, default=None, help="write round-trip and timing figures (JSON) here")
+    pl.add_argument("--no-fifo", action="store_true", help="do not ask for SCHED_FIFO")
+    pl.add_argument("--exit-with-parent", action="store_true", help="stop when the process that started it dies")
+
+    b = sub.add_parser("bench", help="run the loop against the plant and print timing figures")
+    b.add_argument("--rig", type=Path, required=True, help="rig config (config/rig-ci.yaml)")
+    b.add_argument("--with-plant", action="store_true", help="start the virtual plant process too")
+    b.add_argument("--seconds", type=float, default=10.0, help="how long to run (default 10)")
+    b.add_argument("--model", type=_model, default=2, help="brake model (default 2: ABS with vibration)")
+    b.add_argument("--situation", default="emergency-dry", help="situation of the back-to-back trials")
+    b.add_argument("--no-display", action="store_true", help="run without the display process")
+    b.add_argument("--no-fifo", action="store_true", help="do not ask for SCHED_FIFO")
+    b.add_argument("--out", type=Path, default=None, help="keep the bench's logs here (default: a temp folder)")
+    b.add_argument("--json", type=Path, default=None, help="also write the figures as JSON here")
     return p
 
 
@@ -65,7 +86,8 @@ def cmd_trial(args: argparse.Namespace) -> int:
     if args.rig is not None:
         from .rig.loop import run_trial_realtime  # the real-time shell
 
-        return run_trial_realtime(cfg, spec, args.out, with_plant=args.with_plant, quiet=args.quiet)
+        return run_trial_realtime(cfg, spec, args.out, with_plant=args.with_plant, quiet=args.quiet,
+                                  rig_path=args.rig)
     t0 = time.perf_counter()
     with TrialLogWriter(args.out) as log:
         from .study import SimCore
@@ -76,11 +98,12 @@ def cmd_trial(args: argparse.Namespace) -> int:
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields))
         log.event("end", t_s=result.duration_s, **result.summary)
     wall = time.perf_counter() - t0
-    _print_outcome(result.summary, result.metadata, args.out, wall, result.duration_s, args.quiet)
+    print_outcome(result.summary, result.metadata, args.out, wall, result.duration_s, args.quiet)
     return 0
 
 
-def _print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, quiet: bool) -> None:
+def print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, quiet: bool,
+                  extra: str | None = None) -> None:
     if s["outcome"] == "collision":
         what = (f"COLLISION at {s['collision_speed_m_s'] * 3.6:.1f} km/h "
                 f"(closing {s['collision_relative_speed_m_s'] * 3.6:.1f} km/h)")
@@ -97,8 +120,10 @@ def _print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, 
 
     con = Console(highlight=False, soft_wrap=True)
     con.print(f"[bold]{line}[/bold]")
-    con.print(f"  {sim_s:.2f} s of trial in {wall_s:.2f} s wall ({sim_s / wall_s if wall_s > 0 else math.inf:.0f}x real time); "
+    con.print(f"  {sim_s:.2f} s of trial in {wall_s:.2f} s wall ({sim_s / wall_s if wall_s > 0 else math.inf:.1f}x real time); "
               f"log: {out / 'trial.csv'}, {out / 'trial.jsonl'}")
+    if extra:
+        con.print(f"  {extra}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -117,9 +142,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+def cmd_plant(args: argparse.Namespace) -> int:
+    from .rig.plant import run_plant
+    from .study import TrialSpec, load_study
+
+    cfg = load_study(args.config_dir, args.scenario, args.rig)
+    spec = TrialSpec(args.model, next(iter(cfg.scenario.situations)), args.seed)
+    spec.validate(cfg)
+    return run_plant(cfg, spec, args.rig, seconds=args.seconds, log_dir=args.log_dir, stats_path=args.stats,
+                     fifo=not args.no_fifo, exit_with_parent=args.exit_with_parent)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .rig.bench import run_bench
+
+    return run_bench(args)
+
+
 def _extra_commands() -> dict:
-    """Commands whose modules are optional at import time (the real-time shell)."""
-    return {}
+    """Commands whose modules are imported only when used (the real-time shell)."""
+    return {"plant": cmd_plant, "bench": cmd_bench}
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ wheel:
   inertia_kg_m2: 1.2               # kg*m^2, I in eq. 11: wheel, tyre and brake disc (our choice, typical)
   radius_m: 0.30                   # m, r in eq. 13: rolling radius (our choice, typical)
 slip_min_speed_m_s: 0.001           # m/s, eq. 13's denominator is max(v, r*w, this): no division by zero at standstill (our choice)
-wheel_substeps: 5                  # wheel and vehicle sub-steps per control tick (the wheel mode is stiff at low speed; our choice, see models/vehicle.py)
+wheel_substeps: 2                  # sub-steps per control tick for wheel and vehicle (linearly implicit; ABS deceleration within 0.5% of 20 sub-steps; our choice)
 stop_speed_m_s: 0.05               # m/s, the car counts as stopped below this speed (our choice)
 cruise:                            # sec. 4.1: no gas pedal; released pedal -> back to the reference speed
   reference_speed_m_s: 27.7778     # m/s, 100 km/h (paper sec. 4.3)

@@ -259,4 +259,4 @@ def test_two_process_round_trip_over_the_ci_bus():
 def test_protocol_for_the_virtual_plant_node():
     """The plant plays node Rig: it receives MotorCommand and SimFault and sends RigFault."""
     proto = RigProtocol.from_dbc(B.resolve_dbc("hw/pedal_rig.dbc"), node=NODE_RIG)
-    assert proto.receiver().frame_names == {"MotorCommand", "SimFault"}
+    assert proto.receiver().frame_names == {"MotorCommand", "SimFault", "VisualCue"}

@@ -69,7 +69,7 @@ def test_ids_give_motor_command_the_highest_priority(sim):
 
 def test_directions_follow_the_dbc(sim, rig):
     assert sim.receiver().frame_names == {"PedalState", "RigFault", "RigStatus"}
-    assert rig.receiver().frame_names == {"MotorCommand", "SimFault"}
+    assert rig.receiver().frame_names == {"MotorCommand", "SimFault", "VisualCue"}  # the virtual plant drives on the cue
     assert sim.receiver(C.NODE_DISPLAY).frame_names == {"VisualCue"}
 
 

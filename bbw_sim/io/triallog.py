@@ -60,7 +60,7 @@ VALUE_FORMAT = "%.9g"
 class TrialLogWriter:
     """Writes ``<stem>.csv`` and ``<stem>.jsonl`` in ``folder``; never overwrites."""
 
-    def __init__(self, folder: str | Path, stem: str = "trial") -> None:
+    def __init__(self, folder: str | Path, stem: str = "trial", columns: Sequence[str] = COLUMNS) -> None:
         self.folder = Path(folder)
         self.csv_path = self.folder / f"{stem}.csv"
         self.events_path = self.folder / f"{stem}.jsonl"
@@ -76,7 +76,7 @@ class TrialLogWriter:
             self._events = open(self.events_path, "x", encoding="utf-8")
         except OSError as exc:
             raise UserError(f"cannot write logs in {self.folder}: {exc.strerror}") from None
-        self._csv.write(",".join(COLUMNS) + "\n")
+        self._csv.write(",".join(columns) + "\n")
         self._fmt = VALUE_FORMAT.__mod__
         self._pending = 0
         self.rows = 0
@@ -92,6 +92,10 @@ class TrialLogWriter:
     def rows_many(self, rows: Iterable[Sequence[float | int | bool]]) -> None:
         for r in rows:
             self.row(r)
+
+    def flush(self) -> None:
+        self._csv.flush()
+        self._pending = 0
 
     def event(self, name: str, **fields: Any) -> None:
         rec = {"event": name, **{k: _jsonable(v) for k, v in fields.items()}}

@@ -731,6 +731,10 @@ class RigProtocol:
             raise ValueError(f"no frame in {self.path} is received by node '{node}'")
         return FrameValidator(layouts, node)
 
+    def next_counter(self, name: str) -> int:
+        """The counter the next frame ``name`` from this node will carry."""
+        return self._tx_counter[self.layouts[name].frame_id]
+
     def layout(self, name: str) -> FrameLayout:
         return self.layouts[name]
 

@@ -170,6 +170,7 @@ class RateScheduler:
         self._lateness_s = np.zeros(capacity_ticks)
         self._compute_s = np.zeros(capacity_ticks)
         self._stop_requested = False
+        self._phase_shift_s = 0.0
         self._running = False
         self._reset_counters()
         self.setup_lines: tuple[str, ...] = ()
@@ -219,6 +220,18 @@ class RateScheduler:
         tick; the flag is cleared when :meth:`run` returns.
         """
         self._stop_requested = True
+
+    def shift_phase(self, delay_s: float) -> None:
+        """Delay every following deadline by ``delay_s`` (0 <= delay < one period), once.
+
+        Lets a task phase-lock the loop to an external rhythm (the rig's
+        PedalState arrivals) without ever making a deadline earlier, so a
+        shift never counts as an overrun.  Tick times passed to the tasks
+        (k * period) are unchanged.
+        """
+        if not (0.0 <= delay_s < self.period_s):
+            raise ValueError(f"phase shift must be in [0, {self.period_s}) s, got {delay_s!r}")
+        self._phase_shift_s += delay_s
 
     def run(self, *, max_ticks: int | None = None, duration_s: float | None = None) -> RunResult:
         """Run the loop until a stop request, a task's :data:`STOP` or the tick limit.
@@ -287,6 +300,9 @@ class RateScheduler:
                     break
                 if k >= n_end:
                     break
+                if self._phase_shift_s:
+                    t0 += self._phase_shift_s  # a later phase: this tick comes that much later, once
+                    self._phase_shift_s = 0.0
                 deadline = t0 + k * period
                 sleep_until(deadline)
                 wake = now()

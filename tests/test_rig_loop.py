@@ -1,0 +1,242 @@
+"""The real-time loop over the CI bus against the virtual plant, and rig safety (issue 3).
+
+These run on the test bus of tools/ci-bus (vcan0 where the kernel has it, else
+the udp_multicast bus in the bbw-ci network namespace).  Under CI=true they
+never skip: a bus that cannot be set up fails them.  Every assertion message
+names the bus used.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from bbw_sim.config import REPO_ROOT
+from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.study import TrialSpec, load_study, run_trial
+
+CI_BUS = REPO_ROOT / "tools" / "ci-bus"
+IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
+TRIAL_TIMEOUT_S = 90.0
+WATCHDOG_S = 0.005  # the 5 ms of issue 3 (config/rig*.yaml controller.watchdog_s, plant.yaml watchdog_s)
+TICK_S = 0.001
+KILL_AFTER_S = 4.0  # s of trial before a process is killed (the lead car has not braked yet: t >= 3 s)
+FLOOD_RATE_HZ = 10_000
+FLOOD_ID = 0x555  # an ID the protocol does not use
+UDP_PORT_BASE = 44000
+
+
+@pytest.fixture(scope="module")
+def bus(tmp_path_factory):
+    """(bus description, rig config path) for this module, on a private udp port."""
+    p = subprocess.run([str(CI_BUS), "setup"], capture_output=True, text=True, timeout=60)
+    if p.returncode != 0:
+        msg = f"cannot set up the CI bus: {p.stderr.strip() or p.stdout.strip()}"
+        if IN_CI:
+            pytest.fail(msg)
+        pytest.skip(msg)
+    which = p.stdout.strip()
+    print(f"\n[{which}]")
+    src = REPO_ROOT / "config" / ("rig-ci-vcan.yaml" if "vcan0" in which else "rig-ci.yaml")
+    rig = yaml.safe_load(src.read_text())
+    if rig["bus"]["interface"] == "udp_multicast":
+        rig["bus"].setdefault("extra", {})["port"] = UDP_PORT_BASE + random.randrange(10000)
+    path = tmp_path_factory.mktemp("rig") / "rig-test.yaml"
+    path.write_text(yaml.safe_dump(rig))
+    return which, path
+
+
+def on_bus(*cmd: str) -> list[str]:
+    return [str(CI_BUS), "run", "--", *cmd]
+
+
+def bbw(*args: str) -> list[str]:
+    return on_bus(sys.executable, "-m", "bbw_sim.cli", *args)
+
+
+def wait_for_event(path: Path, name: str, timeout_s: float) -> dict:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    e = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if e.get("event") == name:
+                    return e
+        time.sleep(0.05)
+    raise AssertionError(f"no '{name}' event in {path} within {timeout_s} s")
+
+
+def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
+    which, rig = bus
+    out = tmp_path / "rt"
+    p = subprocess.run(bbw("trial", "--model", "2", "--situation", "emergency-dry", "--seed", "1", "--rig", str(rig),
+                           "--with-plant", "--out", str(out), "--quiet"),
+                       capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    assert p.returncode == 0, f"[{which}] {p.stderr}"
+    ev = read_events(out / "trial.jsonl")
+    end = ev[-1]
+    sim = run_trial(load_study(), TrialSpec(2, "emergency-dry", 1))
+    assert end["outcome"] == sim.summary["outcome"], f"[{which}] real-time {end} vs simulated {sim.summary}"
+    assert end["abs_cycles"] > 0, f"[{which}]"
+    assert end["frames"]["rejected"] == 0, f"[{which}] {end['frames']}"
+    assert ev[0]["mode"] == "real-time" and ev[0]["seed"] == 1
+    d = read_rows(out / "trial.csv")
+    assert np.all(np.abs(d["motor_torque_nm"]) <= load_study().rig.controller.max_torque_nm)
+    assert (out / "trial.blf").stat().st_size > 0
+    import can
+
+    with can.LogReader(str(out / "trial.blf")) as reader:
+        ids = {m.arbitration_id for m, _ in zip(reader, range(5000))}
+    assert {0x010, 0x011, 0x030} <= ids, f"[{which}] raw frames logged: {sorted(map(hex, ids))}"
+
+
+def _start_plant(rig: Path, log_dir: Path | None = None) -> subprocess.Popen:
+    args = ["plant", "--rig", str(rig), "--model", "2", "--seed", "1"]
+    if log_dir is not None:
+        args += ["--log-dir", str(log_dir)]
+    return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _start_trial(rig: Path, out: Path, with_plant: bool = False) -> subprocess.Popen:
+    args = ["trial", "--model", "2", "--situation", "gentle-dry", "--seed", "1", "--rig", str(rig), "--out", str(out),
+            "--quiet"]
+    if with_plant:
+        args.append("--with-plant")
+    return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[str, str]:
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()
+
+
+def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
+    which, rig = bus
+    plant = _start_plant(rig)
+    out = tmp_path / "t"
+    trial = _start_trial(rig, out)
+    try:
+        wait_for_event(out / "trial.jsonl", "trial", 30)
+        time.sleep(KILL_AFTER_S)
+        plant.kill()  # SIGKILL: no goodbye frame
+        _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
+    finally:
+        _stop(plant)
+        _stop(trial)
+    assert trial.returncode == 2, f"[{which}] {err}"
+    ours = [ln for ln in err.strip().splitlines() if not ln.startswith("ci-bus:")]
+    assert len(ours) == 1 and "aborted" in ours[0] and "watchdog" in ours[0], f"[{which}] {err}"
+    ev = read_events(out / "trial.jsonl")
+    faults = [e for e in ev if e["event"] == "fault"]
+    last = faults[-1]
+    assert last["reason"] == "pedal_state_watchdog", f"[{which}] {faults}"
+    assert ev[-1]["outcome"] == "aborted"
+    t_fault = last["t_s"]
+    t_last_state = t_fault - last["last_pedal_state_age_s"]
+    d = read_rows(out / "trial.csv")
+    t, torque = d["t_s"], d["motor_torque_nm"]
+    after = t >= t_fault
+    assert after.any()
+    assert np.all(torque[after] == 0.0), f"[{which}] torque after the watchdog fault"
+    nonzero_after_last_state = t[(t > t_last_state) & (torque != 0.0)]
+    latest = nonzero_after_last_state.max() if nonzero_after_last_state.size else t_last_state
+    assert latest - t_last_state <= WATCHDOG_S + TICK_S, (
+        f"[{which}] torque still commanded {1e3 * (latest - t_last_state):.1f} ms after the last PedalState")
+    assert np.abs(torque[t < t_last_state - 0.1]).max() > 0, f"[{which}] the pedal was rendering before the kill"
+
+
+def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
+    which, rig = bus
+    plant_log = tmp_path / "plant"
+    plant = _start_plant(rig, plant_log)
+    out = tmp_path / "t"
+    trial = _start_trial(rig, out)
+    try:
+        wait_for_event(out / "trial.jsonl", "trial", 30)
+        time.sleep(KILL_AFTER_S)
+        trial.kill()  # SIGKILL: no disable frame, the rig's watchdog is the backstop
+        trial.communicate(timeout=30)
+        time.sleep(0.5)
+    finally:
+        _stop(trial)
+        _, perr = _stop(plant)
+    assert plant.returncode == 0, f"[{which}] plant: {perr}"
+    d = read_rows(plant_log / "plant.csv")
+    age, applied = d["command_age_s"], d["torque_applied_nm"]
+    had_torque = np.nonzero(applied != 0.0)[0]
+    assert had_torque.size > 1000, f"[{which}] the plant applied torque before the kill"
+    stale = age > WATCHDOG_S
+    assert np.all(applied[stale] == 0.0), f"[{which}] torque applied with a stale command"
+    last_on = had_torque[-1]
+    assert age[last_on] <= WATCHDOG_S, f"[{which}]"
+    # the command stream really stopped: the age grows past the watchdog and stays there
+    assert age[-1] > 0.4, f"[{which}]"
+
+
+FLOODER = textwrap.dedent("""
+    import sys, time, can, yaml
+    from bbw_sim.config import RigConfig
+    from bbw_sim.rig.bus import open_bus
+    rig = RigConfig.model_validate(yaml.safe_load(open(sys.argv[1])))
+    bus = open_bus(rig)
+    rate, seconds = float(sys.argv[2]), float(sys.argv[3])
+    msg = can.Message(arbitration_id=int(sys.argv[4]), data=bytes(range(8)), is_extended_id=False)
+    period = 1.0 / rate
+    t0 = time.perf_counter(); n = 0
+    while True:
+        now = time.perf_counter()
+        if now - t0 >= seconds:
+            break
+        target = t0 + n * period
+        if now >= target:
+            bus.send(msg); n += 1
+    bus.shutdown()
+    print(n / seconds)
+""")
+
+
+def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path):
+    which, rig = bus
+    out = tmp_path / "flood"
+    trial = _start_trial(rig, out, with_plant=True)
+    flood = None
+    try:
+        wait_for_event(out / "trial.jsonl", "trial", 30)
+        flood = subprocess.Popen(on_bus(sys.executable, "-c", FLOODER, str(rig), str(FLOOD_RATE_HZ), "6",
+                                        str(FLOOD_ID)), cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+        fout, _ = flood.communicate(timeout=60)
+        _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
+    finally:
+        if flood is not None:
+            _stop(flood)
+        _stop(trial)
+    rate = float(fout.strip().splitlines()[-1])
+    assert rate > 0.8 * FLOOD_RATE_HZ, f"[{which}] the flooder only reached {rate:.0f} frames/s"
+    assert trial.returncode == 0, f"[{which}] {err}"
+    ev = read_events(out / "trial.jsonl")
+    end = ev[-1]
+    sim = run_trial(load_study(), TrialSpec(2, "gentle-dry", 1))
+    assert end["outcome"] == sim.summary["outcome"], f"[{which}] {end}"
+    assert end["frames"]["ignored"] > 0.5 * rate * 6, f"[{which}] the flood did not reach the loop: {end['frames']}"
+    assert end["frames"]["rejected"] == 0, f"[{which}] {end['frames']}"
+    aborts = [e for e in ev if e["event"] == "fault"]
+    assert len(aborts) <= 5, f"[{which}] the flood caused faults: {aborts}"
