@@ -52,6 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rig config (config/rig.yaml or config/rig-ci.yaml): run in real time over CAN")
     t.add_argument("--with-plant", action="store_true", help="with --rig: start the virtual plant process too")
     t.add_argument("--quiet", action="store_true", help="print only the outcome line")
+    t.add_argument("--display", choices=("auto", "window", "dummy", "off"), default=None,
+                   help="the subject's display (with --rig: default auto, a window where there is a screen, "
+                        "else SDL's off-screen dummy driver; simulated time: off)")
+    t.add_argument("--record-frames", type=Path, default=None, metavar="DIR",
+                   help="save the display's frames as PNG files in DIR (20 per second of trial)")
 
     pl = sub.add_parser("plant", help="run the virtual pedal-motor plant (simulated leg) on the bus")
     pl.add_argument("--rig", type=Path, required=True, help="rig config naming the bus (config/rig-ci.yaml)")
@@ -87,7 +92,15 @@ def cmd_trial(args: argparse.Namespace) -> int:
         from .rig.loop import run_trial_realtime  # the real-time shell
 
         return run_trial_realtime(cfg, spec, args.out, with_plant=args.with_plant, quiet=args.quiet,
-                                  rig_path=args.rig)
+                                  rig_path=args.rig, display=args.display or "auto",
+                                  record_frames=args.record_frames)
+    on_display = None
+    if args.record_frames is not None:
+        from .display.loopside import snapshot_of
+        from .display.record import FrameRecorder
+
+        recorder = FrameRecorder(args.record_frames, cfg.vehicle.lead_car.width_m)
+        on_display = lambda sim, t: recorder.add(snapshot_of(sim, t, False))  # noqa: E731
     t0 = time.perf_counter()
     with TrialLogWriter(args.out) as log:
         from .study import SimCore
@@ -95,7 +108,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
         meta = SimCore(cfg, spec).metadata()
         log.event("trial", t_s=0.0, mode="simulated-time", **meta)
         result = run_trial(cfg, spec, on_row=log.row,
-                           on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields))
+                           on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
         log.event("end", t_s=result.duration_s, **result.summary)
     wall = time.perf_counter() - t0
     print_outcome(result.summary, result.metadata, args.out, wall, result.duration_s, args.quiet)

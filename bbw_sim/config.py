@@ -270,6 +270,7 @@ class RigConfig(_Strict):
     controller: ControllerConfig
     control_rate_hz: Pos
     display_rate_hz: Pos
+    loop_cpu: Annotated[int, Field(ge=0)] | None = None
 
 
 class PlantConfig(_Strict):
@@ -282,6 +283,7 @@ class PlantConfig(_Strict):
     friction_smoothing_m_s: Pos
     substeps: Annotated[int, Field(ge=1, le=100)]
     watchdog_s: Pos
+    loop_cpu: Annotated[int, Field(ge=0)] | None = None
 
 
 # --------------------------------------------------------------------------- scenarios

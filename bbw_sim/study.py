@@ -319,7 +319,8 @@ class TrialResult:
 
 
 def run_trial(cfg: StudyConfig, spec: TrialSpec, on_row: Callable[[tuple], None] | None = None,
-              on_event: Callable[[TrialEvent], None] | None = None) -> TrialResult:
+              on_event: Callable[[TrialEvent], None] | None = None,
+              on_display: Callable[[SimCore, float], None] | None = None) -> TrialResult:
     """One trial with the simulated driver in simulated time (as fast as possible).
 
     Tick k at t = k dt: the driver looks at the display every ``display_every``
@@ -340,6 +341,8 @@ def run_trial(cfg: StudyConfig, spec: TrialSpec, on_row: Callable[[tuple], None]
         if k % every == 0:
             cue = sim.cue()
             plant.see(t, cue[0], cue[1])
+            if on_display is not None:
+                on_display(sim, t)
         row = sim.tick(t, stroke, True, plant.state.contact_force_n, plant.x0_m)
         if on_row is not None:
             on_row(row)

@@ -9,3 +9,4 @@ end_stop_damping_n_s_per_m: 800.0     # N*s/m, damping ratio ~0.5 with the pedal
 watchdog_s: 0.005                # s, no MotorCommand for this long: the plant drops torque (issue 3)
 friction_smoothing_m_s: 0.002    # m/s, Coulomb friction is F_c*tanh(v/this): no stick-slip chatter at rest (our choice)
 substeps: 5                      # integration sub-steps per 1 ms tick (contact and end stops are stiff; our choice)
+loop_cpu: 1                      # the CPU the plant's 1 kHz loop is pinned to (the simulator takes 0; our choice)

@@ -16,3 +16,4 @@ controller:
   watchdog_s: 0.005
 control_rate_hz: 1000.0
 display_rate_hz: 20.0
+loop_cpu: 0                       # the CPU the 1 kHz loop is pinned to; the plant takes the other (config/plant.yaml). Measured: p99 lateness 20 -> 5 us

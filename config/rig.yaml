@@ -13,3 +13,4 @@ controller:
   watchdog_s: 0.005              # s, no valid PedalState for this long: zero torque and a fault (issue 3)
 control_rate_hz: 1000.0          # Hz, pedal impedance loop (paper sec. 4.1: PC-controlled AC motor)
 display_rate_hz: 20.0            # Hz, paper sec. 4.1: "about 20 frames/sec"
+loop_cpu: null                    # pin the 1 kHz loop to this CPU (best: one isolated with isolcpus=); null: not pinned

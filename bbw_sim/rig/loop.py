@@ -39,7 +39,7 @@ from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, Rea
 from ..rt.procstat import cpu_seconds
 from ..study import SimCore, StudyConfig, TrialSpec
 from .bus import load_protocol, open_bus
-from .codec import Fault, PedalState
+from .codec import Fault, FaultCode, PedalState
 
 NAN = math.nan
 ABORT_AFTER_S = 1.0  # s, a rig fault lasting this long aborts the trial (torque is zero from the first 5 ms)
@@ -47,6 +47,8 @@ CONNECT_TIMEOUT_S = 10.0  # s, to wait for the first PedalState (a plant process
 CONNECT_POLL_S = 0.001  # s, disable frames are sent at this period while waiting
 DISABLE_REPEATS = 3  # the disable frame is sent this many times on the way out
 PLANT_STOP_TIMEOUT_S = 5.0  # s
+FAULT_REPEAT_S = 0.1  # s, an active SimFault is repeated this often (hw/README.md)
+FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL}
 FRAMES_FILE = "trial.blf"  # raw CAN frames (python-can BLF; can.LogReader reads it)
 BETWEEN_TRIALS_S = 0.2  # s of phase END between back-to-back bench trials
 ARM_S = 0.3  # s the link must be healthy (fresh PedalState, no fault) before the trial starts: the phase lock settles
@@ -132,7 +134,7 @@ class SimulatorLink:
             reason = "pedal_state_watchdog"
         elif estop or self.estop or last.estop_pressed:
             reason = "estop"
-        elif self.rig_fault or last.fault:
+        elif self.rig_fault or last.fault or not last.rig_ok:
             reason = "rig_fault"
         if reason != self.fault:
             if reason is not None:
@@ -158,11 +160,6 @@ class SimulatorLink:
     def cue(self) -> Any:
         angle, speed, phase = self.sim.cue()
         return self.proto.encode_visual_cue(min(angle, math.pi), max(0.0, speed), phase)
-
-
-def _cpu_for(env: str) -> frozenset[int] | None:
-    v = os.environ.get(env)
-    return frozenset({int(v)}) if v not in (None, "") else None
 
 
 def start_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, stats_path: Path | None = None,
@@ -198,11 +195,13 @@ def _send(bus: Any, log: RealtimeLog | None, msg: Any, now: float) -> None:
 
 
 def _disable(bus: Any, proto: Any) -> None:
-    for _ in range(DISABLE_REPEATS):
-        try:
+    """hw/README.md, simulator rule 5: the disable frame first, then SimFault shutdown."""
+    try:
+        for _ in range(DISABLE_REPEATS):
             bus.send(proto.disable_frame())
-        except Exception:  # noqa: BLE001 - the bus may be the thing that failed
-            return
+        bus.send(proto.encode_fault(FaultCode.SHUTDOWN, True))
+    except Exception:  # noqa: BLE001 - the bus may be the thing that failed; the rig's watchdog covers it
+        return
 
 
 def wait_for_rig(bus: Any, link: SimulatorLink, proto: Any, clock: MonotonicClock, timeout_s: float,
@@ -251,13 +250,14 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
     clock = MonotonicClock()
     sched = RateScheduler(clock, rig.control_rate_hz,
                           realtime=RealtimeOptions(fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
-                                                   cpus=_cpu_for("BBW_SIM_CPU")))
+                                                   cpus=None if rig.loop_cpu is None else frozenset({rig.loop_cpu})))
     every = cfg.display_every
     summaries: list[dict] = []
     state = {"k": 0, "aborted": None, "between": 0, "seed": spec.seed, "emitted": 0, "arming": 0, "k_arm": 0,
              "t0": 0.0}
     arm_ticks = max(1, int(round(ARM_S * rig.control_rate_hz)))
     lock = PhaseLock(1.0 / rig.control_rate_hz)
+    fault_every = max(1, int(round(FAULT_REPEAT_S * rig.control_rate_hz)))
     wall_clock = time.time
     between_ticks = int(BETWEEN_TRIALS_S * rig.control_rate_hz)
     estop_flag = getattr(display, "estop", None)
@@ -300,8 +300,13 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
             k = state["k"]
             state["k"] = k + 1
             tt = t - state["t0"]
+            was = link.fault
             cmd, row = link.step(tt, now, estop)
             _send(bus, log, cmd, now)
+            if link.fault is not None and (link.fault != was or k % fault_every == 0):
+                _send(bus, log, proto.encode_fault(FAULT_CODES[link.fault], True), now)
+            elif was is not None and link.fault is None:
+                _send(bus, log, proto.encode_fault(FAULT_CODES[was], False), now)
             log.row(row)
             if k % every == 0:
                 _send(bus, log, link.cue(), now)
@@ -377,15 +382,25 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
 
 
 def run_trial_realtime(cfg: StudyConfig, spec: TrialSpec, out: Path, *, with_plant: bool, quiet: bool,
-                       rig_path: Path | None = None) -> int:
+                       rig_path: Path | None = None, display: str = "auto",
+                       record_frames: Path | None = None) -> int:
     from ..cli import print_outcome
 
     rig_path = Path(rig_path or cfg.files["rig"])
     out = Path(out)
     if (out / "trial.csv").exists():
         raise UserError(f"{out / 'trial.csv'} already exists; logs are never overwritten: choose another --out")
+    screen = None
+    if display != "off":
+        from ..display.loopside import LoopDisplay
+
+        screen = LoopDisplay.start(cfg, record_frames, None if display == "auto" else display)
     t0 = time.perf_counter()
-    rep = run_loop(cfg, spec, rig_path, out, with_plant=with_plant)
+    try:
+        rep = run_loop(cfg, spec, rig_path, out, with_plant=with_plant, display=screen)
+    finally:
+        if screen is not None:
+            screen.stop()
     wall = time.perf_counter() - t0
     s = rep.summaries[-1]
     meta = rep.link.sim.metadata()

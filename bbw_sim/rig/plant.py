@@ -87,6 +87,7 @@ class VirtualRig:
         self.phase = Phase.IDLE
         self.faults = 0
         self.pending_counter = 0
+        self.over_torque = False
 
     def sent(self, counter: int, stamp: float) -> None:
         """Record when PedalState ``counter`` left (call right after bus.send)."""
@@ -133,9 +134,15 @@ class VirtualRig:
         if self.latched and fresh and self.seen_disable and cmd is not None and cmd.enable:
             self.latched = False  # re-armed: enable=0 then enable=1
         if cmd is not None and fresh and cmd.enable and not self.latched:
-            lim = self.torque_limit_nm
-            tq = cmd.torque_nm
-            self.torque_nm = lim if tq > lim else (-lim if tq < -lim else tq)
+            if abs(cmd.torque_nm) > self.torque_limit_nm:
+                # hw/README.md rig rule 5: beyond the rig's own limit -> not applied, fault, latch
+                self.over_torque = True
+                self.latched = True
+                self.seen_disable = False
+                self.faults += 1
+                self.torque_nm = 0.0
+            else:
+                self.torque_nm = cmd.torque_nm
         else:
             self.torque_nm = 0.0
         tt = (t - self.trial_t0) if self.trial_t0 is not None else 0.0
@@ -166,8 +173,8 @@ def run_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: str | Path, seconds: 
     clock = MonotonicClock()
     sched = RateScheduler(clock, rig.control_rate_hz,
                           realtime=RealtimeOptions(fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
-                                                   cpus=frozenset({int(os.environ["BBW_PLANT_CPU"])})
-                                                   if os.environ.get("BBW_PLANT_CPU") else None))
+                                                   cpus=None if cfg.plant.loop_cpu is None
+                                                   else frozenset({cfg.plant.loop_cpu})))
     status_every = max(1, int(round(STATUS_PERIOD_S * rig.control_rate_hz)))
     fault_every = max(1, int(round(FAULT_REPEAT_S * rig.control_rate_hz)))
     k = [0]
@@ -186,11 +193,15 @@ def run_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: str | Path, seconds: 
         bus.send(frame)
         plant.sent(plant.pending_counter, time.time())
         if plant.watchdog and (not fault_active[0] or k[0] % fault_every == 0):
-            bus.send(proto.encode_fault(FaultCode.WATCHDOG, True))
+            age_ms = min(65535, int((now - plant.last_cmd_t) * 1000))
+            bus.send(proto.encode_fault(FaultCode.WATCHDOG, True, age_ms))
             fault_active[0] = True
         elif fault_active[0] and not plant.watchdog:
             bus.send(proto.encode_fault(FaultCode.WATCHDOG, False))
             fault_active[0] = False
+        if plant.over_torque:
+            bus.send(proto.encode_fault(FaultCode.OVER_TORQUE, True))
+            plant.over_torque = False
         if k[0] % status_every == 0:
             bus.send(proto.encode_rig_status(MOTOR_TEMPERATURE_C, 0, 0, plant.torque_limit_nm))
         if log is not None:

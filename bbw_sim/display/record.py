@@ -1,0 +1,39 @@
+"""Recording PNG frames without a display process: simulated-time trials and replay.
+
+:class:`FrameRecorder` draws snapshots with the same :class:`~.renderer.Renderer`
+the subject's window uses and saves ``frame_000001.png``, ... into a folder
+(the names :class:`~.runner.DisplayProcess` uses with ``record_frames_dir``).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import UserError
+from .snapshot import Snapshot
+
+
+class FrameRecorder:
+    def __init__(self, folder: str | Path, lead_width_m: float) -> None:
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        import pygame
+
+        from .renderer import Renderer
+
+        self.folder = Path(folder)
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the frames folder {self.folder}: {exc.strerror}") from None
+        if any(self.folder.glob("frame_*.png")):
+            raise UserError(f"{self.folder} already holds frames; frames are never overwritten: choose another folder")
+        self._pygame = pygame
+        self.renderer = Renderer(lead_width_m=lead_width_m)
+        self.frames = 0
+
+    def add(self, snap: Snapshot) -> Path:
+        self.frames += 1
+        path = self.folder / f"frame_{self.frames:06d}.png"
+        self._pygame.image.save(self.renderer.draw(snap), str(path))
+        return path

@@ -1,0 +1,190 @@
+"""What the display needs from the 1 kHz loop, and a lock-free way to hand it over.
+
+The control loop publishes a :class:`Snapshot` every 50th tick (20 Hz) into a
+:class:`SharedSnapshot`; the display process reads the latest one when it draws
+a frame.  This is the CHAI3D rule of DESIGN.md: the haptic loop never waits for
+graphics, graphics reads a snapshot.
+
+:class:`SharedSnapshot` is a *seqlock* over a ``multiprocessing.RawArray`` of
+doubles (no lock, no syscall):
+
+* slot 0 is a sequence counter, slots 1.. hold the snapshot's fields in
+  :data:`FIELDS` order;
+* the (single) writer makes the counter odd, writes the fields, makes it even
+  again; it never waits;
+* a reader copies the counter, the fields and the counter again and retries
+  when the counter was odd or changed (a torn read).
+
+Memory ordering: CPython issues plain stores; x86-64's total store order keeps
+them in program order, so the protocol is exact there.  On weakly ordered CPUs
+(ARM) a torn read could in principle pass unnoticed; the consequence is one
+display frame drawn from two neighbouring snapshots, never anything on the
+control side.
+
+Measured on the 2-vCPU development VM (``pytest -s tests/test_display_snapshot.py``
+prints it): ``write`` p50 0.5 us, p99 1 us; with ``Snapshot(...)`` construction
+p50 0.9 us, p99 2.6 us.  With a live display process reading the same cache line
+and writes 1 ms apart (``tests/test_display_runner.py``): p50 about 2 us.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import struct
+import time
+from typing import NamedTuple
+
+__all__ = ["Phase", "Snapshot", "SharedSnapshot", "FIELDS", "visual_angle_rad"]
+
+
+# What the session is doing; selects the screen the subject sees.  One enum for the
+# whole project (log column "phase", VisualCue.phase in the DBC, the display):
+# IDLE text screen, PRACTICE driving + banner, FOLLOWING / BRAKING / STOPPED
+# driving scene (the subject is not told the lead car brakes), COLLISION driving
+# scene + overlay, RATING the five-response prompt, BREAK and END text screens.
+from ..phases import Phase  # noqa: E402
+
+
+class Snapshot(NamedTuple):
+    """The display's view of one control tick (SI units).
+
+    ``lead_visual_angle_rad`` is the angle the lead car subtends at the driver's
+    eye, theta = 2 atan(w / 2d) (see :func:`visual_angle_rad`); the renderer
+    sizes the car from it.  ``estop`` is the *control loop's* E-stop state
+    (torque is off), which the display shows; the display's own request travels
+    the other way through :class:`bbw_sim.display.keys.EStopFlag`.
+    ``message`` selects an extra text from ``config/display.yaml`` ``messages``
+    (0 = none); ``trial`` is the 1-based trial number (0 = none), echoed back in
+    rating events so a late key press cannot be filed under the wrong trial.
+    """
+
+    t_s: float = 0.0
+    gap_m: float = math.inf
+    lead_visual_angle_rad: float = 0.0
+    speed_m_s: float = 0.0
+    phase: Phase = Phase.IDLE
+    abs_active: bool = False
+    estop: bool = False
+    message: int = 0
+    trial: int = 0
+
+
+FIELDS: tuple[str, ...] = Snapshot._fields
+"""Field order in the shared array (after the sequence counter)."""
+
+_yield_cpu = getattr(os, "sched_yield", lambda: time.sleep(0))
+_PAYLOAD = struct.Struct("=" + "d" * len(FIELDS))
+_SEQ = struct.Struct("=d")
+_NSLOTS = 1 + len(FIELDS)
+
+
+def visual_angle_rad(width_m: float, gap_m: float) -> float:
+    """Angle subtended by an object ``width_m`` wide at distance ``gap_m``: 2 atan(w / 2d).
+
+    A gap of zero or less (collision) gives pi; an infinite gap gives 0.
+    """
+    if gap_m <= 0.0:
+        return math.pi
+    return 2.0 * math.atan(width_m / (2.0 * gap_m))
+
+
+def _to_snapshot(v: tuple[float, ...]) -> Snapshot:
+    try:
+        phase = Phase(int(v[4]))
+    except ValueError:
+        phase = Phase.IDLE
+    return Snapshot(v[0], v[1], v[2], v[3], phase, v[5] != 0.0, v[6] != 0.0, int(v[7]), int(v[8]))
+
+
+class SharedSnapshot:
+    """The latest :class:`Snapshot`, shared between one writer and any readers.
+
+    Create it in the parent before starting the display process and pass it to
+    the child as a ``Process`` argument (works with fork, spawn and forkserver).
+
+    >>> shared = SharedSnapshot()
+    >>> shared.write(Snapshot(t_s=1.0, gap_m=20.0, phase=Phase.BRAKING))   # 1 kHz side
+    >>> shared.read().gap_m                                                # display side
+    20.0
+    """
+
+    READ_TIMEOUT_S = 0.010
+    """s, how long a reader retries torn reads before giving up (writer descheduled or dead
+    mid-write); well under one 50 ms display frame, which then shows the previous snapshot."""
+
+    _SPINS_PER_YIELD = 32
+    _MIN_SPINS = 4096
+
+    def __init__(self) -> None:
+        self._array = mp.RawArray("d", _NSLOTS)
+        self._attach()
+
+    def _attach(self) -> None:
+        self._buf = memoryview(self._array).cast("B")
+        self._seq_view = self._buf.cast("d")
+        self._seq = int(self._seq_view[0])
+        # bound methods cached: the write path is a handful of C calls
+        self._pack_into = _PAYLOAD.pack_into
+        self._unpack_from = _PAYLOAD.unpack_from
+
+    # pickling: only while spawning a child process (RawArray enforces that)
+    def __getstate__(self) -> dict[str, object]:
+        return {"array": self._array}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self._array = state["array"]
+        self._attach()
+
+    # ------------------------------------------------------------------ writer
+    def write(self, snap: Snapshot) -> None:
+        """Publish ``snap``; never blocks, never allocates shared state.
+
+        Only one process (the control loop) may write.
+        """
+        seq = self._seq + 1
+        view = self._seq_view
+        view[0] = seq  # odd: write in progress
+        self._pack_into(self._buf, 8, *snap)
+        view[0] = seq + 1  # even: consistent
+        self._seq = seq + 1
+
+    # ------------------------------------------------------------------ reader
+    def read_with_seq(self) -> tuple[int, Snapshot | None]:
+        """Return ``(sequence, snapshot)``; sequence 0 and ``None`` if nothing was written yet.
+
+        The sequence increases by 2 per write, so a reader can tell a new
+        snapshot from the one it drew last.  Torn reads are retried (yielding
+        the CPU now and then, in case the writer was preempted mid-write); after
+        :data:`READ_TIMEOUT_S` and a few thousand attempts it returns ``(-1, None)``.
+        """
+        view = self._seq_view
+        buf = self._buf
+        deadline = 0.0
+        spins = 0
+        while True:
+            s1 = view[0]
+            if s1 == 0.0:
+                return 0, None
+            if not int(s1) & 1:
+                values = self._unpack_from(buf, 8)
+                if view[0] == s1:
+                    return int(s1), _to_snapshot(values)
+            spins += 1
+            if spins % self._SPINS_PER_YIELD == 0:
+                now = time.monotonic()
+                if deadline == 0.0:
+                    deadline = now + self.READ_TIMEOUT_S
+                elif now > deadline and spins >= self._MIN_SPINS:  # a paused reader is no proof
+                    return -1, None
+                _yield_cpu()
+
+    def read(self) -> Snapshot | None:
+        """The latest consistent snapshot, or ``None`` if none was written yet."""
+        return self.read_with_seq()[1]
+
+    @property
+    def sequence(self) -> int:
+        """The current sequence counter (even when consistent; 2 x number of writes)."""
+        return int(self._seq_view[0])
