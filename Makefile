@@ -16,14 +16,16 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
+
 demo: $(STAMP)
-	SDL_VIDEODRIVER=$${SDL_VIDEODRIVER:-dummy} $(VENV)/bin/bbw-sim trial --model 4 --situation emergency-wet --seed 1 --out runs/demo
+	$(VENV)/bin/bbw-sim trial --model 4 --situation emergency-wet --seed 1 --out $(DEMO_OUT) --plot
 
 test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	$(VENV)/bin/bbw-sim bench --rig config/rig-ci.yaml --with-plant --seconds 10
+	tools/ci-bus run -- $(VENV)/bin/bbw-sim bench --rig config/rig-ci.yaml --with-plant --seconds 10
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

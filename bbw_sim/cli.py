@@ -55,6 +55,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--display", choices=("auto", "window", "dummy", "off"), default=None,
                    help="the subject's display (with --rig: default auto, a window where there is a screen, "
                         "else SDL's off-screen dummy driver; simulated time: off)")
+    t.add_argument("--plot", action="store_true", help="also draw the trial as trial.png beside its log")
     t.add_argument("--record-frames", type=Path, default=None, metavar="DIR",
                    help="save the display's frames as PNG files in DIR (20 per second of trial)")
 
@@ -91,9 +92,11 @@ def cmd_trial(args: argparse.Namespace) -> int:
     if args.rig is not None:
         from .rig.loop import run_trial_realtime  # the real-time shell
 
-        return run_trial_realtime(cfg, spec, args.out, with_plant=args.with_plant, quiet=args.quiet,
-                                  rig_path=args.rig, display=args.display or "auto",
-                                  record_frames=args.record_frames)
+        rc = run_trial_realtime(cfg, spec, args.out, with_plant=args.with_plant, quiet=args.quiet,
+                                rig_path=args.rig, display=args.display or "auto",
+                                record_frames=args.record_frames)
+        _maybe_plot(args)
+        return rc
     on_display = None
     if args.record_frames is not None:
         from .display.loopside import snapshot_of
@@ -112,7 +115,16 @@ def cmd_trial(args: argparse.Namespace) -> int:
         log.event("end", t_s=result.duration_s, **result.summary)
     wall = time.perf_counter() - t0
     print_outcome(result.summary, result.metadata, args.out, wall, result.duration_s, args.quiet)
+    _maybe_plot(args)
     return 0
+
+
+def _maybe_plot(args: argparse.Namespace) -> None:
+    if getattr(args, "plot", False):
+        from .analysis.plots import plot_trial
+
+        png = plot_trial(args.out, args.out / "trial.png")
+        print(f"  plot: {png}")
 
 
 def print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, quiet: bool,

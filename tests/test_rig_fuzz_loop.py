@@ -32,19 +32,25 @@ valid_cmd = st.builds(lambda tq, en: SIM.encode_motor_command(tq, en), st.floats
 replayed = st.just("replay")
 
 
+def with_replays(frames):
+    """The frames in order, each "replay" replaced by the frame before it (a replayed counter)."""
+    last = None
+    for f in frames:
+        if f == "replay":
+            if last is None:
+                continue
+            f = last
+        last = f
+        yield f
+
+
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.one_of(raw(PS_ID), raw(0x123), valid_state, replayed),
                 min_size=1, max_size=300))
 def test_simulator_side(frames):
     link = SimulatorLink(CFG, TrialSpec(2, "emergency-wet", 0), SIM)
     rx = RIG.receiver()
-    last = None
-    for k, f in enumerate(frames):
-        if f == "replay":
-            if last is None:
-                continue
-            f = last
-        last = f
+    for k, f in enumerate(with_replays(frames)):
         now = k * CFG.dt
         link.receive(f, now)
         msg, row = link.step(k * CFG.dt, now)
@@ -59,13 +65,7 @@ def test_simulator_side(frames):
 @given(st.lists(st.one_of(raw(MC_ID), valid_cmd, replayed), min_size=1, max_size=300))
 def test_plant_side(frames):
     plant = VirtualRig(CFG, TrialSpec(2, "emergency-wet", 0), load_protocol(CFG.rig, node=NODE_RIG))
-    last = None
-    for k, f in enumerate(frames):
-        if f == "replay":
-            if last is None:
-                continue
-            f = last
-        last = f
+    for k, f in enumerate(with_replays(frames)):
         now = k * CFG.dt
         f.timestamp = now
         plant.receive(f, now, now)

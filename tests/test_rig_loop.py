@@ -240,3 +240,64 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
     assert end["frames"]["rejected"] == 0, f"[{which}] {end['frames']}"
     aborts = [e for e in ev if e["event"] == "fault"]
     assert len(aborts) <= 5, f"[{which}] the flood caused faults: {aborts}"
+
+
+SNIFFER = textwrap.dedent("""
+    import json, sys, time, yaml
+    from bbw_sim.config import RigConfig
+    from bbw_sim.rig.bus import load_protocol, open_bus
+    rig = RigConfig.model_validate(yaml.safe_load(open(sys.argv[1])))
+    bus = open_bus(rig)
+    rx = load_protocol(rig, node="Rig").receiver()
+    end = time.monotonic() + float(sys.argv[2])
+    print("ready", flush=True)
+    seen = []
+    while time.monotonic() < end:
+        m = bus.recv(0.05)
+        if m is None:
+            continue
+        f = rx.decode(m)
+        name = type(f).__name__
+        if name == "MotorCommand":
+            seen.append(["MotorCommand", bool(f.enable), f.torque_nm])
+        elif name == "Fault":
+            seen.append(["Fault", int(f.code), bool(f.active)])
+    bus.shutdown()
+    print(json.dumps(seen[-50:]))
+""")
+
+
+def test_sigterm_sends_the_disable_frame_before_exit(bus, tmp_path):
+    """Ctrl-C / SIGTERM: the last MotorCommands on the bus are disable frames, then SimFault shutdown."""
+    which, rig = bus
+    out = tmp_path / "t"
+    trial = _start_trial(rig, out, with_plant=True)
+    sniff = None
+    try:
+        wait_for_event(out / "trial.jsonl", "trial", 30)
+        sniff = subprocess.Popen(on_bus(sys.executable, "-c", SNIFFER, str(rig), "5"), cwd=REPO_ROOT,
+                                 stdout=subprocess.PIPE, text=True)
+        assert sniff.stdout.readline().strip() == "ready"
+        time.sleep(1.0)
+        trial.send_signal(signal.SIGTERM)
+        trial.communicate(timeout=30)
+        sout, _ = sniff.communicate(timeout=30)
+    finally:
+        _stop(trial)
+        if sniff is not None:
+            _stop(sniff)
+    seen = json.loads(sout.strip().splitlines()[-1])
+    commands = [s for s in seen if s[0] == "MotorCommand"]
+    assert commands and commands[-1][1] is False and commands[-1][2] == 0.0, f"[{which}] {seen[-8:]}"
+    last_fault = [s for s in seen if s[0] == "Fault"]
+    assert last_fault and last_fault[-1][1] == 9 and last_fault[-1][2] is True, f"[{which}] SimFault shutdown: {seen[-8:]}"
+    end = read_events(out / "trial.jsonl")[-1]
+    assert end["event"] == "end" and end["outcome"] == "interrupted", f"[{which}] {end}"
+
+
+def test_a_rig_that_never_answers_is_one_line_exit_2(bus, tmp_path):
+    which, rig = bus
+    p = subprocess.run(bbw("trial", "--model", "1", "--situation", "gentle-dry", "--rig", str(rig), "--display", "off",
+                           "--out", str(tmp_path / "o")), capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
+    ours = [ln for ln in p.stderr.strip().splitlines() if not ln.startswith("ci-bus:")]
+    assert p.returncode == 2 and len(ours) == 1 and "no PedalState" in ours[0], f"[{which}] {p.stderr}"

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import os
 import socket
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import can
@@ -155,3 +155,12 @@ def ci_rig_config_path(env: Mapping[str, str] | None = None) -> Path:
 def _first_line(exc: BaseException) -> str:
     lines = str(exc).strip().splitlines()
     return lines[0] if lines else ""
+
+
+def drain(bus: can.BusABC) -> Iterator[can.Message]:
+    """Every frame already waiting on ``bus``, without blocking (the start of each control tick)."""
+    while True:
+        msg = bus.recv(0.0)
+        if msg is None:
+            return
+        yield msg

@@ -38,10 +38,11 @@ from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
 from ..rt.procstat import cpu_seconds
 from ..study import SimCore, StudyConfig, TrialSpec
-from .bus import load_protocol, open_bus
+from .bus import drain, load_protocol, open_bus
 from .codec import Fault, FaultCode, PedalState
 
 NAN = math.nan
+EXIT_INTERRUPTED = 130  # exit status after Ctrl-C / SIGTERM (the shell's convention for SIGINT)
 ABORT_AFTER_S = 1.0  # s, a rig fault lasting this long aborts the trial (torque is zero from the first 5 ms)
 CONNECT_TIMEOUT_S = 10.0  # s, to wait for the first PedalState (a plant process needs a moment to start)
 CONNECT_POLL_S = 0.001  # s, disable frames are sent at this period while waiting
@@ -212,10 +213,7 @@ def wait_for_rig(bus: Any, link: SimulatorLink, proto: Any, clock: MonotonicCloc
         if plant is not None and plant.poll() is not None:
             raise RigError(f"the plant process exited with status {plant.returncode} before answering on {what}")
         bus.send(proto.disable_frame())
-        while True:
-            msg = bus.recv(0.0)
-            if msg is None:
-                break
+        for msg in drain(bus):
             if type(link.receive(msg, clock.now())) is PedalState:
                 return
         time.sleep(CONNECT_POLL_S)
@@ -271,10 +269,7 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
 
         def control(t: float) -> object:
             now = clock.now()
-            while True:
-                msg = bus.recv(0.0)
-                if msg is None:
-                    break
+            for msg in drain(bus):
                 if msg.arbitration_id not in link.own_ids:
                     log.frame(now, msg, received=True)
                 link.receive(msg, now)
@@ -404,6 +399,10 @@ def run_trial_realtime(cfg: StudyConfig, spec: TrialSpec, out: Path, *, with_pla
     wall = time.perf_counter() - t0
     s = rep.summaries[-1]
     meta = rep.link.sim.metadata()
+    if rep.result.stop_reason == "request" and not rep.link.sim.world.done:
+        print(f"bbw-sim: interrupted after {rep.stats.ticks_run / cfg.rig.control_rate_hz:.1f} s: torque zeroed, "
+              f"disable frame sent; logs kept in {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if rep.aborted:
         raise RigError(f"trial aborted at t={rep.link.fault_since:.3f} s: {rep.aborted.replace('_', ' ')} "
                        f"(torque zeroed); logs kept in {out}")

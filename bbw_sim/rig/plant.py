@@ -38,7 +38,7 @@ from ..io.rtlog import RealtimeLog
 from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
 from ..study import PlantCore, StudyConfig, TrialSpec
-from .bus import load_protocol, open_bus
+from .bus import drain, load_protocol, open_bus
 from .codec import NODE_RIG, COUNTER_MODULO, FaultCode, MotorCommand, VisualCue
 
 PLANT_COLUMNS = ("t_s", "torque_applied_nm", "torque_commanded_nm", "command_age_s", "pedal_stroke_m",
@@ -184,10 +184,7 @@ def run_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: str | Path, seconds: 
 
     def control(t: float) -> object:
         now = clock.now()
-        while True:
-            msg = bus.recv(0.0)
-            if msg is None:
-                break
+        for msg in drain(bus):
             plant.receive(msg, now, t)
         frame, row = plant.step(now, t)
         bus.send(frame)

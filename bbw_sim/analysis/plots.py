@@ -1,0 +1,89 @@
+"""Figures of a trial log: what a person would rather look at than read.
+
+:func:`plot_trial` draws one trial (pedal, brake, wheel and vehicle against
+time, and the pedal's phase plane of the paper's Fig. 12); it reads only the
+log files, so it works on any trial, simulated or from a rig.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..io.triallog import read_events, read_rows
+
+MM_PER_M = 1000.0
+KMH_PER_M_S = 3.6
+MPA_PER_PA = 1e-6
+FIGURE_SIZE_IN = (11.0, 8.0)
+FIGURE_DPI = 110
+
+
+def plot_trial(folder: str | Path, out: str | Path, stem: str = "trial") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    d = read_rows(folder / f"{stem}.csv")
+    ev = read_events(folder / f"{stem}.jsonl")
+    meta, end = ev[0], ev[-1]
+    t = d["t_s"]
+    fig, ax = plt.subplots(3, 2, figsize=FIGURE_SIZE_IN, dpi=FIGURE_DPI, constrained_layout=True)
+    title = (f"model {meta['model']} ({meta.get('model_description', '')}), {meta['situation']}, seed {meta['seed']}: "
+             f"{end.get('outcome')}")
+    fig.suptitle(title, fontsize=10)
+    a = ax[0, 0]
+    a.plot(t, d["pedal_stroke_m"] * MM_PER_M, label="stroke")
+    if np.isfinite(d["cns_command_m"]).any():
+        a.plot(t, d["cns_command_m"] * MM_PER_M, "--", lw=0.8, label="CNS command x0")
+    a.set_ylabel("mm")
+    a.set_ylim(-70, 130)
+    a.legend(loc="upper left", fontsize=8)
+    a.set_title("pedal stroke", fontsize=9)
+    a = ax[1, 0]
+    a.plot(t, d["pedal_force_n"], label="rendered feel F(x, dx/dt)")
+    if np.isfinite(d["pad_force_n"]).any():
+        a.plot(t, d["pad_force_n"], lw=0.8, alpha=0.7, label="foot on pad")
+    a.set_ylabel("N")
+    a.legend(loc="upper left", fontsize=8)
+    a.set_title("pedal force", fontsize=9)
+    a = ax[2, 0]
+    a.plot(t, d["brake_pressure_pa"] * MPA_PER_PA, label="wheel cylinder P")
+    a.plot(t, d["master_pressure_pa"] * MPA_PER_PA, lw=0.8, label="master cylinder P*")
+    on = d["abs_active"] > 0
+    if on.any():
+        a.fill_between(t, 0, np.where(on, np.nanmax(d["master_pressure_pa"]) * MPA_PER_PA, 0), color="orange",
+                       alpha=0.2, step="mid", label="ABS active")
+    a.set_ylabel("MPa")
+    a.set_xlabel("t (s)")
+    a.legend(loc="upper left", fontsize=8)
+    a.set_title("brake pressure (eq. 15)", fontsize=9)
+    a = ax[0, 1]
+    a.plot(t, d["speed_m_s"] * KMH_PER_M_S, label="own car")
+    a.plot(t, d["lead_speed_m_s"] * KMH_PER_M_S, label="lead car")
+    a.set_ylabel("km/h")
+    a.legend(loc="lower left", fontsize=8)
+    a.set_title("speed", fontsize=9)
+    a = ax[1, 1]
+    a.plot(t, d["gap_m"])
+    a.axhline(0, color="k", lw=0.5)
+    a.set_ylabel("m")
+    a.set_title("gap to the lead car", fontsize=9)
+    a = ax[2, 1]
+    x = d["pedal_stroke_m"] * MM_PER_M
+    v = d["pedal_velocity_m_s"]
+    a.plot(x, v, lw=0.8)
+    a.set_xlabel("stroke (mm)")
+    a.set_ylabel("stroke rate (m/s)")
+    a.set_title("phase plane (Fig. 12)", fontsize=9)
+    for e in ev:
+        if e["event"] in ("lead_brake", "stop", "collision"):
+            for axis in (ax[0, 0], ax[1, 0], ax[2, 0], ax[0, 1], ax[1, 1]):
+                axis.axvline(e["t_s"], color="grey", lw=0.6, ls=":")
+    out = Path(out)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
