@@ -81,3 +81,4 @@ texts:
 messages:
   1: "Get ready: the next situation starts in a few seconds."
   2: "Please take your foot off the pedal."
+  3: "PAUSED - the pedal motor is off. Press P to continue."

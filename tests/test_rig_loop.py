@@ -301,3 +301,62 @@ def test_a_rig_that_never_answers_is_one_line_exit_2(bus, tmp_path):
                            "--out", str(tmp_path / "o")), capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
     ours = [ln for ln in p.stderr.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert p.returncode == 2 and len(ours) == 1 and "no PedalState" in ours[0], f"[{which}] {p.stderr}"
+
+
+PAUSER = textwrap.dedent("""
+    import sys
+    from pathlib import Path
+    from bbw_sim.display.channels import DisplayEvent, EventKind
+    from bbw_sim.rig.loop import run_loop
+    from bbw_sim.study import TrialSpec, load_study
+
+    class ScriptedDisplay:
+        '''Stands in for the display process: the subject presses P at 1 s and again at 2 s.'''
+        estop = None
+
+        def __init__(self):
+            self.polls = 0
+            self.events = self
+            self.messages = []
+
+        def poll(self):
+            self.polls += 1
+            return [DisplayEvent(EventKind.PAUSE, 0, 0, 0.0)] if self.polls in (20, 40) else []
+
+        def publish(self, sim, t, estop, trial=0, message=0):
+            self.messages.append(message)
+
+    d = ScriptedDisplay()
+    cfg = load_study(rig=sys.argv[1])
+    rep = run_loop(cfg, TrialSpec(2, "emergency-dry", 1), Path(sys.argv[1]), Path(sys.argv[2]), with_plant=True,
+                   display=d)
+    print(rep.summaries[-1]["outcome"], 3 in d.messages)
+""")
+
+
+def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
+    which, rig = bus
+    out = tmp_path / "p"
+    p = subprocess.run(on_bus(sys.executable, "-c", PAUSER, str(rig), str(out)), capture_output=True, text=True,
+                       timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    assert p.returncode == 0, f"[{which}] {p.stderr}"
+    outcome, banner = p.stdout.split()
+    assert outcome == run_trial(load_study(), TrialSpec(2, "emergency-dry", 1)).summary["outcome"]
+    assert banner == "True", f"[{which}] the pause banner was not shown"
+    ev = read_events(out / "trial.jsonl")
+    names = [e["event"] for e in ev]
+    assert names.count("pause") == 1 and names.count("resume") == 1, f"[{which}] {names}"
+    pause = next(e for e in ev if e["event"] == "pause")
+    resume = next(e for e in ev if e["event"] == "resume")
+    assert resume["t_s"] - pause["t_s"] < 0.01  # the trial clock stood still while paused
+    t = read_rows(out / "trial.csv")["t_s"]
+    assert np.allclose(np.diff(t), TICK_S), f"[{which}] the trial time has a gap"
+    import can
+
+    enables = []
+    with can.LogReader(str(out / "trial.blf")) as reader:
+        for m in reader:
+            if m.arbitration_id == 0x010 and not m.is_rx:
+                enables.append(bool(m.data[2] & 1))
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[1, np.array(enables, int), 1]) != 0))
+    assert runs.size and runs.max() >= 900, f"[{which}] no second of disabled motor commands while paused"

@@ -39,6 +39,7 @@ from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, Rea
 from ..rt.procstat import cpu_seconds
 from ..study import SimCore, StudyConfig, TrialSpec
 from .bus import drain, load_protocol, open_bus
+from ..display.channels import EventKind
 from .codec import Fault, FaultCode, PedalState
 
 NAN = math.nan
@@ -48,6 +49,7 @@ CONNECT_TIMEOUT_S = 10.0  # s, to wait for the first PedalState (a plant process
 CONNECT_POLL_S = 0.001  # s, disable frames are sent at this period while waiting
 DISABLE_REPEATS = 3  # the disable frame is sent this many times on the way out
 PLANT_STOP_TIMEOUT_S = 5.0  # s
+MESSAGE_PAUSED = 3  # config/display.yaml messages: the pause banner
 FAULT_REPEAT_S = 0.1  # s, an active SimFault is repeated this often (hw/README.md)
 FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL}
 FRAMES_FILE = "trial.blf"  # raw CAN frames (python-can BLF; can.LogReader reads it)
@@ -252,7 +254,8 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
     every = cfg.display_every
     summaries: list[dict] = []
     state = {"k": 0, "aborted": None, "between": 0, "seed": spec.seed, "emitted": 0, "arming": 0, "k_arm": 0,
-             "t0": 0.0}
+             "k_all": 0, "paused": False}
+    period = 1.0 / rig.control_rate_hz
     arm_ticks = max(1, int(round(ARM_S * rig.control_rate_hz)))
     lock = PhaseLock(1.0 / rig.control_rate_hz)
     fault_every = max(1, int(round(FAULT_REPEAT_S * rig.control_rate_hz)))
@@ -284,7 +287,6 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
                     and not link.rig_fault
                 state["arming"] = state["arming"] + 1 if healthy else 0
                 _send(bus, log, proto.disable_frame(), now)
-                state["t0"] = t + 1.0 / rig.control_rate_hz
                 if (state["k_arm"] % every) == 0:
                     _send(bus, log, proto.encode_visual_cue(0.0, 0.0, Phase.IDLE), now)
                 state["k_arm"] += 1
@@ -292,9 +294,23 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
                     state["aborted"] = "rig_not_healthy"
                     return STOP
                 return None
+            if display is not None and state["k_all"] % every == 0:
+                for ev in display.events.poll():
+                    if ev.kind == EventKind.PAUSE:
+                        state["paused"] = not state["paused"]
+                        log.event("pause" if state["paused"] else "resume", t_s=state["k"] * period)
+            state["k_all"] += 1
+            if state["paused"]:
+                # paused: the motor off, the world and the trial clock frozen
+                _send(bus, log, proto.disable_frame(), now)
+                if state["k_all"] % every == 0:
+                    display.publish(link.sim, state["k"] * period, estop, message=MESSAGE_PAUSED)
+                return None
+            # trial time counts the ticks the world has stepped: a tick the loop missed (a stall)
+            # delays the world by a period instead of making its clock jump (no gap in the log)
             k = state["k"]
             state["k"] = k + 1
-            tt = t - state["t0"]
+            tt = k * period
             was = link.fault
             cmd, row = link.step(tt, now, estop)
             _send(bus, log, cmd, now)
@@ -331,7 +347,7 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
                 if state["between"] >= between_ticks:
                     state["between"] = 0
                     state["seed"] += 1
-                    state["t0"] = t + 1.0 / rig.control_rate_hz
+                    state["k"] = 0
                     state["emitted"] = 0
                     link.new_trial(TrialSpec(spec.model, spec.situation, state["seed"]))
                     log.event("trial", t_s=0.0, mode="real-time", **link.sim.metadata())
