@@ -226,7 +226,7 @@ class SimCore:
         self.torque_nm = 0.0
 
     def tick(self, t: float, stroke_m: float, enabled: bool = True, pad_force_n: float = NAN,
-             cns_command_m: float = NAN) -> tuple:
+             cns_command_m: float = NAN, state_age_s: float = 0.0) -> tuple:
         """Read stroke -> torque; step the world from t to t + dt; return the log row for t."""
         w = self.world
         self.cs, out = self.controller.step(self.cs, stroke_m, t, w.b.abs_active, w.road_wet_icy, enabled)
@@ -236,7 +236,7 @@ class SimCore:
             t, stroke_m, out.velocity_m_s, out.force_n, out.torque_nm, wh.omega_rad_s, wh.v_m_s, wh.slip,
             b.wheel_pressure_pa, int(b.abs_active), w.gap_m, ld.v_m_s, b.master_pressure_pa, b.brake_torque_nm,
             wh.friction_n, wh.x_m, w.visual_angle_rad, out.stiffness_scale, out.vibration_n, pad_force_n,
-            cns_command_m, int(w.phase),
+            cns_command_m, int(w.phase), state_age_s,
         )
         w.step(stroke_m, t)
         return row

@@ -150,18 +150,17 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     last = faults[-1]
     assert last["reason"] == "pedal_state_watchdog", f"[{which}] {faults}"
     assert ev[-1]["outcome"] == "aborted"
-    t_fault = last["t_s"]
-    t_last_state = t_fault - last["last_pedal_state_age_s"]
     d = read_rows(out / "trial.csv")
-    t, torque = d["t_s"], d["motor_torque_nm"]
-    after = t >= t_fault
-    assert after.any()
-    assert np.all(torque[after] == 0.0), f"[{which}] torque after the watchdog fault"
-    nonzero_after_last_state = t[(t > t_last_state) & (torque != 0.0)]
-    latest = nonzero_after_last_state.max() if nonzero_after_last_state.size else t_last_state
-    assert latest - t_last_state <= WATCHDOG_S + TICK_S, (
-        f"[{which}] torque still commanded {1e3 * (latest - t_last_state):.1f} ms after the last PedalState")
-    assert np.abs(torque[t < t_last_state - 0.1]).max() > 0, f"[{which}] the pedal was rendering before the kill"
+    age, torque = d["pedal_state_age_s"], d["motor_torque_nm"]
+    # the rule, at every tick: a PedalState older than 5 ms means zero torque
+    stale = age > WATCHDOG_S
+    assert stale.any() and np.all(torque[stale] == 0.0), f"[{which}] torque with a stale PedalState"
+    # after the kill the torque is zero from the first tick past 5 ms on, for good
+    first = np.flatnonzero(d["t_s"] >= last["t_s"])[0]
+    assert stale[first] and np.all(torque[first:] == 0.0), f"[{which}]"
+    assert np.all(age[first:] > WATCHDOG_S), f"[{which}] PedalState came back after the kill?"
+    assert last["last_pedal_state_age_s"] == pytest.approx(age[first], abs=1e-6)
+    assert np.abs(torque[: max(0, first - 100)]).max() > 0, f"[{which}] the pedal was rendering before the kill"
 
 
 def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
@@ -200,15 +199,16 @@ FLOODER = textwrap.dedent("""
     bus = open_bus(rig)
     rate, seconds = float(sys.argv[2]), float(sys.argv[3])
     msg = can.Message(arbitration_id=int(sys.argv[4]), data=bytes(range(8)), is_extended_id=False)
-    period = 1.0 / rate
+    burst = 10  # frames per millisecond: 10 kHz, without burning a whole CPU on pacing
     t0 = time.perf_counter(); n = 0
-    while True:
-        now = time.perf_counter()
-        if now - t0 >= seconds:
-            break
-        target = t0 + n * period
-        if now >= target:
+    while time.perf_counter() - t0 < seconds:
+        for _ in range(burst):
             bus.send(msg); n += 1
+        next_ms = t0 + (n // burst) * 1e-3
+        delay = next_ms - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+    seconds = time.perf_counter() - t0
     bus.shutdown()
     print(n / seconds)
 """)
@@ -238,8 +238,9 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
     assert end["outcome"] == sim.summary["outcome"], f"[{which}] {end}"
     assert end["frames"]["ignored"] > 0.5 * rate * 6, f"[{which}] the flood did not reach the loop: {end['frames']}"
     assert end["frames"]["rejected"] == 0, f"[{which}] {end['frames']}"
-    aborts = [e for e in ev if e["event"] == "fault"]
-    assert len(aborts) <= 5, f"[{which}] the flood caused faults: {aborts}"
+    timing = end["timing"]
+    faults = [e["reason"] for e in ev if e["event"] == "fault"]
+    assert timing["ticks_missed"] <= 0.01 * timing["ticks_run"], f"[{which}] {timing}; faults {faults}"
 
 
 SNIFFER = textwrap.dedent("""

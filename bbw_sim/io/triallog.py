@@ -52,6 +52,7 @@ COLUMNS: tuple[str, ...] = (
     "pad_force_n",  # N, foot force on the pad (simulated leg, or the rig's force sensor; nan if none)
     "cns_command_m",  # m, the driver's CNS command x0 (simulated driver only; nan otherwise)
     "phase",  # int, trial phase (bbw_sim.phases.Phase)
+    "pedal_state_age_s",  # s, age of the PedalState this tick used (real time; 0 in simulated time)
 )
 FLUSH_PERIOD_ROWS = 100
 VALUE_FORMAT = "%.9g"

@@ -156,7 +156,8 @@ class SimulatorLink:
         ok = reason is None
         stroke = last.stroke_m if last is not None else 0.0
         force = last.force_n if (last is not None and last.force_n is not None) else NAN
-        row = self.sim.tick(t, stroke, ok, force)
+        age = now - self.last_t if last is not None else NAN
+        row = self.sim.tick(t, stroke, ok, force, NAN, age)
         msg = self.proto.encode_motor_command(self.sim.torque_nm, ok, last.counter if last is not None else 0)
         return msg, row
 
