@@ -271,6 +271,7 @@ class RigConfig(_Strict):
     control_rate_hz: Pos
     display_rate_hz: Pos
     loop_cpu: Annotated[int, Field(ge=0)] | None = None
+    lock_memory: bool = False
 
 
 class PlantConfig(_Strict):

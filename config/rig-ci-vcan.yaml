@@ -17,3 +17,4 @@ controller:
 control_rate_hz: 1000.0
 display_rate_hz: 20.0
 loop_cpu: 0                       # as config/rig-ci.yaml
+lock_memory: false               # the CI bus needs no mlockall (the figures in README were measured without)

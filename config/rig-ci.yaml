@@ -17,3 +17,4 @@ controller:
 control_rate_hz: 1000.0
 display_rate_hz: 20.0
 loop_cpu: 0                       # the CPU the 1 kHz loop is pinned to; the plant takes the other (config/plant.yaml). Measured: p99 lateness 20 -> 5 us
+lock_memory: false               # the CI bus needs no mlockall (the figures in README were measured without)

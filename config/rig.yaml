@@ -14,3 +14,4 @@ controller:
 control_rate_hz: 1000.0          # Hz, pedal impedance loop (paper sec. 4.1: PC-controlled AC motor)
 display_rate_hz: 20.0            # Hz, paper sec. 4.1: "about 20 frames/sec"
 loop_cpu: null                    # pin the 1 kHz loop to this CPU (best: one isolated with isolcpus=); null: not pinned
+lock_memory: true                # mlockall: no page faults in the 1 kHz loop (needs root or CAP_IPC_LOCK; a warning otherwise)

@@ -251,7 +251,8 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
     clock = MonotonicClock()
     sched = RateScheduler(clock, rig.control_rate_hz,
                           realtime=RealtimeOptions(fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
-                                                   cpus=None if rig.loop_cpu is None else frozenset({rig.loop_cpu})))
+                                                   cpus=None if rig.loop_cpu is None else frozenset({rig.loop_cpu}),
+                                                   lock_memory=rig.lock_memory))
     every = cfg.display_every
     summaries: list[dict] = []
     state = {"k": 0, "aborted": None, "between": 0, "seed": spec.seed, "emitted": 0, "arming": 0, "k_arm": 0,
