@@ -154,10 +154,8 @@ def print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, q
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handlers = {"trial": cmd_trial}
+    handlers = {"trial": cmd_trial, "plant": cmd_plant, "bench": cmd_bench}
     try:
-        extra = _extra_commands()
-        handlers.update(extra)
         return handlers[args.command](args)
     except UserError as exc:
         print(f"bbw-sim: error: {exc}", file=sys.stderr)
@@ -182,11 +180,6 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from .rig.bench import run_bench
 
     return run_bench(args)
-
-
-def _extra_commands() -> dict:
-    """Commands whose modules are imported only when used (the real-time shell)."""
-    return {"plant": cmd_plant, "bench": cmd_bench}
 
 
 if __name__ == "__main__":

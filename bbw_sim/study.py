@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Callable
 
@@ -63,8 +64,9 @@ class StudyConfig:
     def display_every(self) -> int:
         return max(1, int(round(self.rig.control_rate_hz / self.rig.display_rate_hz)))
 
+    @cached_property
     def digest(self) -> dict[str, str]:
-        """SHA-256 (first 16 hex) of every config file used: logged with each trial."""
+        """SHA-256 (first 16 hex) of every config file used: logged with each trial (read once)."""
         return {k: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for k, p in sorted(self.files.items())}
 
 
@@ -278,7 +280,7 @@ class SimCore:
             "mu_peak": w.tyre.mu_peak,
             "mu_locked": w.tyre.mu_locked,
             "bbw_sim_version": __version__,
-            "config_sha256": self.cfg.digest(),
+            "config_sha256": self.cfg.digest,
         }
 
 

@@ -80,14 +80,9 @@ _SEQ = struct.Struct("=d")
 _NSLOTS = 1 + len(FIELDS)
 
 
-def visual_angle_rad(width_m: float, gap_m: float) -> float:
-    """Angle subtended by an object ``width_m`` wide at distance ``gap_m``: 2 atan(w / 2d).
-
-    A gap of zero or less (collision) gives pi; an infinite gap gives 0.
-    """
-    if gap_m <= 0.0:
-        return math.pi
-    return 2.0 * math.atan(width_m / (2.0 * gap_m))
+# The angle subtended by the lead car, 2 atan(w / 2d) (pi at a collision, 0 at an infinite gap):
+# one implementation, the physics', for the simulator and the display alike.
+from ..models.lead_car import visual_angle as visual_angle_rad  # noqa: E402
 
 
 def _to_snapshot(v: tuple[float, ...]) -> Snapshot:

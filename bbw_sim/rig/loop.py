@@ -259,7 +259,7 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
              "k_all": 0, "paused": False}
     period = 1.0 / rig.control_rate_hz
     arm_ticks = max(1, int(round(ARM_S * rig.control_rate_hz)))
-    lock = PhaseLock(1.0 / rig.control_rate_hz)
+    lock = PhaseLock(period)
     fault_every = max(1, int(round(FAULT_REPEAT_S * rig.control_rate_hz)))
     wall_clock = time.time
     between_ticks = int(BETWEEN_TRIALS_S * rig.control_rate_hz)
@@ -379,7 +379,7 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
             end["abort_reason"] = state["aborted"]
         elif result.stop_reason == "request" and not link.sim.world.done:
             end["outcome"] = "interrupted"
-        log.event("end", t_s=max(0, state["k"] - 1) / rig.control_rate_hz, frames=link.rx.counts.as_dict(),
+        log.event("end", t_s=max(0, state["k"] - 1) * period, frames=link.rx.counts.as_dict(),
                   timing=sched.stats().summary(), log_ring_dropped=log.dropped, **end)
         for line in result.warnings:
             log.event("realtime_warning", t_s=0.0, text=line)
