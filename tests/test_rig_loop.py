@@ -111,9 +111,10 @@ def _start_plant(rig: Path, log_dir: Path | None = None) -> subprocess.Popen:
     return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _start_trial(rig: Path, out: Path, with_plant: bool = False) -> subprocess.Popen:
+def _start_trial(rig: Path, out: Path, with_plant: bool = False, display: str = "off") -> subprocess.Popen:
+    """A gentle-dry trial (about 22 s); the display is off unless asked for (it is tested on its own)."""
     args = ["trial", "--model", "2", "--situation", "gentle-dry", "--seed", "1", "--rig", str(rig), "--out", str(out),
-            "--quiet"]
+            "--quiet", "--display", display]
     if with_plant:
         args.append("--with-plant")
     return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -149,7 +150,7 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     faults = [e for e in ev if e["event"] == "fault"]
     last = faults[-1]
     assert last["reason"] == "pedal_state_watchdog", f"[{which}] {faults}"
-    assert ev[-1]["outcome"] == "aborted"
+    assert ev[-1]["outcome"] == "aborted", f"[{which}] {ev[-1]}"
     d = read_rows(out / "trial.csv")
     age, torque = d["pedal_state_age_s"], d["motor_torque_nm"]
     # the rule, at every tick: a PedalState older than 5 ms means zero torque
@@ -217,7 +218,7 @@ FLOODER = textwrap.dedent("""
 def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path):
     which, rig = bus
     out = tmp_path / "flood"
-    trial = _start_trial(rig, out, with_plant=True)
+    trial = _start_trial(rig, out, with_plant=True, display="auto")
     flood = None
     try:
         wait_for_event(out / "trial.jsonl", "trial", 30)
