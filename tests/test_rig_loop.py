@@ -328,6 +328,9 @@ PAUSER = textwrap.dedent("""
         def publish(self, sim, t, estop, trial=0, message=0):
             self.messages.append(message)
 
+        def alive(self):
+            return True
+
     d = ScriptedDisplay()
     cfg = load_study(rig=sys.argv[1])
     rep = run_loop(cfg, TrialSpec(2, "emergency-dry", 1), Path(sys.argv[1]), Path(sys.argv[2]), with_plant=True,
@@ -362,3 +365,56 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
                 enables.append(bool(m.data[2] & 1))
     runs = np.diff(np.flatnonzero(np.diff(np.r_[1, np.array(enables, int), 1]) != 0))
     assert runs.size and runs.max() >= 900, f"[{which}] no second of disabled motor commands while paused"
+
+
+DYING = textwrap.dedent("""
+    import multiprocessing, sys
+    from pathlib import Path
+    from bbw_sim.rig.loop import run_loop
+    from bbw_sim.study import TrialSpec, load_study
+
+    class DyingDisplay:
+        '''A display process that dies 1 s into the trial (the subject loses the E-stop key).'''
+        estop = None
+
+        def __init__(self):
+            self.checks = 0
+            self.events = self
+
+        def poll(self):
+            return []
+
+        def publish(self, sim, t, estop, trial=0, message=0):
+            pass
+
+        def alive(self):
+            self.checks += 1
+            return self.checks < 10
+
+    def kill_writer(link):
+        if link.sim.world.w.x_m > 30.0:  # about 1 s into the trial
+            for p in multiprocessing.active_children():
+                if p.name == "bbw-log-writer":
+                    p.kill()
+
+    what = sys.argv[3]
+    cfg = load_study(rig=sys.argv[1])
+    kw = {"display": DyingDisplay()} if what == "display" else {"on_tick": kill_writer}
+    rep = run_loop(cfg, TrialSpec(2, "gentle-dry", 1), Path(sys.argv[1]), Path(sys.argv[2]), with_plant=True, **kw)
+    print(rep.aborted, rep.stats.ticks_run)
+""")
+
+
+@pytest.mark.parametrize("what, reason", [("display", "display_died"), ("writer", "log_writer_died")])
+def test_a_dead_display_or_log_writer_stops_the_trial(bus, tmp_path, what, reason):
+    """No E-stop key or no logging: the trial stops (disable frame), keeping what was logged."""
+    which, rig = bus
+    out = tmp_path / what
+    p = subprocess.run(on_bus(sys.executable, "-c", DYING, str(rig), str(out), what), capture_output=True, text=True,
+                       timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    assert p.returncode == 0, f"[{which}] {p.stderr}"
+    aborted, ticks = p.stdout.split()
+    assert aborted == reason, f"[{which}] {p.stdout}"
+    assert int(ticks) < 5000, f"[{which}] the trial ran on for {ticks} ticks"
+    rows = read_rows(out / "trial.csv")["t_s"]
+    assert rows.size > 500, f"[{which}] what was logged before is kept"

@@ -49,6 +49,7 @@ CONNECT_TIMEOUT_S = 10.0  # s, to wait for the first PedalState (a plant process
 CONNECT_POLL_S = 0.001  # s, disable frames are sent at this period while waiting
 DISABLE_REPEATS = 3  # the disable frame is sent this many times on the way out
 PLANT_STOP_TIMEOUT_S = 5.0  # s
+HEALTH_CHECK_S = 0.1  # s, how often the loop checks that the log writer and the display are alive
 MESSAGE_PAUSED = 3  # config/display.yaml messages: the pause banner
 FAULT_REPEAT_S = 0.1  # s, an active SimFault is repeated this often (hw/README.md)
 FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL}
@@ -261,6 +262,7 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
     arm_ticks = max(1, int(round(ARM_S * rig.control_rate_hz)))
     lock = PhaseLock(period)
     fault_every = max(1, int(round(FAULT_REPEAT_S * rig.control_rate_hz)))
+    health_every = max(1, int(round(HEALTH_CHECK_S * rig.control_rate_hz)))
     wall_clock = time.time
     between_ticks = int(BETWEEN_TRIALS_S * rig.control_rate_hz)
     estop_flag = getattr(display, "estop", None)
@@ -336,6 +338,15 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
                 e = ev[state["emitted"]]
                 log.event(e.name, t_s=e.t_s, **e.fields)
                 state["emitted"] += 1
+            if k % health_every == 0:
+                # a trial whose rows cannot be saved is lost: stop it (torque zero, disable frame);
+                # a subject whose display died has lost the E-stop key: the same
+                if not log.proc.is_alive():
+                    state["aborted"] = "log_writer_died"
+                    return STOP
+                if display is not None and not display.alive():
+                    state["aborted"] = "display_died"
+                    return STOP
             if link.fault is not None and tt - link.fault_since >= ABORT_AFTER_S:
                 state["aborted"] = link.fault
                 return STOP
@@ -422,7 +433,8 @@ def run_trial_realtime(cfg: StudyConfig, spec: TrialSpec, out: Path, *, with_pla
               f"disable frame sent; logs kept in {out}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if rep.aborted:
-        raise RigError(f"trial aborted at t={rep.link.fault_since:.3f} s: {rep.aborted.replace('_', ' ')} "
+        when = rep.link.fault_since if rep.aborted in FAULT_CODES else rep.stats.ticks_run * cfg.dt
+        raise RigError(f"trial aborted at t={when:.3f} s: {rep.aborted.replace('_', ' ')} "
                        f"(torque zeroed); logs kept in {out}")
     print_outcome(s, meta, out, wall, rep.stats.ticks_scheduled / cfg.rig.control_rate_hz, quiet,
                   extra=f"real time over {cfg.rig.bus.interface}; frames rejected {rep.link.rx.counts.rejected}; "
