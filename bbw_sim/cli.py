@@ -59,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--record-frames", type=Path, default=None, metavar="DIR",
                    help="save the display's frames as PNG files in DIR (20 per second of trial)")
 
+    pt = sub.add_parser("plot", help="draw a logged trial (trial.csv + trial.jsonl) as a PNG")
+    pt.add_argument("folder", type=Path, help="the trial's folder")
+    pt.add_argument("--png", type=Path, default=None, help="where to write the figure (default FOLDER/trial.png)")
+
     pl = sub.add_parser("plant", help="run the virtual pedal-motor plant (simulated leg) on the bus")
     pl.add_argument("--rig", type=Path, required=True, help="rig config naming the bus (config/rig-ci.yaml)")
     pl.add_argument("--model", type=_model, default=1, help="model whose nominal feel the driver has learned")
@@ -154,7 +158,7 @@ def print_outcome(s: dict, meta: dict, out: Path, wall_s: float, sim_s: float, q
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handlers = {"trial": cmd_trial, "plant": cmd_plant, "bench": cmd_bench}
+    handlers = {"trial": cmd_trial, "plot": cmd_plot, "plant": cmd_plant, "bench": cmd_bench}
     try:
         return handlers[args.command](args)
     except UserError as exc:
@@ -163,6 +167,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("bbw-sim: interrupted", file=sys.stderr)
         return 130
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from .analysis.plots import plot_trial
+
+    png = args.png or args.folder / "trial.png"
+    if png.exists():
+        raise UserError(f"{png} already exists; choose another --png")
+    print(plot_trial(args.folder, png))
+    return 0
 
 
 def cmd_plant(args: argparse.Namespace) -> int:

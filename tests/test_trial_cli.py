@@ -148,3 +148,19 @@ def test_trial_prints_outcome(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "ABS cycles 0" in p.stdout and "peak stroke" in p.stdout
     assert ("stopped" in p.stdout) or ("COLLISION" in p.stdout)
+
+
+def test_plot_a_logged_trial_and_refuse_a_corrupt_one(trial_dir, tmp_path):
+    png = tmp_path / "t.png"
+    p = run_cli("plot", str(trial_dir), "--png", str(png))
+    assert p.returncode == 0, p.stderr
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "trial.csv").write_text("t_s,pedal_stroke_m\n0,abc\n1,2\n")
+    (bad / "trial.jsonl").write_text('{"event": "trial"\n')
+    p = run_cli("plot", str(bad))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    assert "corrupt" in p.stderr
+    p = run_cli("plot", str(tmp_path / "nothing-here"))
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import LogError
 from ..io.triallog import read_events, read_rows
 
 MM_PER_M = 1000.0
@@ -29,6 +30,10 @@ def plot_trial(folder: str | Path, out: str | Path, stem: str = "trial") -> Path
     folder = Path(folder)
     d = read_rows(folder / f"{stem}.csv")
     ev = read_events(folder / f"{stem}.jsonl")
+    missing = [c for c in ("t_s", "pedal_stroke_m", "speed_m_s", "gap_m") if c not in d]
+    if not ev or ev[0].get("event") != "trial" or missing or d["t_s"].size == 0:
+        raise LogError(f"{folder} does not hold a readable trial log (corrupt or truncated: "
+                       f"{'missing columns ' + ', '.join(missing) if missing else 'no trial metadata or no rows'})")
     meta, end = ev[0], ev[-1]
     t = d["t_s"]
     fig, ax = plt.subplots(3, 2, figsize=FIGURE_SIZE_IN, dpi=FIGURE_DPI, constrained_layout=True)
