@@ -260,3 +260,23 @@ def test_protocol_for_the_virtual_plant_node():
     """The plant plays node Rig: it receives MotorCommand and SimFault and sends RigFault."""
     proto = RigProtocol.from_dbc(B.resolve_dbc("hw/pedal_rig.dbc"), node=NODE_RIG)
     assert proto.receiver().frame_names == {"MotorCommand", "SimFault", "VisualCue"}
+
+
+def test_socketcan_gets_kernel_filters_for_the_ids_the_node_receives(monkeypatch):
+    """On SocketCAN unrelated frames are filtered in the kernel: the loop never pays for a flood."""
+    seen = {}
+
+    def fake_bus(**kwargs):
+        seen.update(kwargs)
+        return object()
+
+    monkeypatch.setattr(B.can, "Bus", fake_bus)
+    rig = B.load_rig_config(REPO_ROOT / "config" / "rig.yaml")
+    proto = B.load_protocol(rig)
+    B.open_bus(rig, receive_ids=proto.receiver().frame_ids)
+    ids = sorted(f["can_id"] for f in seen["can_filters"])
+    assert ids == sorted(proto.receiver().frame_ids)
+    assert all(f["can_mask"] == 0x7FF and f["extended"] is False for f in seen["can_filters"])
+    seen.clear()
+    B.open_bus(rig.bus.model_copy(update={"interface": "virtual"}), receive_ids=proto.receiver().frame_ids)
+    assert "can_filters" not in seen  # software filtering elsewhere: left to our validator

@@ -101,9 +101,20 @@ def _bus_kwargs(bus: BusConfig) -> dict[str, object]:
     }
 
 
-def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None) -> can.BusABC:
+#: Interfaces whose receive filters run in the kernel or the adapter: there, the IDs a node
+#: receives are passed as ``can_filters``, so unrelated traffic (a flood) never reaches the loop.
+#: Elsewhere python-can filters in software after decoding, which saves nothing, and unrelated
+#: frames reach the validator, which ignores them cheaply and counts them.
+KERNEL_FILTER_INTERFACES = frozenset({"socketcan"})
+STANDARD_ID_MASK = 0x7FF
+
+
+def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None,
+             receive_ids: frozenset[int] | None = None) -> can.BusABC:
     """Open the python-can bus a rig config describes.
 
+    ``receive_ids`` (the frame IDs this node accepts, from the DBC) become
+    kernel filters on interfaces in :data:`KERNEL_FILTER_INTERFACES`.
     ``source`` (the YAML path) only improves the error message.  A bus that
     cannot be opened, an unknown interface, or ``udp_multicast`` where
     multicast could leave the machine is one :class:`RigError` line naming the config,
@@ -124,6 +135,9 @@ def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None) ->
         kwargs = _bus_kwargs(bus_cfg)
     except RigError as exc:
         raise RigError(f"cannot open CAN bus for {where}: {what}: {exc}") from None
+    if receive_ids and bus_cfg.interface in KERNEL_FILTER_INTERFACES and "can_filters" not in kwargs:
+        kwargs["can_filters"] = [{"can_id": i, "can_mask": STANDARD_ID_MASK, "extended": False}
+                                 for i in sorted(receive_ids)]
     try:
         return can.Bus(**kwargs)  # type: ignore[arg-type]
     except can.CanInterfaceNotImplementedError as exc:

@@ -244,7 +244,7 @@ def run_loop(cfg: StudyConfig, spec: TrialSpec, rig_path: Path, out: Path, *, wi
     """Run the real-time loop: one trial (or back-to-back trials for ``seconds``, for the bench)."""
     rig = cfg.rig
     proto = load_protocol(rig)
-    bus = open_bus(rig, source=rig_path)
+    bus = open_bus(rig, source=rig_path, receive_ids=proto.receiver().frame_ids)
     what = f"{rig.bus.interface}:{rig.bus.channel}"
     plant = None
     log: RealtimeLog | None = None

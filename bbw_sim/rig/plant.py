@@ -167,7 +167,7 @@ def run_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: str | Path, seconds: 
               fifo: bool = True, exit_with_parent: bool = False) -> int:
     rig = cfg.rig
     proto = load_protocol(rig, node=NODE_RIG)
-    bus = open_bus(rig, source=rig_path)
+    bus = open_bus(rig, source=rig_path, receive_ids=proto.receiver().frame_ids)
     plant = VirtualRig(cfg, spec, proto)
     log = RealtimeLog(log_dir, stem="plant", columns=PLANT_COLUMNS) if log_dir else None
     clock = MonotonicClock()
