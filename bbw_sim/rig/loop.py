@@ -49,6 +49,8 @@ CONNECT_TIMEOUT_S = 10.0  # s, to wait for the first PedalState (a plant process
 CONNECT_POLL_S = 0.001  # s, disable frames are sent at this period while waiting
 DISABLE_REPEATS = 3  # the disable frame is sent this many times on the way out
 PLANT_STOP_TIMEOUT_S = 5.0  # s
+REARM_WAIT_S = 0.005  # s of enable=1 answered by motor_enabled=0 before the simulator re-arms the rig
+REARM_DISABLE_FRAMES = 2  # enable=0 frames of the re-arm handshake (then enable=1 again)
 HEALTH_CHECK_S = 0.1  # s, how often the loop checks that the log writer and the display are alive
 MESSAGE_PAUSED = 3  # config/display.yaml messages: the pause banner
 FAULT_REPEAT_S = 0.1  # s, an active SimFault is repeated this often (hw/README.md)
@@ -114,6 +116,11 @@ class SimulatorLink:
         self.estop = False
         self.events: list[tuple[str, dict]] = []
         self.fault_log: list[str] = []  # the reason of every fault, in order
+        self.rearm_wait_ticks = max(1, int(round(REARM_WAIT_S * cfg.rig.control_rate_hz)))
+        self._enabled_ticks = 0  # consecutive ticks we have commanded enable=1
+        self._rearm_left = 0  # enable=0 frames still to send in a re-arm handshake
+        self._fault_seen = False  # a fault reported by any frame since the last tick
+        self.rearms = 0
 
     def new_trial(self, spec: TrialSpec) -> None:
         self.sim = SimCore(self.cfg, spec)
@@ -126,8 +133,12 @@ class SimulatorLink:
             self.last = f
             self.last_t = now
             self.last_rx_stamp = msg.timestamp
+            if f.fault:
+                self._fault_seen = True
         elif type(f) is Fault:
             self.rig_fault = bool(f.active)
+            if f.active:
+                self._fault_seen = True
         return f
 
     def step(self, t: float, now: float, estop: bool = False) -> tuple[Any, tuple]:
@@ -138,8 +149,11 @@ class SimulatorLink:
             reason = "pedal_state_watchdog"
         elif estop or self.estop or last.estop_pressed:
             reason = "estop"
-        elif self.rig_fault or last.fault or not last.rig_ok:
+        elif self.rig_fault or last.fault or not last.rig_ok or self._fault_seen:
+            # _fault_seen: a fault bit or RigFault in any frame since the last tick, even if a newer
+            # frame has cleared it -- the rig may have latched and needs our enable=0 (rig rule 4)
             reason = "rig_fault"
+        self._fault_seen = False
         if reason != self.fault:
             if reason is not None:
                 self.events.append(("fault", {"t_s": t, "reason": reason,
@@ -155,6 +169,21 @@ class SimulatorLink:
         if reason == "estop":
             self.estop = True  # latched for the rest of the trial
         ok = reason is None
+        if ok and self._rearm_left == 0 and self._enabled_ticks >= self.rearm_wait_ticks \
+                and not last.motor_enabled:
+            # the rig latched (a fault we did not see, e.g. its watchdog in a stall of ours) and waits
+            # for enable=0 then enable=1 (hw/README.md, rig rule 4): do that handshake
+            self._rearm_left = REARM_DISABLE_FRAMES
+            self.rearms += 1
+            self.events.append(("rearm", {"t_s": t}))
+        if self._rearm_left > 0:
+            self._rearm_left -= 1
+            ok = False
+            self._enabled_ticks = 0
+        elif ok:
+            self._enabled_ticks += 1
+        else:
+            self._enabled_ticks = 0
         stroke = last.stroke_m if last is not None else 0.0
         force = last.force_n if (last is not None and last.force_n is not None) else NAN
         age = now - self.last_t if last is not None else NAN

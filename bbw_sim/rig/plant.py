@@ -153,8 +153,11 @@ class VirtualRig:
         end_stop = stroke <= 0.0 or stroke >= self.cfg.pedal.max_stroke_m
         counter = self.proto.next_counter("PedalState")
         # fault: a fault is active now (commands stale); the re-arm latch alone is not a fault
+        # motor_enabled: the drive applies the command (armed, enabled, fresh); the simulator re-arms a
+        # latched rig when it commands enable=1 and keeps seeing motor_enabled=0 (hw/README.md)
+        applying = cmd is not None and fresh and bool(cmd.enable) and not self.latched
         msg = self.proto.encode_pedal_state(x, force, rig_ok=True, end_stop=end_stop,
-                                            motor_enabled=self.torque_nm != 0.0, fault=self.watchdog)
+                                            motor_enabled=applying, fault=self.watchdog)
         self.pending_counter = counter
         row = (t, self.torque_nm, cmd.torque_nm if cmd is not None else math.nan,
                age if math.isfinite(age) else math.nan, stroke, s.contact_force_n, self.core.x0_m,
