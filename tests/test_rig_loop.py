@@ -157,7 +157,7 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     stale = age > WATCHDOG_S
     assert stale.any() and np.all(torque[stale] == 0.0), f"[{which}] torque with a stale PedalState"
     # after the kill the torque is zero from the first tick past 5 ms on, for good
-    first = np.flatnonzero(d["t_s"] >= last["t_s"])[0]
+    first = np.flatnonzero(d["t_s"] >= last["t_s"] - 0.5 * TICK_S)[0]  # the CSV rounds t_s to 9 digits
     assert stale[first] and np.all(torque[first:] == 0.0), f"[{which}]"
     assert np.all(age[first:] > WATCHDOG_S), f"[{which}] PedalState came back after the kill?"
     assert last["last_pedal_state_age_s"] == pytest.approx(age[first], abs=1e-6)
