@@ -132,8 +132,7 @@ def _process_gone(pid: int) -> bool:
         return True
 
 
-@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs /proc")
-def test_an_orphaned_display_exits() -> None:
+def test_an_orphaned_display_exits() -> None:  # Linux (/proc), like the whole project
     ctx = mp.get_context("spawn")
     here, there = ctx.Pipe()
     parent = ctx.Process(target=_start_display_then_die, args=(there,))

@@ -90,9 +90,14 @@ def test_extra_kwargs_reach_python_can():
         assert bus.channel_info.startswith("Virtual bus")
 
 
-@pytest.mark.skipif(B.multicast_stays_local(), reason="this process is already in a loopback-only namespace")
 def test_udp_multicast_is_refused_in_the_machines_own_namespace():
+    """Refused where multicast could leave the machine; allowed in a loopback-only namespace.
+    Both branches assert, so this never skips (CI runs in the machine's own namespace)."""
     rig = B.load_rig_config(REPO_ROOT / "config" / "rig-ci.yaml")
+    if B.multicast_stays_local():
+        bus = B.open_bus(rig, source="config/rig-ci.yaml")
+        bus.shutdown()
+        return
     with pytest.raises(RigError) as e:
         B.open_bus(rig, source="config/rig-ci.yaml")
     msg = str(e.value)
