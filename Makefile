@@ -25,7 +25,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
-	tools/ci-bus run -- $(VENV)/bin/bbw-sim bench --rig config/rig-ci.yaml --with-plant --seconds 10
+	tools/ci-bus run -- sh -c '$(VENV)/bin/bbw-sim bench --rig "$$BBW_CI_RIG_CONFIG" --with-plant --seconds 10'
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

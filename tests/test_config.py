@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from bbw_sim.config import DEFAULT_CONFIG_DIR
+from conftest import CONFIG_DIR as DEFAULT_CONFIG_DIR
+from bbw_sim.config import default_path
 from bbw_sim.errors import ConfigError
-from bbw_sim.study import load_study
+from bbw_sim.trial import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -44,7 +45,7 @@ CASES = [
 def test_bad_value_names_file_key_value_and_rule(cfgdir, fname, old, new, key, allowed):
     edit(cfgdir / fname, old, new)
     with pytest.raises(ConfigError) as e:
-        load_study(cfgdir)
+        load_config(cfgdir)
     msg = str(e.value)
     assert fname in msg and key in msg and allowed in msg
     assert "\n" not in msg
@@ -53,26 +54,26 @@ def test_bad_value_names_file_key_value_and_rule(cfgdir, fname, old, new, key, a
 def test_unknown_key_lists_the_allowed_ones(cfgdir):
     edit(cfgdir / "vehicle.yaml", "  radius_m: 0.30", "  radius_m: 0.30\n  radius_mm: 300")
     with pytest.raises(ConfigError) as e:
-        load_study(cfgdir)
+        load_config(cfgdir)
     assert "inertia_kg_m2" in str(e.value) and "mass_kg" in str(e.value)
 
 
 def test_broken_yaml_and_missing_file(cfgdir):
     (cfgdir / "brake.yaml").write_text("booster: [unclosed\n")
     with pytest.raises(ConfigError) as e:
-        load_study(cfgdir)
+        load_config(cfgdir)
     assert "brake.yaml" in str(e.value) and "YAML" in str(e.value)
     (cfgdir / "brake.yaml").unlink()
     with pytest.raises(ConfigError) as e:
-        load_study(cfgdir)
+        load_config(cfgdir)
     assert "file not found" in str(e.value)
 
 
 def test_situation_naming_unknown_road(cfgdir, tmp_path):
     sc = tmp_path / "s.yaml"
-    sc.write_text((REPO / "scenarios" / "paper.yaml").read_text().replace("road: wet}", "road: mud}"))
+    sc.write_text((default_path("scenarios", "paper.yaml")).read_text().replace("road: wet}", "road: mud}"))
     with pytest.raises(ConfigError) as e:
-        load_study(cfgdir, sc)
+        load_config(cfgdir, sc)
     assert "mud" in str(e.value) and "s.yaml" in str(e.value)
 
 
@@ -97,10 +98,11 @@ def _is_number(text: str) -> bool:
 
 def test_shipped_config_is_valid_and_documented():
     """Every number in the shipped physics config carries a comment with its unit and source."""
-    load_study()
+    load_config()
     files = [DEFAULT_CONFIG_DIR / f for f in ("vehicle.yaml", "brake.yaml", "pedal.yaml", "models.yaml",
-                                              "driver.yaml", "plant.yaml", "rig.yaml")]
-    files.append(REPO / "scenarios" / "paper.yaml")
+                                              "driver.yaml", "plant.yaml", "controller.yaml", "timing.yaml",
+                                              "rig.yaml", "rig-ci.yaml", "rig-ci-vcan.yaml")]
+    files.append(default_path("scenarios", "paper.yaml"))
     for p in files:
         for i, line in enumerate(p.read_text().splitlines(), 1):
             code, _, comment = line.partition("#")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import yaml
 import pytest
 
-from bbw_sim.display.config import DEFAULT_DISPLAY_CONFIG, load_display_config
+from bbw_sim.display.config import DEFAULT_DISPLAY_CONFIG, default_frame_rate_hz, load_display_config
 from bbw_sim.errors import ConfigError
 
 
@@ -19,7 +19,7 @@ def write_variant(tmp_path, edit) -> str:
 
 def test_default_config_loads() -> None:
     cfg = load_display_config()
-    assert cfg.frame_rate_hz == 20.0  # paper sec. 4.1
+    assert default_frame_rate_hz() == 20.0  # paper sec. 4.1, from timing.yaml: the display has no rate of its own
     assert cfg.speedometer.max_kmh > cfg.speedometer.min_kmh
     assert cfg.texts.break_
 
@@ -32,7 +32,8 @@ def test_default_config_loads() -> None:
         (lambda d: d["speedometer"].update(min_kmh=300), "speedometer", "max_kmh"),
         (lambda d: d["window"].update(widht_px=800), "window.widht_px", "allowed here: fullscreen, height_px"),
         (lambda d: d["colours"].update(sky=[0, 0, 256]), "colours.sky.2", "less than or equal to 255"),
-        (lambda d: d.pop("frame_rate_hz"), "frame_rate_hz", "missing"),
+        (lambda d: d.update(frame_rate_hz=20.0), "frame_rate_hz", "unknown key"),
+        (lambda d: d.pop("event_poll_hz"), "event_poll_hz", "missing"),
     ],
 )
 def test_bad_values_are_one_line_errors(tmp_path, edit, key, words) -> None:

@@ -9,16 +9,17 @@ import pygame  # noqa: E402
 from bbw_sim.display.channels import EStopFlag  # noqa: E402
 from bbw_sim.display.keys import KeyHandler  # noqa: E402
 from bbw_sim.rig.bus import load_protocol  # noqa: E402
-from bbw_sim.rig.codec import NODE_RIG  # noqa: E402
-from bbw_sim.rig.loop import SimulatorLink  # noqa: E402
-from bbw_sim.study import TrialSpec  # noqa: E402
+from bbw_sim.rig.protocol import NODE_RIG  # noqa: E402
+from bbw_sim.run.live import SimulatorLink  # noqa: E402
+from bbw_sim.trial import TrialSpec, load_config  # noqa: E402
 
 STROKE_M = 0.04
 
 
-def test_estop_key_zeroes_the_torque_command_on_the_next_tick(cfg):
-    sim_proto = load_protocol(cfg.rig)
-    rig_proto = load_protocol(cfg.rig, node=NODE_RIG)
+def test_estop_key_zeroes_the_torque_command_on_the_next_tick():
+    cfg = load_config(rig="ci")
+    sim_proto = load_protocol(cfg)
+    rig_proto = load_protocol(cfg, node=NODE_RIG)
     mc_rx = rig_proto.receiver()
     link = SimulatorLink(cfg, TrialSpec(2, "gentle-dry", 0), sim_proto)
     flag = EStopFlag()

@@ -9,7 +9,7 @@ from bbw_sim.models.leg import CNSCommand, LegParams, minimum_jerk
 from bbw_sim.models.pedal_feel import LinearFeel, RenderedFeel
 from bbw_sim.models.pedal_plant import PedalPlant, PlantState
 from bbw_sim.models.systems import BrakeSystem
-from bbw_sim.rig.controller import ControllerState, ImpedanceController
+from bbw_sim.models.impedance import ControllerState, ImpedanceController
 
 
 def test_minimum_jerk_profile():
@@ -39,10 +39,10 @@ def test_cns_submovements_superpose_smoothly():
 def _press(cfg, feel_c1, x0_final, seconds=3.0, movement_s=0.4):
     """The leg, driven by one CNS command, on the plant whose motor renders eq. 10 with C1."""
     leg = LegParams.from_config(cfg.driver.leg)
-    plant = PedalPlant.from_config(cfg.plant, leg, cfg.rig.controller.lever_arm_m, cfg.pedal.max_stroke_m)
+    plant = PedalPlant.from_config(cfg.plant, leg, cfg.controller.lever_arm_m, cfg.pedal.max_stroke_m)
     feel = RenderedFeel(LinearFeel(feel_c1, 30.0), cfg.pedal.max_stroke_m, "none", 0.0, 0.0, None)
     system = BrakeSystem(0, "test", False, feel, "never", 1.0)
-    ctrl = ImpedanceController.from_config(system, cfg.rig.controller, cfg.dt)
+    ctrl = ImpedanceController.from_config(system, cfg.controller, cfg.dt)
     cmd = CNSCommand(leg.rest_position_m).toward(0.0, x0_final, movement_s)
     s, cs = PlantState.at_rest(leg), ControllerState()
     peak = 0.0
@@ -84,7 +84,7 @@ def test_emergency_command_bottoms_out_with_limited_leg_force(cfg):
 def test_free_motion_then_contact(cfg):
     """The foot leaves the rest, moves freely, then meets the pedal: no force before contact."""
     leg = LegParams.from_config(cfg.driver.leg)
-    plant = PedalPlant.from_config(cfg.plant, leg, cfg.rig.controller.lever_arm_m, cfg.pedal.max_stroke_m)
+    plant = PedalPlant.from_config(cfg.plant, leg, cfg.controller.lever_arm_m, cfg.pedal.max_stroke_m)
     cmd = CNSCommand(leg.rest_position_m).toward(0.0, 0.03, 0.4)
     s = PlantState.at_rest(leg)
     contact_t = None

@@ -8,7 +8,7 @@ import pytest
 from bbw_sim.analysis.sysid import fit_booster_feel, fit_linear_feel
 from bbw_sim.models.pedal_feel import BoosterFeel, LinearFeel, TableFeel, booster_force_array
 from bbw_sim.models.systems import brake_system
-from bbw_sim.rig.controller import ControllerState, ImpedanceController
+from bbw_sim.models.impedance import ControllerState, ImpedanceController
 
 RNG_SEED = 20050113
 NOISE_N = 2.0  # N, force-sensor noise (1 sigma) in the synthetic data
@@ -82,7 +82,7 @@ def test_table_surface_interpolates_bilinearly(cfg):
 
 
 def _rendered(cfg, model, x, xd, abs_active, wet, t=0.0):
-    system = brake_system(cfg.models, cfg.pedal, model, cfg.rig.control_rate_hz)
+    system = brake_system(cfg.models, cfg.pedal, model, cfg.control_rate_hz)
     scale = system.stiffness_scale(abs_active, wet)
     return system.feel.impedance(x, xd, scale), scale
 
@@ -93,7 +93,7 @@ def _rendered(cfg, model, x, xd, abs_active, wet, t=0.0):
 def test_models_3_and_4_halve_stiffness_exactly_when_they_should(cfg, model, abs_active, wet):
     """Model 3: stiffness -50% while ABS is active; Model 4: -50% on a wet/icy road; others never.
     The stiffness dF/dx is halved exactly; the damping part is untouched."""
-    system = brake_system(cfg.models, cfg.pedal, 1, cfg.rig.control_rate_hz)
+    system = brake_system(cfg.models, cfg.pedal, 1, cfg.control_rate_hz)
     nominal = system.feel.surface
     soft = (model == 3 and abs_active) or (model == 4 and wet)
     want = 0.5 if soft else 1.0
@@ -111,8 +111,8 @@ def test_models_3_and_4_halve_stiffness_exactly_when_they_should(cfg, model, abs
 
 def _vibration_amplitude(cfg, model, seconds=2.0):
     """Run the impedance controller at a fixed stroke with ABS active; amplitude of the force ripple."""
-    system = brake_system(cfg.models, cfg.pedal, model, cfg.rig.control_rate_hz)
-    ctrl = ImpedanceController.from_config(system, cfg.rig.controller, cfg.dt)
+    system = brake_system(cfg.models, cfg.pedal, model, cfg.control_rate_hz)
+    ctrl = ImpedanceController.from_config(system, cfg.controller, cfg.dt)
     s = ControllerState()
     forces = []
     n = int(seconds / cfg.dt)
@@ -139,9 +139,9 @@ def test_model2_vibrates_model5_does_not(cfg):
 
 
 def test_controller_limits_torque_and_slew(cfg):
-    system = brake_system(cfg.models, cfg.pedal, 1, cfg.rig.control_rate_hz)
-    ctrl = ImpedanceController.from_config(system, cfg.rig.controller, cfg.dt)
-    c = cfg.rig.controller
+    system = brake_system(cfg.models, cfg.pedal, 1, cfg.control_rate_hz)
+    ctrl = ImpedanceController.from_config(system, cfg.controller, cfg.dt)
+    c = cfg.controller
     s = ControllerState()
     prev = 0.0
     for k in range(200):  # a violent stroke step and a huge velocity
@@ -154,11 +154,11 @@ def test_controller_limits_torque_and_slew(cfg):
 
 
 def test_rendered_torque_is_force_times_lever_arm(cfg):
-    system = brake_system(cfg.models, cfg.pedal, 1, cfg.rig.control_rate_hz)
-    ctrl = ImpedanceController.from_config(system, cfg.rig.controller, cfg.dt)
+    system = brake_system(cfg.models, cfg.pedal, 1, cfg.control_rate_hz)
+    ctrl = ImpedanceController.from_config(system, cfg.controller, cfg.dt)
     s = ControllerState()
     for k in range(2000):
         s, out = ctrl.step(s, 0.04, k * cfg.dt, False, False)
     assert out.velocity_m_s == pytest.approx(0.0, abs=1e-9)
     assert out.force_n == pytest.approx(system.feel.surface.force(0.04, 0.0))
-    assert out.torque_nm == pytest.approx(out.force_n * cfg.rig.controller.lever_arm_m)
+    assert out.torque_nm == pytest.approx(out.force_n * cfg.controller.lever_arm_m)

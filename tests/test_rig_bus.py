@@ -20,10 +20,12 @@ import time
 
 import pytest
 
-from bbw_sim.config import REPO_ROOT, BusConfig
+from bbw_sim.config import BusConfig
+from bbw_sim.trial import load_config
+from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT
 from bbw_sim.errors import RigError
 from bbw_sim.rig import bus as B
-from bbw_sim.rig.codec import NODE_RIG, RigProtocol
+from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
 
 CI_BUS = REPO_ROOT / "tools" / "ci-bus"
 IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
@@ -37,24 +39,40 @@ UDP_PORT_SPAN = 10000
 
 
 # --------------------------------------------------------------------------- config -> bus
-def test_resolve_dbc_is_relative_to_the_repo_root():
-    rig = B.load_rig_config(REPO_ROOT / "config" / "rig.yaml")
-    assert B.resolve_dbc(rig) == REPO_ROOT / "hw" / "pedal_rig.dbc"
-    assert B.resolve_dbc("/abs/x.dbc") == type(B.resolve_dbc("/abs/x.dbc"))("/abs/x.dbc")
-    assert B.load_protocol(rig).version >= 1
+def test_the_dbc_path_is_relative_to_the_rig_file(tmp_path):
+    cfg = load_config(rig="lab")
+    assert cfg.files["dbc"] == DBC_PATH.resolve()
+    assert B.load_protocol(cfg).version >= 1
+    (tmp_path / "rigs").mkdir()
+    (tmp_path / "rigs" / "r.yaml").write_text((CONFIG_DIR / "rig.yaml").read_text())
+    with pytest.raises(RigError, match=r"DBC not found: .*/hw/pedal_rig.dbc"):
+        B.load_protocol(load_config(rig=tmp_path / "rigs" / "r.yaml"))
+    absolute = (CONFIG_DIR / "rig.yaml").read_text().replace("../hw/pedal_rig.dbc", str(DBC_PATH))
+    (tmp_path / "rigs" / "a.yaml").write_text(absolute)
+    assert load_config(rig=tmp_path / "rigs" / "a.yaml").files["dbc"] == DBC_PATH
 
 
-def test_configured_torque_limit_must_fit_the_frame():
-    rig = B.load_rig_config(REPO_ROOT / "config" / "rig.yaml")
-    too_big = rig.model_copy(update={"controller": rig.controller.model_copy(update={"max_torque_nm": 250.0})})
+def test_configured_torque_limit_must_fit_the_frame(tmp_path):
+    rig = tmp_path / "big.yaml"
+    rig.write_text((CONFIG_DIR / "rig.yaml").read_text().replace("../hw/pedal_rig.dbc", str(DBC_PATH))
+                   + "controller: {max_torque_nm: 250.0}\n")
     with pytest.raises(RigError, match=r"max_torque_nm = 250.0 N\*m exceeds"):
-        B.load_protocol(too_big)
+        B.load_protocol(load_config(rig=rig))
 
 
-@pytest.mark.parametrize("name", ["rig.yaml", "rig-ci.yaml", "rig-ci-vcan.yaml"])
+def test_a_dbc_whose_cycle_times_disagree_with_timing_yaml_is_refused(tmp_path):
+    dbc = tmp_path / "slow.dbc"
+    dbc.write_text(DBC_PATH.read_text().replace('BA_ "GenMsgCycleTime" BO_ 16 1;', 'BA_ "GenMsgCycleTime" BO_ 16 2;'))
+    rig = tmp_path / "r.yaml"
+    rig.write_text((CONFIG_DIR / "rig.yaml").read_text().replace("../hw/pedal_rig.dbc", str(dbc)))
+    with pytest.raises(RigError, match=r"MotorCommand cycle time 2 ms disagrees with control_rate_hz = 1000 Hz"):
+        B.load_protocol(load_config(rig=rig))
+
+
+@pytest.mark.parametrize("name", ["lab", "ci", "ci-vcan"])
 def test_rig_configs_load(name):
-    rig = B.load_rig_config(REPO_ROOT / "config" / name)
-    assert B.resolve_dbc(rig).is_file()
+    cfg = load_config(rig=name)
+    assert cfg.files["dbc"].is_file() and cfg.rig is not None
 
 
 def test_unknown_interface_is_one_rigerror_line():
@@ -67,7 +85,7 @@ def test_unknown_interface_is_one_rigerror_line():
 
 def test_bus_that_cannot_open_is_one_rigerror_line():
     """SocketCAN on a machine without it (or a can0 that is not there)."""
-    rig = B.load_rig_config(REPO_ROOT / "config" / "rig.yaml")
+    rig = B.load_rig_config(CONFIG_DIR / "rig.yaml")
     try:
         bus = B.open_bus(rig.bus.model_copy(update={"channel": "bbwnope9"}))
     except RigError as e:
@@ -93,7 +111,7 @@ def test_extra_kwargs_reach_python_can():
 def test_udp_multicast_is_refused_in_the_machines_own_namespace():
     """Refused where multicast could leave the machine; allowed in a loopback-only namespace.
     Both branches assert, so this never skips (CI runs in the machine's own namespace)."""
-    rig = B.load_rig_config(REPO_ROOT / "config" / "rig-ci.yaml")
+    rig = B.load_rig_config(CONFIG_DIR / "rig-ci.yaml")
     if B.multicast_stays_local():
         bus = B.open_bus(rig, source="config/rig-ci.yaml")
         bus.shutdown()
@@ -122,8 +140,10 @@ def test_ci_bus_script_is_executable():
 _COMMON = """
 import json, os, sys, time
 from bbw_sim.rig import bus as B
-from bbw_sim.rig.codec import RigProtocol, MotorCommand, PedalState
+from bbw_sim.config import default_path
+from bbw_sim.rig.protocol import RigProtocol, MotorCommand, PedalState
 rig = B.load_rig_config(B.ci_rig_config_path())
+DBC = default_path("hw", "pedal_rig.dbc")
 port = os.environ.get("BBW_TEST_UDP_PORT")
 if port and rig.bus.interface == "udp_multicast":
     rig = rig.model_copy(update={"bus": rig.bus.model_copy(update={"extra": {"port": int(port)}})})
@@ -131,7 +151,7 @@ bus = B.open_bus(rig)
 """
 
 RIG_ECHO = _COMMON + """
-proto = RigProtocol.from_dbc(B.resolve_dbc(rig), node="Rig")
+proto = RigProtocol.from_dbc(DBC, node="Rig")
 rx = proto.receiver()
 print("ready", flush=True)
 deadline = time.monotonic() + float(sys.argv[1])
@@ -154,7 +174,7 @@ print(json.dumps({"counts": rx.counts.as_dict(), "got_disable": done}), flush=Tr
 """
 
 SIMULATOR = _COMMON + """
-proto = RigProtocol.from_dbc(B.resolve_dbc(rig), node="Simulator")
+proto = RigProtocol.from_dbc(DBC, node="Simulator")
 rx = proto.receiver()
 n, k, reply_timeout = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 rtt, bad, missing = [], [], 0
@@ -263,7 +283,7 @@ def test_two_process_round_trip_over_the_ci_bus():
 
 def test_protocol_for_the_virtual_plant_node():
     """The plant plays node Rig: it receives MotorCommand and SimFault and sends RigFault."""
-    proto = RigProtocol.from_dbc(B.resolve_dbc("hw/pedal_rig.dbc"), node=NODE_RIG)
+    proto = RigProtocol.from_dbc(DBC_PATH, node=NODE_RIG)
     assert proto.receiver().frame_names == {"MotorCommand", "SimFault", "VisualCue"}
 
 
@@ -276,8 +296,9 @@ def test_socketcan_gets_kernel_filters_for_the_ids_the_node_receives(monkeypatch
         return object()
 
     monkeypatch.setattr(B.can, "Bus", fake_bus)
-    rig = B.load_rig_config(REPO_ROOT / "config" / "rig.yaml")
-    proto = B.load_protocol(rig)
+    cfg = load_config(rig="lab")
+    rig = cfg.rig
+    proto = B.load_protocol(cfg)
     B.open_bus(rig, receive_ids=proto.receiver().frame_ids)
     ids = sorted(f["can_id"] for f in seen["can_filters"])
     assert ids == sorted(proto.receiver().frame_ids)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import CONFIG_DIR, DBC_PATH
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -22,7 +24,7 @@ def one_line(p):
 
 
 def rig_variant(tmp_path, old, new, base="rig.yaml"):
-    text = (REPO / "config" / base).read_text()
+    text = (CONFIG_DIR / base).read_text().replace("dbc: ../hw/pedal_rig.dbc", f"dbc: {DBC_PATH}", 1)
     assert old in text
     path = tmp_path / f"rig-{abs(hash(new))}.yaml"
     path.write_text(text.replace(old, new, 1))
@@ -47,7 +49,7 @@ def test_unknown_interface(tmp_path):
 
 
 def test_missing_dbc(tmp_path):
-    rig = rig_variant(tmp_path, "dbc: hw/pedal_rig.dbc", "dbc: hw/gone.dbc")
+    rig = rig_variant(tmp_path, f"dbc: {DBC_PATH}", "dbc: hw/gone.dbc")
     line = one_line(run(*TRIAL, "--rig", str(rig), "--out", str(tmp_path / "o")))
     assert "DBC not found" in line and "gone.dbc" in line
 
@@ -58,15 +60,23 @@ def test_missing_rig_config(tmp_path):
 
 
 def test_multicast_outside_the_namespace_is_refused(tmp_path):
-    line = one_line(run(*TRIAL, "--rig", str(REPO / "config" / "rig-ci.yaml"), "--out", str(tmp_path / "o")))
+    line = one_line(run(*TRIAL, "--rig", str(CONFIG_DIR / "rig-ci.yaml"), "--out", str(tmp_path / "o")))
     assert "udp_multicast" in line and "tools/ci-bus" in line
 
 
 @pytest.mark.parametrize("key, bad, allowed", [
-    ("max_torque_nm: 150.0", "max_torque_nm: -5", "greater than 0"),
-    ("watchdog_s: 0.005", "watchdog_s: fast", "number"),
+    ("lock_memory: true", "lock_memory: true\ncontroller: {max_torque_nm: -5}", "greater than 0"),
+    ("lock_memory: true", "lock_memory: true\ncontroller: {watchdog_s: fast}", "number"),
 ])
 def test_bad_rig_values(tmp_path, key, bad, allowed):
     rig = rig_variant(tmp_path, key, bad)
     line = one_line(run(*TRIAL, "--rig", str(rig), "--out", str(tmp_path / "o")))
     assert allowed in line and rig.name in line
+
+
+def test_a_rig_file_needs_no_copy_of_the_controller_or_the_rates(tmp_path):
+    """The rates live in timing.yaml and the controller in controller.yaml: a rig YAML states
+    only its bus, its DBC and where it differs; stating a rate there is an unknown key."""
+    rig = rig_variant(tmp_path, "lock_memory: true", "lock_memory: true\ncontrol_rate_hz: 1000.0")
+    line = one_line(run(*TRIAL, "--rig", str(rig), "--out", str(tmp_path / "o")))
+    assert "control_rate_hz" in line and "unknown key" in line

@@ -7,17 +7,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from bbw_sim.rig.bus import load_protocol
-from bbw_sim.rig.codec import NODE_RIG
-from bbw_sim.rig.loop import SimulatorLink
+from bbw_sim.rig.protocol import NODE_RIG
+from bbw_sim.run.live import SimulatorLink
 from bbw_sim.rig.plant import VirtualRig
-from bbw_sim.study import TrialSpec, load_study
+from bbw_sim.trial import TrialSpec, load_config
 
-CFG = load_study()
-SIM = load_protocol(CFG.rig)
-RIG = load_protocol(CFG.rig, node=NODE_RIG)
+CFG = load_config(rig="ci")
+SIM = load_protocol(CFG)
+RIG = load_protocol(CFG, node=NODE_RIG)
 PS_ID = SIM.frame_id("PedalState")
 MC_ID = SIM.frame_id("MotorCommand")
-LIMIT = CFG.rig.controller.max_torque_nm
+LIMIT = CFG.controller.max_torque_nm
 
 
 def raw(fid):
@@ -64,12 +64,12 @@ def test_simulator_side(frames):
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.one_of(raw(MC_ID), valid_cmd, replayed), min_size=1, max_size=300))
 def test_plant_side(frames):
-    plant = VirtualRig(CFG, TrialSpec(2, "emergency-wet", 0), load_protocol(CFG.rig, node=NODE_RIG))
+    plant = VirtualRig(CFG, TrialSpec(2, "emergency-wet", 0), load_protocol(CFG, node=NODE_RIG))
     for k, f in enumerate(with_replays(frames)):
         now = k * CFG.dt
         f.timestamp = now
         plant.receive(f, now, now)
         _, row = plant.step(now, now)
-        assert math.isfinite(plant.torque_nm) and abs(plant.torque_nm) <= CFG.rig.controller.max_torque_nm
+        assert math.isfinite(plant.torque_nm) and abs(plant.torque_nm) <= CFG.controller.max_torque_nm
         if plant.last_cmd is None or not plant.last_cmd.enable:
             assert plant.torque_nm == 0.0

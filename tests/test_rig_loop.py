@@ -22,9 +22,10 @@ import numpy as np
 import pytest
 import yaml
 
-from bbw_sim.config import REPO_ROOT
+from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
-from bbw_sim.study import TrialSpec, load_study, run_trial
+from bbw_sim.run.simulated import run_trial
+from bbw_sim.trial import TrialSpec, load_config
 
 CI_BUS = REPO_ROOT / "tools" / "ci-bus"
 IN_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
@@ -48,8 +49,9 @@ def bus(tmp_path_factory):
         pytest.skip(msg)
     which = p.stdout.strip()
     print(f"\n[{which}]")
-    src = REPO_ROOT / "config" / ("rig-ci-vcan.yaml" if "vcan0" in which else "rig-ci.yaml")
+    src = CONFIG_DIR / ("rig-ci-vcan.yaml" if "vcan0" in which else "rig-ci.yaml")
     rig = yaml.safe_load(src.read_text())
+    rig["dbc"] = str(DBC_PATH)  # the copy lives elsewhere: the packaged DBC by its absolute path
     if rig["bus"]["interface"] == "udp_multicast":
         rig["bus"].setdefault("extra", {})["port"] = UDP_PORT_BASE + random.randrange(10000)
     path = tmp_path_factory.mktemp("rig") / "rig-test.yaml"
@@ -89,13 +91,13 @@ def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
-    sim = run_trial(load_study(), TrialSpec(2, "emergency-dry", 1))
+    sim = run_trial(load_config(), TrialSpec(2, "emergency-dry", 1))
     assert end["outcome"] == sim.summary["outcome"], f"[{which}] real-time {end} vs simulated {sim.summary}"
     assert end["abs_cycles"] > 0, f"[{which}]"
     assert end["frames"]["rejected"] == 0, f"[{which}] {end['frames']}"
     assert ev[0]["mode"] == "real-time" and ev[0]["seed"] == 1
     d = read_rows(out / "trial.csv")
-    assert np.all(np.abs(d["motor_torque_nm"]) <= load_study().rig.controller.max_torque_nm)
+    assert np.all(np.abs(d["motor_torque_nm"]) <= load_config().controller.max_torque_nm)
     assert (out / "trial.blf").stat().st_size > 0
     import can
 
@@ -235,7 +237,7 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
     assert trial.returncode == 0, f"[{which}] {err}"
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
-    sim = run_trial(load_study(), TrialSpec(2, "gentle-dry", 1))
+    sim = run_trial(load_config(), TrialSpec(2, "gentle-dry", 1))
     assert end["outcome"] == sim.summary["outcome"], f"[{which}] {end}"
     if "vcan0" not in which:  # on SocketCAN the kernel filters the flood out before the loop sees it
         assert end["frames"]["ignored"] > 0.5 * rate * 6, f"[{which}] the flood did not reach the loop: {end['frames']}"
@@ -246,12 +248,12 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
 
 
 SNIFFER = textwrap.dedent("""
-    import json, sys, time, yaml
-    from bbw_sim.config import RigConfig
+    import json, sys, time
     from bbw_sim.rig.bus import load_protocol, open_bus
-    rig = RigConfig.model_validate(yaml.safe_load(open(sys.argv[1])))
-    bus = open_bus(rig)
-    rx = load_protocol(rig, node="Rig").receiver()
+    from bbw_sim.trial import load_config
+    cfg = load_config(rig=sys.argv[1])
+    bus = open_bus(cfg.rig)
+    rx = load_protocol(cfg, node="Rig").receiver()
     end = time.monotonic() + float(sys.argv[2])
     print("ready", flush=True)
     seen = []
@@ -310,8 +312,8 @@ PAUSER = textwrap.dedent("""
     import sys
     from pathlib import Path
     from bbw_sim.display.channels import DisplayEvent, EventKind
-    from bbw_sim.rig.loop import run_loop
-    from bbw_sim.study import TrialSpec, load_study
+    from bbw_sim.run.live import LiveDriver
+    from bbw_sim.trial import TrialSpec, load_config
 
     class ScriptedDisplay:
         '''Stands in for the display process: the subject presses P at 1 s and again at 2 s.'''
@@ -333,10 +335,10 @@ PAUSER = textwrap.dedent("""
             return True
 
     d = ScriptedDisplay()
-    cfg = load_study(rig=sys.argv[1])
-    rep = run_loop(cfg, TrialSpec(2, "emergency-dry", 1), Path(sys.argv[1]), Path(sys.argv[2]), with_plant=True,
-                   display=d)
-    print(rep.summaries[-1]["outcome"], 3 in d.messages)
+    cfg = load_config(rig=sys.argv[1])
+    rep = LiveDriver(cfg, with_plant=True, display=d).run([TrialSpec(2, "emergency-dry", 1)],
+                                                         lambda i, s: Path(sys.argv[2]))
+    print(rep.trials[-1].outcome, 3 in d.messages)
 """)
 
 
@@ -347,7 +349,7 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
                        timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     outcome, banner = p.stdout.split()
-    assert outcome == run_trial(load_study(), TrialSpec(2, "emergency-dry", 1)).summary["outcome"]
+    assert outcome == run_trial(load_config(), TrialSpec(2, "emergency-dry", 1)).summary["outcome"]
     assert banner == "True", f"[{which}] the pause banner was not shown"
     ev = read_events(out / "trial.jsonl")
     names = [e["event"] for e in ev]
@@ -371,8 +373,8 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
 DYING = textwrap.dedent("""
     import multiprocessing, sys
     from pathlib import Path
-    from bbw_sim.rig.loop import run_loop
-    from bbw_sim.study import TrialSpec, load_study
+    from bbw_sim.run.live import LiveDriver
+    from bbw_sim.trial import TrialSpec, load_config
 
     class DyingDisplay:
         '''A display process that dies 1 s into the trial (the subject loses the E-stop key).'''
@@ -399,9 +401,9 @@ DYING = textwrap.dedent("""
                     p.kill()
 
     what = sys.argv[3]
-    cfg = load_study(rig=sys.argv[1])
+    cfg = load_config(rig=sys.argv[1])
     kw = {"display": DyingDisplay()} if what == "display" else {"on_tick": kill_writer}
-    rep = run_loop(cfg, TrialSpec(2, "gentle-dry", 1), Path(sys.argv[1]), Path(sys.argv[2]), with_plant=True, **kw)
+    rep = LiveDriver(cfg, with_plant=True, **kw).run([TrialSpec(2, "gentle-dry", 1)], lambda i, s: Path(sys.argv[2]))
     print(rep.aborted, rep.stats.ticks_run)
 """)
 

@@ -7,19 +7,19 @@ it must notice ``motor_enabled`` = 0 and do the enable 0 -> 1 handshake
 """
 
 from bbw_sim.rig.bus import load_protocol
-from bbw_sim.rig.codec import NODE_RIG
-from bbw_sim.rig.loop import REARM_DISABLE_FRAMES, SimulatorLink
+from bbw_sim.rig.protocol import NODE_RIG
+from bbw_sim.run.live.link import REARM_DISABLE_FRAMES, SimulatorLink
 from bbw_sim.rig.plant import VirtualRig
-from bbw_sim.study import TrialSpec, load_study
+from bbw_sim.trial import TrialSpec, load_config
 
-CFG = load_study()
+CFG = load_config(rig="ci")
 STALL_TICKS = 8  # the simulator sends nothing for 8 ms: longer than the rig's 5 ms watchdog
 
 
 def run(ticks: int, stall_at: int):
     spec = TrialSpec(2, "gentle-dry", 0)
-    sim = SimulatorLink(CFG, spec, load_protocol(CFG.rig))
-    rig = VirtualRig(CFG, spec, load_protocol(CFG.rig, node=NODE_RIG))
+    sim = SimulatorLink(CFG, spec, load_protocol(CFG))
+    rig = VirtualRig(CFG, spec, load_protocol(CFG, node=NODE_RIG))
     dt = CFG.dt
     applied = []
     state = None
@@ -56,8 +56,8 @@ def test_a_latch_the_simulator_never_saw_is_re_armed_from_motor_enabled():
     """A rig latched without a fault frame reaching the simulator (hw/README.md simulator rule 6):
     PedalState keeps saying motor_enabled=0 while enable=1 is commanded, so the simulator re-arms."""
     spec = TrialSpec(2, "gentle-dry", 0)
-    sim = SimulatorLink(CFG, spec, load_protocol(CFG.rig))
-    rig = VirtualRig(CFG, spec, load_protocol(CFG.rig, node=NODE_RIG))
+    sim = SimulatorLink(CFG, spec, load_protocol(CFG))
+    rig = VirtualRig(CFG, spec, load_protocol(CFG, node=NODE_RIG))
     dt = CFG.dt
     applied = []
     latch_at = 200

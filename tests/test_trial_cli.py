@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from bbw_sim.cli import main
-from bbw_sim.io.triallog import COLUMNS, read_events, read_rows
-from bbw_sim.study import TrialSpec, run_trial
+from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.trial import COLUMNS
+from bbw_sim.run.simulated import run_trial
+from bbw_sim.trial import TrialSpec
 
 REPO = Path(__file__).resolve().parents[1]
 REQUIRED = ("t_s", "pedal_stroke_m", "pedal_velocity_m_s", "pedal_force_n", "motor_torque_nm",
@@ -65,9 +67,9 @@ def test_log_contract(trial_dir, cfg):
     starts = np.count_nonzero(on[1:] & ~on[:-1])
     assert starts == names.count("abs_on")
     # the rendered force column is the feel's force (torque = F * lever arm where not limited)
-    lim = np.abs(d["motor_torque_nm"]) < cfg.rig.controller.max_torque_nm - 1
+    lim = np.abs(d["motor_torque_nm"]) < cfg.controller.max_torque_nm - 1
     ratio = d["motor_torque_nm"][lim][200:] / d["pedal_force_n"][lim][200:]
-    assert np.median(ratio) == pytest.approx(cfg.rig.controller.lever_arm_m, rel=1e-3)
+    assert np.median(ratio) == pytest.approx(cfg.controller.lever_arm_m, rel=1e-3)
 
 
 def test_same_seed_same_bytes_other_seed_other_trial(tmp_path):

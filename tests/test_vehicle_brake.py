@@ -9,7 +9,7 @@ from bbw_sim.models.brake import BrakeChain, BrakeState, FirstOrderLag
 from bbw_sim.models.systems import brake_system
 from bbw_sim.models.tyre import Burckhardt
 from bbw_sim.models.vehicle import Cruise, WheelParams, WheelState, slip_ratio, step_wheel
-from bbw_sim.study import VehicleWorld
+from bbw_sim.trial import VehicleWorld
 
 FULL_STROKE_M = 0.10
 V0 = 100 / 3.6
@@ -167,7 +167,7 @@ def test_standstill_no_chatter_and_gentle_return_to_cruise(cfg):
 
 def test_lead_car_deceleration_limited_by_road(cfg):
     for road in ("dry", "wet"):
-        system = brake_system(cfg.models, cfg.pedal, 2, cfg.rig.control_rate_hz)
+        system = brake_system(cfg.models, cfg.pedal, 2, cfg.control_rate_hz)
         w = VehicleWorld(cfg, system, f"emergency-{road}", np.random.default_rng(0))
         limit = cfg.vehicle.lead_car.road_use_fraction * w.tyre.mu_peak * cfg.vehicle.gravity_m_s2
         assert w.lead.decel_m_s2 == pytest.approx(min(cfg.scenario.behaviours["emergency"].decel_m_s2, limit))

@@ -15,7 +15,7 @@ import sys
 import time
 
 from ..errors import EXIT_USER_ERROR, UserError
-from .config import DEFAULT_LEAD_CAR_WIDTH_M, load_display_config
+from .config import default_lead_width_m, load_display_config
 from .snapshot import Phase, SharedSnapshot, Snapshot, visual_angle_rad
 
 KMH_PER_M_S = 3.6
@@ -69,8 +69,8 @@ def _demo(args: argparse.Namespace) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bbw_sim.display", description=__doc__.splitlines()[0])
-    parser.add_argument("--config", default=None, help="display YAML (default config/display.yaml)")
-    parser.add_argument("--lead-width-m", type=float, default=DEFAULT_LEAD_CAR_WIDTH_M)
+    parser.add_argument("--config", default=None, help="display YAML (default: the packaged display.yaml)")
+    parser.add_argument("--lead-width-m", type=float, default=None, help="m (default: the vehicle config's lead car)")
     sub = parser.add_subparsers(dest="command", required=True)
     shot = sub.add_parser("screenshot", help="render one snapshot to a PNG")
     shot.add_argument("out")
@@ -85,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     demo.add_argument("--driver", choices=["auto", "window", "dummy"], default=None)
     demo.add_argument("--record", default=None, help="save numbered PNG frames into this directory")
     args = parser.parse_args(argv)
+    if args.lead_width_m is None:
+        args.lead_width_m = default_lead_width_m()
     try:
         _screenshot(args) if args.command == "screenshot" else _demo(args)
     except UserError as exc:

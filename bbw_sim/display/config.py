@@ -1,4 +1,4 @@
-"""Display configuration: the pydantic model for ``config/display.yaml``.
+"""Display configuration: the pydantic model for ``display.yaml`` (packaged default, or a lab copy).
 
 The documented defaults (and where they come from) live in the YAML file; this
 module only states what is *allowed*, in the style of :mod:`bbw_sim.config`
@@ -8,7 +8,9 @@ module only states what is *allowed*, in the style of :mod:`bbw_sim.config`
 The lead car's *width* is deliberately not here: the physics (vehicle config,
 ``lead_car.width_m``) owns it, because the visual angle the subject sees and
 the gap the physics computes must use the same car.  Callers pass it to the
-renderer; :data:`DEFAULT_LEAD_CAR_WIDTH_M` is only the fallback.
+renderer; without one, :func:`default_lead_width_m` reads the packaged
+vehicle config.  The frame rate is not here either: it is the display rate of
+``timing.yaml`` (:func:`default_frame_rate_hz`), which the loop publishes at.
 """
 
 from __future__ import annotations
@@ -18,12 +20,21 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from ..config import DEFAULT_CONFIG_DIR, NonNeg, Pos, _Strict, load
+from ..config import NonNeg, Pos, TimingConfig, VehicleConfig, _Strict, default_path, load
 
-DEFAULT_DISPLAY_CONFIG = DEFAULT_CONFIG_DIR / "display.yaml"
+DEFAULT_DISPLAY_CONFIG = default_path("config", "display.yaml")
 
-DEFAULT_LEAD_CAR_WIDTH_M = 1.8
-"""m, fallback lead-car width when the caller does not pass the physics' value."""
+
+def default_lead_width_m() -> float:
+    """m, the lead car's width from the packaged vehicle config (when a caller passes none)."""
+    vehicle: VehicleConfig = load(VehicleConfig, default_path("config", "vehicle.yaml"))
+    return vehicle.lead_car.width_m
+
+
+def default_frame_rate_hz() -> float:
+    """Hz, the display rate from the packaged timing config (when a caller passes none)."""
+    timing: TimingConfig = load(TimingConfig, default_path("config", "timing.yaml"))
+    return timing.display_rate_hz
 
 Fraction01 = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
 Colour = tuple[
@@ -122,7 +133,6 @@ class Texts(_Strict):
 
 class DisplayConfig(_Strict):
     window: WindowConfig
-    frame_rate_hz: Annotated[float, Field(gt=0, le=240, allow_inf_nan=False)]
     event_poll_hz: Annotated[float, Field(gt=0, le=2000, allow_inf_nan=False)]
     camera: CameraConfig
     road: RoadConfig
@@ -142,13 +152,9 @@ class DisplayConfig(_Strict):
                 f"camera.horizon_fraction ({self.camera.horizon_fraction}) must lie above the "
                 f"dashboard (1 - dashboard_fraction = {1 - self.dashboard_fraction:g})"
             )
-        if self.event_poll_hz < self.frame_rate_hz:
-            raise ValueError(
-                f"event_poll_hz ({self.event_poll_hz}) must be at least frame_rate_hz ({self.frame_rate_hz})"
-            )
         return self
 
 
 def load_display_config(path: str | Path | None = None) -> DisplayConfig:
-    """Read and validate ``config/display.yaml`` (or ``path``); errors are one ConfigError line."""
+    """Read and validate the packaged ``display.yaml`` (or ``path``); errors are one ConfigError line."""
     return load(DisplayConfig, DEFAULT_DISPLAY_CONFIG if path is None else path)

@@ -20,7 +20,7 @@ READY_TIMEOUT_S = 15.0  # s, for the display process to open its window (or SDL'
 
 
 def snapshot_of(sim: Any, t_s: float, estop: bool, trial: int = 0, message: int = 0) -> Snapshot:
-    """The display's view of a :class:`bbw_sim.study.SimCore` at tick time t_s."""
+    """The display's view of a :class:`bbw_sim.trial.SimCore` at tick time t_s."""
     w = sim.world
     return Snapshot(t_s, w.gap_m, w.visual_angle_rad, w.w.v_m_s, w.phase, bool(w.b.abs_active), estop,
                     message, trial)
@@ -39,9 +39,13 @@ class LoopDisplay:
     def start(cls, cfg: Any, record_frames_dir: str | Path | None = None, driver: str | None = None) -> "LoopDisplay":
         from .runner import DisplayProcess
 
+        from .config import load_display_config
+
         shared = SharedSnapshot()
-        proc = DisplayProcess(shared, lead_width_m=cfg.vehicle.lead_car.width_m, driver=driver,
-                              record_frames_dir=record_frames_dir, frame_rate_hz=cfg.rig.display_rate_hz).start()
+        lab_copy = cfg.files["vehicle"].parent / "display.yaml"  # the run's config folder (packaged or a lab's)
+        look = load_display_config(lab_copy if lab_copy.is_file() else None)
+        proc = DisplayProcess(shared, look, lead_width_m=cfg.vehicle.lead_car.width_m, driver=driver,
+                              record_frames_dir=record_frames_dir, frame_rate_hz=cfg.timing.display_rate_hz).start()
         if not proc.wait_ready(READY_TIMEOUT_S):
             proc.stop()
             raise UserError(f"the display did not open within {READY_TIMEOUT_S:.0f} s "

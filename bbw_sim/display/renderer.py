@@ -33,7 +33,7 @@ from pathlib import Path
 import pygame
 
 from .channels import RESPONSES
-from .config import DEFAULT_LEAD_CAR_WIDTH_M, DisplayConfig, SpeedometerConfig, load_display_config
+from .config import DisplayConfig, SpeedometerConfig, default_lead_width_m, load_display_config
 from .snapshot import Phase, Snapshot
 
 __all__ = [
@@ -122,7 +122,9 @@ class Renderer:
     ...                           phase=Phase.BRAKING))
     """
 
-    def __init__(self, cfg: DisplayConfig | None = None, lead_width_m: float = DEFAULT_LEAD_CAR_WIDTH_M) -> None:
+    def __init__(self, cfg: DisplayConfig | None = None, lead_width_m: float | None = None) -> None:
+        if lead_width_m is None:
+            lead_width_m = default_lead_width_m()
         if not (lead_width_m > 0 and math.isfinite(lead_width_m)):
             raise ValueError(f"lead_width_m must be a positive number of metres, got {lead_width_m!r}")
         self.cfg = cfg if cfg is not None else load_display_config()
@@ -394,7 +396,7 @@ def render_snapshot_png(
     snap: Snapshot,
     path: str | Path,
     cfg: DisplayConfig | None = None,
-    lead_width_m: float = DEFAULT_LEAD_CAR_WIDTH_M,
+    lead_width_m: float | None = None,
     *,
     estop_requested: bool = False,
 ) -> Path:

@@ -36,7 +36,7 @@ from typing import Any
 
 from ..errors import UserError
 from .channels import EStopFlag, EventChannel, SharedFlag
-from .config import DEFAULT_LEAD_CAR_WIDTH_M, DisplayConfig, load_display_config
+from .config import DisplayConfig, default_frame_rate_hz, default_lead_width_m, load_display_config
 from .snapshot import SharedSnapshot
 
 __all__ = ["DRIVERS", "choose_driver", "DisplayProcess", "run_display"]
@@ -113,7 +113,7 @@ def run_display(
     stop: Any,
     cfg: DisplayConfig,
     *,
-    lead_width_m: float = DEFAULT_LEAD_CAR_WIDTH_M,
+    lead_width_m: float | None = None,
     driver: str = "dummy",
     allow_fallback: bool = False,
     record_frames_dir: str | Path | None = None,
@@ -134,7 +134,9 @@ def run_display(
     from .keys import KeyHandler, pump_events
     from .renderer import Renderer
 
-    rate = frame_rate_hz if frame_rate_hz is not None else cfg.frame_rate_hz
+    rate = frame_rate_hz if frame_rate_hz is not None else default_frame_rate_hz()
+    if lead_width_m is None:
+        lead_width_m = default_lead_width_m()
     if not (rate > 0 and math.isfinite(rate)):
         raise ValueError(f"frame_rate_hz must be positive, got {rate!r}")
     period = 1.0 / rate
@@ -212,8 +214,8 @@ class DisplayProcess:
     >>> display.stop()
 
     ``driver`` is ``"auto"`` (default), ``"window"`` or ``"dummy"`` (see
-    :func:`choose_driver`); ``frame_rate_hz`` overrides the config (pass the
-    rig's ``display_rate_hz``); ``estop`` lets several components share one
+    :func:`choose_driver`); ``frame_rate_hz`` is the loop's display rate
+    (timing.yaml ``display_rate_hz``; read from the packaged default if None); ``estop`` lets several components share one
     flag (a new one is made otherwise).  ``start_method`` is any
     multiprocessing start method; ``spawn`` is the robust default.
     """
@@ -223,13 +225,15 @@ class DisplayProcess:
         shared: SharedSnapshot,
         cfg: DisplayConfig | None = None,
         *,
-        lead_width_m: float = DEFAULT_LEAD_CAR_WIDTH_M,
+        lead_width_m: float | None = None,
         driver: str | None = None,
         record_frames_dir: str | Path | None = None,
         frame_rate_hz: float | None = None,
         estop: EStopFlag | None = None,
         start_method: str = "spawn",
     ) -> None:
+        if lead_width_m is None:
+            lead_width_m = default_lead_width_m()
         if not (lead_width_m > 0 and math.isfinite(lead_width_m)):
             raise ValueError(f"lead_width_m must be a positive number of metres, got {lead_width_m!r}")
         if frame_rate_hz is not None and not (frame_rate_hz > 0 and math.isfinite(frame_rate_hz)):

@@ -3,7 +3,7 @@
 Two files per trial, side by side:
 
 * ``<stem>.csv``   one row per control tick (1 ms), a header row, SI units;
-  the columns are :data:`COLUMNS`, in that order; booleans are 0/1; a value
+  the columns are the fields of :class:`bbw_sim.trial.LogRow`, in that order; booleans are 0/1; a value
   the simulator cannot know in a given set-up (e.g. the CNS command of a real
   subject) is ``nan``.
 * ``<stem>.jsonl`` the trial's metadata and events, one JSON object per line,
@@ -15,7 +15,13 @@ Rows are written as they come and flushed at least every
 ``FLUSH_PERIOD_ROWS`` rows (100 ms of trial time), so a crash loses at most
 that much.  Numbers are written with ``VALUE_FORMAT`` (9 significant digits:
 0.01 mm in 10 km, 0.1 Pa in 10 MPa), so the same trial gives the same bytes.
-Nothing is ever overwritten.
+Nothing is ever overwritten.  Closing a file flushes it, fsyncs it and fsyncs
+its folder, so a closed trial is on disk whatever happens next.
+
+:class:`RowFile` and :class:`EventFile` are the two halves, each usable alone
+(the real-time writer switches them between trials independently);
+:class:`TrialLogWriter` is both together.  This module knows no column names:
+the caller passes them.
 """
 
 from __future__ import annotations
@@ -24,90 +30,132 @@ import csv
 import io
 import json
 import math
+import os
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from ..errors import LogError, UserError
 
-COLUMNS: tuple[str, ...] = (
-    "t_s",  # s, tick time from the start of the trial
-    "pedal_stroke_m",  # m, measured stroke (0 at rest, positive pressed)
-    "pedal_velocity_m_s",  # m/s, filtered stroke rate the feel uses
-    "pedal_force_n",  # N, force the active pedal feel renders (vibration included, end stops not)
-    "motor_torque_nm",  # N*m, torque commanded to the motor (after limits)
-    "wheel_speed_rad_s",  # rad/s, omega (eq. 11)
-    "speed_m_s",  # m/s, v (eq. 11)
-    "slip",  # -, lambda (eq. 13)
-    "brake_pressure_pa",  # Pa, wheel-cylinder pressure P (eq. 15)
-    "abs_active",  # 0/1
-    "gap_m",  # m, bumper-to-bumper distance to the lead car
-    "lead_speed_m_s",  # m/s
-    "master_pressure_pa",  # Pa, P* (eq. 15)
-    "brake_torque_nm",  # N*m, T = K P (eq. 16)
-    "friction_force_n",  # N, F = mu M g (eq. 12)
-    "position_m",  # m, distance travelled
-    "visual_angle_rad",  # rad, lead car's 2 atan(w/(2d))
-    "stiffness_scale",  # -, factor on the static pedal stiffness (Models 3, 4)
-    "vibration_n",  # N, vibration overlay in pedal_force_n
-    "pad_force_n",  # N, foot force on the pad (simulated leg, or the rig's force sensor; nan if none)
-    "cns_command_m",  # m, the driver's CNS command x0 (simulated driver only; nan otherwise)
-    "phase",  # int, trial phase (bbw_sim.phases.Phase)
-    "pedal_state_age_s",  # s, age of the PedalState this tick used (real time; 0 in simulated time)
-)
 FLUSH_PERIOD_ROWS = 100
 VALUE_FORMAT = "%.9g"
 
 
-class TrialLogWriter:
-    """Writes ``<stem>.csv`` and ``<stem>.jsonl`` in ``folder``; never overwrites."""
+def _open_new(path: Path) -> Any:
+    if path.exists():
+        raise UserError(f"{path} already exists; logs are never overwritten: choose another --out")
+    try:
+        return open(path, "x", newline="" if path.suffix == ".csv" else None, encoding="utf-8")
+    except OSError as exc:
+        raise UserError(f"cannot write logs in {path.parent}: {exc.strerror}") from None
 
-    def __init__(self, folder: str | Path, stem: str = "trial", columns: Sequence[str] = COLUMNS) -> None:
+
+def _make_folder(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create output folder {folder}: {exc.strerror}") from None
+
+
+def fsync_folder(folder: Path) -> None:
+    """fsync a folder, so that the names of the files in it are on disk too."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _close_synced(f: Any) -> None:
+    if f.closed:
+        return
+    f.flush()
+    try:
+        os.fsync(f.fileno())
+    finally:
+        f.close()
+
+
+class RowFile:
+    """``<stem>.csv`` in ``folder``: a header of ``columns``, then one row per call."""
+
+    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial") -> None:
         self.folder = Path(folder)
-        self.csv_path = self.folder / f"{stem}.csv"
-        self.events_path = self.folder / f"{stem}.jsonl"
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create output folder {self.folder}: {exc.strerror}") from None
-        for p in (self.csv_path, self.events_path):
-            if p.exists():
-                raise UserError(f"{p} already exists; logs are never overwritten: choose another --out")
-        try:
-            self._csv = open(self.csv_path, "x", newline="", encoding="utf-8")
-            self._events = open(self.events_path, "x", encoding="utf-8")
-        except OSError as exc:
-            raise UserError(f"cannot write logs in {self.folder}: {exc.strerror}") from None
-        self._csv.write(",".join(columns) + "\n")
+        _make_folder(self.folder)
+        self.path = self.folder / f"{stem}.csv"
+        self._f = _open_new(self.path)
+        self._f.write(",".join(columns) + "\n")
         self._fmt = VALUE_FORMAT.__mod__
         self._pending = 0
         self.rows = 0
 
     def row(self, values: Sequence[float | int | bool]) -> None:
-        self._csv.write(",".join(map(self._fmt, values)) + "\n")
+        self._f.write(",".join(map(self._fmt, values)) + "\n")
         self.rows += 1
         self._pending += 1
         if self._pending >= FLUSH_PERIOD_ROWS:
-            self._csv.flush()
+            self._f.flush()
             self._pending = 0
 
-    def rows_many(self, rows: Iterable[Sequence[float | int | bool]]) -> None:
-        for r in rows:
-            self.row(r)
-
     def flush(self) -> None:
-        self._csv.flush()
+        self._f.flush()
         self._pending = 0
+
+    def close(self) -> None:
+        _close_synced(self._f)
+        fsync_folder(self.folder)
+
+
+class EventFile:
+    """``<stem>.jsonl`` in ``folder``: one JSON object per event, flushed as it comes."""
+
+    def __init__(self, folder: str | Path, stem: str = "trial") -> None:
+        self.folder = Path(folder)
+        _make_folder(self.folder)
+        self.path = self.folder / f"{stem}.jsonl"
+        self._f = _open_new(self.path)
 
     def event(self, name: str, **fields: Any) -> None:
         rec = {"event": name, **{k: _jsonable(v) for k, v in fields.items()}}
-        self._events.write(json.dumps(rec, sort_keys=False, allow_nan=False) + "\n")
-        self._events.flush()
+        self._f.write(json.dumps(rec, sort_keys=False, allow_nan=False) + "\n")
+        self._f.flush()
 
     def close(self) -> None:
-        for f in (self._csv, self._events):
-            if not f.closed:
-                f.flush()
-                f.close()
+        _close_synced(self._f)
+        fsync_folder(self.folder)
+
+
+class TrialLogWriter:
+    """Writes ``<stem>.csv`` and ``<stem>.jsonl`` in ``folder``; never overwrites."""
+
+    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial") -> None:
+        self.folder = Path(folder)
+        for p in (self.folder / f"{stem}.csv", self.folder / f"{stem}.jsonl"):
+            if p.exists():
+                raise UserError(f"{p} already exists; logs are never overwritten: choose another --out")
+        self._rows = RowFile(folder, columns, stem)
+        try:
+            self._events = EventFile(folder, stem)
+        except UserError:
+            self._rows.close()
+            raise
+        self.csv_path = self._rows.path
+        self.events_path = self._events.path
+        self.row = self._rows.row
+        self.event = self._events.event
+        self.flush = self._rows.flush
+
+    @property
+    def rows(self) -> int:
+        return self._rows.rows
+
+    def close(self) -> None:
+        self._rows.close()
+        self._events.close()
 
     def __enter__(self) -> "TrialLogWriter":
         return self

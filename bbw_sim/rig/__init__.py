@@ -1,2 +1,4 @@
-"""The pedal rig on CAN: frame codec from hw/pedal_rig.dbc (codec), bus from config (bus),
-generated protocol tables for hw/README.md (dbc_table), impedance controller (controller)."""
+"""The CAN edge only: the rig protocol compiled from the DBC (:mod:`.protocol`), the bus from a rig
+config (:mod:`.bus`), the virtual plant process that plays the rig (:mod:`.plant`) and the generated
+protocol tables of hw/README.md (:mod:`.dbc_table`).  Decisions (what torque, whether the link is
+healthy) are made in :mod:`bbw_sim.models.impedance` and :mod:`bbw_sim.run.live`, not here."""

@@ -2,10 +2,10 @@
 
 Public API::
 
-    rig = load_rig_config("config/rig.yaml")           # RigConfig (ConfigError on a bad file)
-    bus = open_bus(rig, source="config/rig.yaml")      # can.BusABC; RigError if it cannot open
-    proto = load_protocol(rig, node="Simulator")       # RigProtocol from the DBC the config names
-    path = resolve_dbc(rig)                            # config 'dbc' relative to the repository root
+    cfg = load_config(rig="config/rig.yaml")           # bbw_sim.trial: the rig file and its DBC path
+    bus = open_bus(cfg.rig, source=cfg.files["rig"])   # can.BusABC; RigError if it cannot open
+    proto = load_protocol(cfg, node="Simulator")       # RigProtocol from the DBC the rig config names,
+                                                       # checked against the config (rates, torque range)
     path = ci_rig_config_path()                        # the rig config for the bus tools/ci-bus chose
 
 Any python-can interface works (``socketcan``, ``udp_multicast``, ``pcan``,
@@ -26,12 +26,16 @@ import os
 import socket
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import can
 
-from ..config import DEFAULT_CONFIG_DIR, REPO_ROOT, BusConfig, RigConfig, load
+from ..config import RIG_NAMES, BusConfig, RigConfig, default_path
 from ..errors import RigError
-from .codec import NODE_SIMULATOR, RigProtocol
+from .protocol import NODE_SIMULATOR, RigProtocol
+
+if TYPE_CHECKING:
+    from ..trial import SimConfig
 
 #: python-can's inter-process bus over IP multicast: only where multicast stays local.
 UDP_MULTICAST_INTERFACE = "udp_multicast"
@@ -43,8 +47,8 @@ CI_BUS_ENV = "BBW_CI_BUS"
 CI_RIG_CONFIG_ENV = "BBW_CI_RIG_CONFIG"
 #: The rig config for each ``BBW_CI_BUS`` value.
 CI_RIG_CONFIGS = {
-    "vcan": DEFAULT_CONFIG_DIR / "rig-ci-vcan.yaml",
-    "udp_multicast": DEFAULT_CONFIG_DIR / "rig-ci.yaml",
+    "vcan": default_path("config", RIG_NAMES["ci-vcan"]),
+    "udp_multicast": default_path("config", RIG_NAMES["ci"]),
 }
 
 #: The only network interface a namespace may have for udp_multicast to be allowed.
@@ -52,29 +56,43 @@ LOOPBACK_INTERFACE = "lo"
 
 
 def load_rig_config(path: str | Path) -> RigConfig:
-    """Read and validate a rig YAML file (``config/rig.yaml``); ConfigError on any problem."""
+    """Read and validate a rig YAML file; ConfigError on any problem."""
+    from ..config import load
+
     rig: RigConfig = load(RigConfig, path)
     return rig
 
 
-def resolve_dbc(rig_or_path: RigConfig | str | Path) -> Path:
-    """The DBC path from a rig config (key ``dbc``) or a path: absolute, or relative to the repo root."""
-    raw = rig_or_path.dbc if isinstance(rig_or_path, RigConfig) else rig_or_path
-    p = Path(raw).expanduser()
-    return p if p.is_absolute() else REPO_ROOT / p
+#: Relative tolerance when the DBC's cycle times are compared with timing.yaml's rates.
+PERIOD_TOLERANCE = 1e-9
+#: DBC frame -> the timing.yaml rate its GenMsgCycleTime must equal.
+FRAME_RATES = {"MotorCommand": "control_rate_hz", "PedalState": "control_rate_hz",
+               "VisualCue": "display_rate_hz"}
 
 
-def load_protocol(rig: RigConfig, node: str = NODE_SIMULATOR) -> RigProtocol:
-    """The :class:`RigProtocol` compiled from the DBC ``rig.dbc`` names; RigError if it is bad,
-    or if ``controller.max_torque_nm`` lies beyond what MotorCommand can carry."""
-    proto = RigProtocol.from_dbc(resolve_dbc(rig), node=node)
-    torque = proto.layout("MotorCommand").signal("torque_nm")
-    limit = min(torque.maximum, -torque.minimum)
-    if rig.controller.max_torque_nm > limit:
+def load_protocol(cfg: "SimConfig", node: str = NODE_SIMULATOR) -> RigProtocol:
+    """The :class:`RigProtocol` compiled from the DBC the rig config names (``cfg.files["dbc"]``).
+
+    RigError if the DBC is bad, if ``controller.max_torque_nm`` lies beyond what
+    MotorCommand can carry, or if the DBC's cycle times disagree with timing.yaml.
+    """
+    if "dbc" not in cfg.files:
+        raise RigError("no rig config: give --rig CONFIG (a rig YAML naming the bus and the DBC)")
+    proto = RigProtocol.from_dbc(cfg.files["dbc"], node=node)
+    lo, hi = proto.signal_range("MotorCommand", "torque_nm")
+    limit = min(hi, -lo)
+    name = cfg.rig.name if cfg.rig is not None else "?"
+    if cfg.controller.max_torque_nm > limit:
         raise RigError(
-            f"rig '{rig.name}': controller.max_torque_nm = {rig.controller.max_torque_nm} N*m exceeds "
+            f"rig '{name}': controller.max_torque_nm = {cfg.controller.max_torque_nm} N*m exceeds "
             f"MotorCommand.torque_nm range +-{limit:g} N*m in {proto.path}"
         )
+    for frame, key in FRAME_RATES.items():
+        rate = getattr(cfg.timing, key)
+        period = proto.period_s(frame)
+        if abs(period * rate - 1.0) > PERIOD_TOLERANCE + 1e-6:
+            raise RigError(f"rig DBC {proto.path}: {frame} cycle time {period * 1000:g} ms disagrees with "
+                           f"{key} = {rate:g} Hz in {cfg.files.get('timing', 'timing.yaml')}")
     return proto
 
 

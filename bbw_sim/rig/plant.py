@@ -13,7 +13,7 @@ every 1 ms
   3. torque applied = the command if enabled, armed and fresh, clipped to the
      rig's own torque limit; zero otherwise;
   4. step the pedal-motor mechanics with the simulated driver's leg on them
-     (:class:`bbw_sim.study.PlantCore`), the driver braking on the VisualCue;
+     (:class:`bbw_sim.trial.PlantCore`), the driver braking on the VisualCue;
   5. send PedalState (stroke, pad force, status bits, counter, checksum).
 
 The plant measures the loop's round trip: each MotorCommand echoes the
@@ -37,17 +37,14 @@ from ..errors import RigError, UserError
 from ..io.rtlog import RealtimeLog
 from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
-from ..study import PlantCore, StudyConfig, TrialSpec
+from ..trial import PlantCore, SimConfig, TrialSpec
 from .bus import drain, load_protocol, open_bus
-from .codec import NODE_RIG, COUNTER_MODULO, FaultCode, MotorCommand, VisualCue
+from .protocol import COUNTER_MODULO, NODE_RIG, FaultCode, MotorCommand, VisualCue
 
 PLANT_COLUMNS = ("t_s", "torque_applied_nm", "torque_commanded_nm", "command_age_s", "pedal_stroke_m",
                  "pad_force_n", "cns_command_m", "watchdog_fault")
-STROKE_MIN_M = -0.005  # m, the DBC's PedalState.stroke_m range
-STROKE_MAX_M = 0.12
-FORCE_LIMIT_N = 2000.0  # N, the DBC's PedalState.force_n range
-FAULT_REPEAT_S = 0.1  # s, an active fault frame is repeated this often (hw/README.md)
-STATUS_PERIOD_S = 0.1  # s, RigStatus rate
+# The PedalState ranges, the fault repeat period and the RigStatus period are the DBC's
+# (proto.signal_range, proto.period_s): never retyped here.
 MOTOR_TEMPERATURE_C = 40.0  # degC, the virtual motor's (constant) temperature
 RT_CAPACITY = 1 << 20  # round-trip samples kept
 PARENT_CHECK_S = 0.1  # s, how often a --with-plant plant checks that its simulator is still there
@@ -64,7 +61,7 @@ class PlantStats:
 class VirtualRig:
     """The rig side of one control tick, without the clock or the bus (testable in-process)."""
 
-    def __init__(self, cfg: StudyConfig, spec: TrialSpec, proto: Any) -> None:
+    def __init__(self, cfg: SimConfig, spec: TrialSpec, proto: Any) -> None:
         self.cfg = cfg
         self.spec = spec
         self.proto = proto
@@ -72,7 +69,9 @@ class VirtualRig:
         self.core = PlantCore(cfg, spec)
         self.dt = cfg.dt
         self.watchdog_s = cfg.plant.watchdog_s
-        self.torque_limit_nm = cfg.rig.controller.max_torque_nm
+        self.torque_limit_nm = cfg.controller.max_torque_nm
+        self.stroke_range_m = proto.signal_range("PedalState", "stroke_m")
+        self.force_range_n = proto.signal_range("PedalState", "force_n")
         self.last_cmd: MotorCommand | None = None
         self.last_cmd_t = -math.inf
         self.latched = False  # re-arm latch after a fault
@@ -148,8 +147,10 @@ class VirtualRig:
         tt = (t - self.trial_t0) if self.trial_t0 is not None else 0.0
         stroke = self.core.tick(tt, self.torque_nm, self.dt)
         s = self.core.state
-        force = min(max(s.contact_force_n, -FORCE_LIMIT_N), FORCE_LIMIT_N)
-        x = min(max(stroke, STROKE_MIN_M), STROKE_MAX_M)
+        f_lo, f_hi = self.force_range_n
+        x_lo, x_hi = self.stroke_range_m
+        force = min(max(s.contact_force_n, f_lo), f_hi)
+        x = min(max(stroke, x_lo), x_hi)
         end_stop = stroke <= 0.0 or stroke >= self.cfg.pedal.max_stroke_m
         counter = self.proto.next_counter("PedalState")
         # fault: a fault is active now (commands stale); the re-arm latch alone is not a fault
@@ -165,25 +166,26 @@ class VirtualRig:
         return msg, row
 
 
-def run_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: str | Path, seconds: float | None = None,
+def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: float | None = None,
               log_dir: str | Path | None = None, stats_path: str | Path | None = None,
               fifo: bool = True, exit_with_parent: bool = False) -> int:
     rig = cfg.rig
-    proto = load_protocol(rig, node=NODE_RIG)
+    proto = load_protocol(cfg, node=NODE_RIG)
     bus = open_bus(rig, source=rig_path, receive_ids=proto.receiver().frame_ids)
+    rate = cfg.control_rate_hz
     plant = VirtualRig(cfg, spec, proto)
     log = RealtimeLog(log_dir, stem="plant", columns=PLANT_COLUMNS) if log_dir else None
     clock = MonotonicClock()
-    sched = RateScheduler(clock, rig.control_rate_hz,
+    sched = RateScheduler(clock, rate,
                           realtime=RealtimeOptions(fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
                                                    cpus=None if cfg.plant.loop_cpu is None
                                                    else frozenset({cfg.plant.loop_cpu})))
-    status_every = max(1, int(round(STATUS_PERIOD_S * rig.control_rate_hz)))
-    fault_every = max(1, int(round(FAULT_REPEAT_S * rig.control_rate_hz)))
+    status_every = max(1, int(round(proto.period_s("RigStatus") * rate)))
+    fault_every = max(1, int(round(proto.period_s("RigFault") * rate)))
     k = [0]
     fault_active = [False]
     parent = os.getppid()
-    parent_check_every = int(rig.control_rate_hz * PARENT_CHECK_S)
+    parent_check_every = int(rate * PARENT_CHECK_S)
 
     def control(t: float) -> object:
         now = clock.now()
@@ -211,7 +213,7 @@ def run_plant(cfg: StudyConfig, spec: TrialSpec, rig_path: str | Path, seconds: 
             return STOP  # started by a simulator that has died (--with-plant)
         return None
 
-    sched.add_task("plant", control, rig.control_rate_hz)
+    sched.add_task("plant", control, rate)
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: sched.request_stop())
     cpu0 = time.process_time()

@@ -3,7 +3,9 @@
 Prints tick lateness p50/p99/p99.9/max, overruns per 10^4 ticks, the round
 trip (PedalState sent by the plant -> the MotorCommand answering it, received
 by the plant) p50/p99/max, tick compute p50/p99, CPU use of each process and
-frames rejected -- against the targets of issue 3.  Never a mean.
+frames rejected -- against the targets of issue 3.  Never a mean.  Then the
+in-process costs of :mod:`.microbench` (codec, display hand-over, one physics
+tick), medians without targets; ``--json`` has them under ``in_process_us``.
 """
 
 from __future__ import annotations
@@ -17,8 +19,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .. import console
+from . import microbench
 from ..errors import UserError
-from ..study import TrialSpec, load_study
+from ..trial import SimConfig, TrialSpec
 
 TARGETS = {  # issue 3's targets
     "lateness_p99_us": 50.0,
@@ -30,33 +34,37 @@ TARGETS = {  # issue 3's targets
 PLANT_STATS_WAIT_S = 10.0  # s, for the plant to write its figures after SIGTERM
 
 
-def run_bench(args: Any) -> int:
-    from rich.console import Console
-    from rich.table import Table
+def _back_to_back(model: int, situation: str) -> Any:
+    seed = 0
+    while True:
+        yield TrialSpec(model, situation, seed)
+        seed += 1
 
-    from .loop import run_loop
 
-    cfg = load_study(args.config_dir, args.scenario, args.rig)
-    spec = TrialSpec(args.model, args.situation, 0)
-    spec.validate(cfg)
-    if not args.with_plant:
+def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, with_plant: bool,
+              display_on: bool, fifo: bool, out: Path | None, json_path: Path | None) -> int:
+    """Back-to-back trials through :meth:`LiveDriver.run` for ``seconds``; print the figures."""
+    from .live import LiveDriver
+
+    TrialSpec(model, situation, 0).validate(cfg)
+    if not with_plant:
         raise UserError("bench needs the virtual plant (--with-plant): it measures the round trip at the rig end")
-    if args.seconds <= 0:
-        raise UserError(f"--seconds must be positive, got {args.seconds}")
-    keep = args.out is not None
-    out = Path(args.out) if keep else Path(tempfile.mkdtemp(prefix="bbw-bench-"))
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise UserError(f"--seconds must be a positive number, got {seconds}")
+    keep = out is not None
+    out = Path(out) if keep else Path(tempfile.mkdtemp(prefix="bbw-bench-"))
     plant_stats = out / "plant-stats.json" if keep else Path(tempfile.mkdtemp(prefix="bbw-bench-plant-")) / "p.json"
-    con = Console(highlight=False, soft_wrap=True)
     display = None
-    if not args.no_display:
+    if display_on:
         from ..display.loopside import LoopDisplay
 
         display = LoopDisplay.start(cfg)
-    con.print(f"bench: {args.seconds:.0f} s of back-to-back trials (model {args.model}, {args.situation}) on "
-              f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}, display {'on' if display else 'off'}, logging on")
+    console.info(f"bench: {seconds:.0f} s of back-to-back trials (model {model}, {situation}) on "
+                 f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}, display {'on' if display else 'off'}, logging on")
     try:
-        rep = run_loop(cfg, spec, args.rig, out / "run", with_plant=True, seconds=args.seconds, back_to_back=True,
-                       plant_stats=plant_stats, display=display, fifo=not args.no_fifo)
+        driver = LiveDriver(cfg, with_plant=True, display=display, fifo=fifo, plant_stats=plant_stats)
+        rep = driver.run(_back_to_back(model, situation), lambda i, s: out / "run" / f"trial-{i + 1:04d}",
+                         seconds=seconds)
         display_cpu = math.nan
         if display is not None:
             display_cpu = display.cpu_fraction()
@@ -98,23 +106,19 @@ def run_bench(args: Any) -> int:
         "watchdog_faults_plant": ps.get("watchdog_faults", math.nan),
         "plant_lateness_p99_us": ps.get("timing", {}).get("lateness_p99_us", math.nan),
         "plant_overruns_per_10k": ps.get("timing", {}).get("overruns_per_10k", math.nan),
-        "trials": len(rep.summaries),
+        "trials": sum(1 for t in rep.trials if t.outcome in ("stopped", "collision", "timeout")),
         "setup": list(rep.result.setup) + list(rep.result.warnings) + list(ps.get("setup", [])),
         "bus": f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}",
         "display": display is not None,
     }
-    table = Table(title="bbw-sim bench", show_lines=False)
-    table.add_column("figure")
-    table.add_column("measured", justify="right")
-    table.add_column("target", justify="right")
-    table.add_column("")
+    rows: list[tuple[str, str, str, str]] = []
 
     def row(name: str, key: str, unit: str = "us", fmt: str = "{:.0f}") -> None:
         v = fig[key]
         tgt = TARGETS.get(key)
         verdict = "" if tgt is None or not math.isfinite(v) else ("ok" if v <= tgt else f"MISSED x{v / tgt:.1f}")
-        table.add_row(name, (fmt.format(v) + f" {unit}") if math.isfinite(v) else "n/a",
-                      f"<= {tgt:g} {unit}" if tgt is not None else "", verdict)
+        rows.append((name, (fmt.format(v) + f" {unit}") if math.isfinite(v) else "n/a",
+                     f"<= {tgt:g} {unit}" if tgt is not None else "", verdict))
 
     row("tick lateness p50", "lateness_p50_us", fmt="{:.1f}")
     row("tick lateness p99", "lateness_p99_us", fmt="{:.1f}")
@@ -129,18 +133,21 @@ def run_bench(args: Any) -> int:
     row("tick compute p99", "compute_p99_us", fmt="{:.1f}")
     for who in ("simulator", "plant", "display", "log_writer"):
         v = fig[f"cpu_{who}"]
-        table.add_row(f"CPU {who.replace('_', ' ')}", f"{v * 100:.0f} %" if math.isfinite(v) else "n/a", "", "")
-    table.add_row("frames rejected (sim / plant)",
-                  f"{fig['frames_rejected_simulator']} / {fig['frames_rejected_plant']}", "", "")
-    table.add_row("watchdog faults (sim / plant)",
-                  f"{fig['watchdog_faults_simulator']} / {fig['watchdog_faults_plant']}", "", "")
-    con.print(table)
-    con.print(f"{fig['ticks_run']} ticks, {fig['trials']} trials, {fig['round_trip_samples']} round trips; "
-              f"bus {fig['bus']}")
+        rows.append((f"CPU {who.replace('_', ' ')}", f"{v * 100:.0f} %" if math.isfinite(v) else "n/a", "", ""))
+    rows.append(("frames rejected (sim / plant)",
+                 f"{fig['frames_rejected_simulator']} / {fig['frames_rejected_plant']}", "", ""))
+    rows.append(("watchdog faults (sim / plant)",
+                 f"{fig['watchdog_faults_simulator']} / {fig['watchdog_faults_plant']}", "", ""))
+    console.figures_table("bbw-sim bench", rows)
+    console.info(f"{fig['ticks_run']} ticks, {fig['trials']} trials, {fig['round_trip_samples']} round trips; "
+                 f"bus {fig['bus']}")
     for line in fig["setup"]:
-        con.print(f"  {line}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(fig, indent=1, default=float))
+        console.info(f"  {line}")
+    costs = microbench.measure()  # after the live run: it must not compete with the loop for the CPU
+    microbench.print_table(costs)
+    fig["in_process_us"] = {label: value for label, value, _unit in costs}
+    if json_path:
+        Path(json_path).write_text(json.dumps(fig, indent=1, default=float))
     if not keep:
         shutil.rmtree(out, ignore_errors=True)
         shutil.rmtree(plant_stats.parent, ignore_errors=True)

@@ -1,7 +1,8 @@
-"""Configuration: every parameter of the simulator, its unit and its validation.
+"""The config schemas: what every parameter of the simulator may be, with its unit.
 
-Each YAML file under ``config/`` (and ``scenarios/``) is validated against one
-of the pydantic models below.  Units are SI and are part of every key name
+Each YAML file of a config folder (the packaged defaults in
+``bbw_sim/defaults/config``, or a lab folder made by ``bbw-sim init``) and
+each scenario file is validated against one of the pydantic models below.  Units are SI and are part of every key name
 that could be read two ways (``mass_kg``, ``time_constant_s``).  Loading
 rejects unknown keys, wrong types and non-physical values with a single
 :class:`~bbw_sim.errors.ConfigError` line naming the file, the key, the value
@@ -14,17 +15,9 @@ the paper, a reference, or our choice); the models here only state what is
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
-
-from .errors import ConfigError
-
-REPO_ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_CONFIG_DIR = REPO_ROOT / "config"
-DEFAULT_SCENARIO_DIR = REPO_ROOT / "scenarios"
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -256,6 +249,8 @@ class BusConfig(_Strict):
 
 
 class ControllerConfig(_Strict):
+    """config/controller.yaml: the impedance controller and its torque limits (rig safety)."""
+
     lever_arm_m: Pos
     max_torque_nm: Pos
     max_slew_nm_per_s: Pos
@@ -263,13 +258,50 @@ class ControllerConfig(_Strict):
     watchdog_s: Pos
 
 
-class RigConfig(_Strict):
-    name: str
-    dbc: str
-    bus: BusConfig
-    controller: ControllerConfig
+class ControllerOverride(_Strict):
+    """A rig's own controller values (its measured lever arm, its limits); unset keys keep
+    config/controller.yaml's."""
+
+    lever_arm_m: Pos | None = None
+    max_torque_nm: Pos | None = None
+    max_slew_nm_per_s: Pos | None = None
+    velocity_filter_cutoff_hz: Pos | None = None
+    watchdog_s: Pos | None = None
+
+    def apply(self, base: ControllerConfig) -> ControllerConfig:
+        return base.model_copy(update=self.model_dump(exclude_none=True))
+
+
+class TimingConfig(_Strict):
+    """config/timing.yaml: the control and display rates, read by the physics, the loop and the display."""
+
     control_rate_hz: Pos
     display_rate_hz: Pos
+
+    @model_validator(mode="after")
+    def _whole_ticks(self) -> "TimingConfig":
+        ratio = self.control_rate_hz / self.display_rate_hz
+        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(f"control_rate_hz ({self.control_rate_hz}) must be a whole multiple of "
+                             f"display_rate_hz ({self.display_rate_hz}): the display is every n-th tick")
+        return self
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+    @property
+    def display_every(self) -> int:
+        return int(round(self.control_rate_hz / self.display_rate_hz))
+
+
+class RigConfig(_Strict):
+    """A rig YAML (config/rig.yaml, config/rig-ci.yaml): which bus, which DBC, this rig's controller values."""
+
+    name: str
+    dbc: str  # relative to the rig file's folder, or absolute
+    bus: BusConfig
+    controller: ControllerOverride = Field(default_factory=ControllerOverride)
     loop_cpu: Annotated[int, Field(ge=0)] | None = None
     lock_memory: bool = False
 
@@ -317,82 +349,3 @@ class ScenarioConfig(_Strict):
                     f"situation '{name}' names lead behaviour '{s.lead}'; known: {sorted(self.behaviours)}"
                 )
         return self
-
-
-# --------------------------------------------------------------------------- loading
-def _allowed_keys(model: type[BaseModel], loc: tuple[Any, ...]) -> list[str] | None:
-    """Walk ``model`` along ``loc`` (minus its last item) and list the keys allowed there."""
-    cls: Any = model
-    for part in loc[:-1]:
-        if isinstance(cls, type) and issubclass(cls, BaseModel):
-            field = cls.model_fields.get(str(part))
-            if field is None:
-                return None
-            cls = field.annotation
-        else:
-            # dict[str, X] or a union: take the model inside, if any
-            args = getattr(cls, "__args__", ())
-            models = [a for a in args if isinstance(a, type) and issubclass(a, BaseModel)]
-            if not models:
-                inner = [getattr(a, "__args__", ()) for a in args]
-                models = [b for grp in inner for b in grp if isinstance(b, type) and issubclass(b, BaseModel)]
-            if len(models) != 1:
-                return None
-            cls = models[0]
-            if str(part) in cls.model_fields:
-                cls = cls.model_fields[str(part)].annotation
-    if isinstance(cls, type) and issubclass(cls, BaseModel):
-        return sorted(cls.model_fields)
-    return None
-
-
-def _describe(model: type[BaseModel], err: dict[str, Any]) -> tuple[str, object, str]:
-    loc = tuple(err.get("loc", ()))
-    key = ".".join(str(p) for p in loc) or "<top level>"
-    value = err.get("input")
-    kind = err.get("type", "")
-    if kind == "extra_forbidden":
-        allowed = _allowed_keys(model, loc)
-        what = "unknown key" + (f"; allowed here: {', '.join(allowed)}" if allowed else "")
-    elif kind == "missing":
-        what = "required key is missing"
-        value = None
-    else:
-        what = err.get("msg", "invalid value")
-        what = what.removeprefix("Value error, ")
-    return key, value, what
-
-
-def read_yaml(path: str | Path) -> Any:
-    """Read a YAML file; any failure is a one-line :class:`ConfigError`."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(p, "<file>", str(p), "file not found") from None
-    except OSError as exc:
-        raise ConfigError(p, "<file>", str(p), f"cannot be read ({exc.strerror})") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}" if mark is not None else "somewhere"
-        problem = getattr(exc, "problem", None) or "invalid YAML"
-        raise ConfigError(p, "<yaml>", where, f"not valid YAML: {problem}") from None
-
-
-def validate(model: type[BaseModel], data: Any, path: str | Path) -> Any:
-    """Validate ``data`` (already parsed) against ``model``, raising one ConfigError line."""
-    if not isinstance(data, dict):
-        raise ConfigError(path, "<top level>", data, "the file must hold a mapping of keys")
-    try:
-        return model.model_validate(data)
-    except ValidationError as exc:
-        key, value, what = _describe(model, exc.errors()[0])
-        raise ConfigError(path, key, value, what) from None
-
-
-def load(model: type[BaseModel], path: str | Path) -> Any:
-    """Read and validate one YAML file."""
-    return validate(model, read_yaml(path), path)
-

@@ -9,8 +9,6 @@ window:
   fullscreen: false              # true on the lab PC so the subject sees nothing else
   title: bbw-sim
 
-frame_rate_hz: 20.0              # Hz, paper sec. 4.1: "updated at about 20 frames/sec"
-                                 # (the rig's display_rate_hz sets how often snapshots are published)
 event_poll_hz: 100.0             # Hz, keyboard polled between frames: E-stop key latency <= 10 ms
 
 camera:

@@ -11,7 +11,8 @@ Each control tick (1 kHz):
    limited to +-max_torque and to max_slew per second on the way up; when the
    controller is disabled (watchdog, E-stop, fault) the torque is zero at once.
 
-Pure: state in, state out; the tick time is passed in.
+Pure: state in, state out; the tick time is passed in.  The core (:mod:`bbw_sim.trial.core`)
+calls it once per tick; no bus, clock or display here.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from ..config import ControllerConfig
-from ..models.systems import BrakeSystem
+from .systems import BrakeSystem
 
 
 class ControllerState(NamedTuple):

@@ -1,0 +1,13 @@
+"""Configuration: schemas (:mod:`.schema`), one-line-error loading (:mod:`.loader`) and the
+packaged defaults and lab folders (:mod:`.files`).
+
+Every parameter has one home: a YAML file with its unit and source in a comment.
+"""
+
+from .files import (CONFIG_FILES, CONFIG_SUBDIR, DBC_FILE, DEFAULT_SCENARIO, HW_SUBDIR, RIG_NAMES,
+                    SCENARIO_SUBDIR, config_dir_or_default, default_path, defaults_root, init_lab_folder,
+                    resolve_relative, resolve_rig_path)
+from .loader import load, read_yaml, validate
+from .schema import *  # noqa: F401,F403 - the schemas are this package's vocabulary
+from .schema import _Strict  # noqa: F401 - for schemas elsewhere (display)
+from ..errors import ConfigError  # noqa: F401

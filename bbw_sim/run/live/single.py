@@ -1,0 +1,45 @@
+"""``bbw-sim trial --rig CONFIG``: one trial in real time, with the display, printed like a simulated one."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ... import console
+from ...errors import RigError, UserError
+from ...trial import SimConfig, TrialSpec
+from .driver import LiveDriver
+
+EXIT_INTERRUPTED = 130  # exit status after Ctrl-C / SIGTERM (the shell's convention for SIGINT)
+
+
+def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bool, quiet: bool,
+                   display: str = "auto", record_frames: Path | None = None) -> int:
+    out = Path(out)
+    if (out / "trial.csv").exists():
+        raise UserError(f"{out / 'trial.csv'} already exists; logs are never overwritten: choose another --out")
+    screen = None
+    if display != "off":
+        from ...display.loopside import LoopDisplay
+
+        screen = LoopDisplay.start(cfg, record_frames, None if display == "auto" else display)
+    t0 = time.perf_counter()
+    try:
+        rep = LiveDriver(cfg, with_plant=with_plant, display=screen).run([spec], lambda i, s: out)
+    finally:
+        if screen is not None:
+            screen.stop()
+    wall = time.perf_counter() - t0
+    rec = rep.trials[-1]
+    if rep.interrupted:
+        console.notice(f"interrupted after {rep.stats.ticks_run * cfg.dt:.1f} s: torque zeroed, "
+                       f"disable frame sent; logs kept in {out}")
+        return EXIT_INTERRUPTED
+    if rep.aborted:
+        raise RigError(f"trial aborted at t={rep.abort_t_s:.3f} s: {rep.aborted.replace('_', ' ')} "
+                       f"(torque zeroed); logs kept in {out}")
+    timing = rep.stats.format().splitlines()
+    console.print_outcome(rec.summary, rec.metadata, out, wall, rep.stats.ticks_scheduled * cfg.dt, quiet,
+                          extra=f"real time over {cfg.rig.bus.interface}; frames rejected "
+                                f"{rep.link.rx.counts.rejected}; {timing[0] if timing else ''}")
+    return 0

@@ -1,0 +1,89 @@
+"""Simulated time: the core and the virtual rig's core in one process, as fast as possible.
+
+Tick k at t = k dt: every ``display_every`` ticks the driver looks at the
+display; the simulator reads the stroke, commands torque and steps the world;
+the plant steps with that torque to t + dt.  Deterministic for a given seed:
+the same spec gives byte-identical logs.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+from ..models.driver import Mode
+from ..trial import COLUMNS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
+
+
+@dataclass
+class TrialResult:
+    metadata: dict[str, Any]
+    summary: dict[str, Any]
+    events: list[TrialEvent]
+    rows: int
+    duration_s: float
+
+
+def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] | None = None,
+              on_event: Callable[[TrialEvent], None] | None = None,
+              on_display: Callable[[SimCore, float], None] | None = None) -> TrialResult:
+    """One trial with the simulated driver in simulated time (as fast as possible)."""
+    sim = SimCore(cfg, spec)
+    plant = PlantCore(cfg, spec)
+    dt = cfg.dt
+    every = cfg.display_every
+    n_max = int(math.ceil(cfg.scenario.max_trial_s / dt)) + 1
+    stroke = plant.state.pedal_m
+    emitted = 0
+    k = 0
+    for k in range(n_max):
+        t = k * dt
+        if k % every == 0:
+            angle, speed, _ = sim.cue()
+            plant.see(t, angle, speed)
+            if on_display is not None:
+                on_display(sim, t)
+        row = sim.tick(t, stroke, True, plant.state.contact_force_n, plant.x0_m)
+        if on_row is not None:
+            on_row(row)
+        stroke = plant.tick(t, sim.torque_nm, dt)
+        ev = sim.world.events
+        while emitted < len(ev):
+            if on_event is not None:
+                on_event(ev[emitted])
+            emitted += 1
+        if sim.world.done:
+            break
+    return TrialResult(sim.metadata(), sim.summary() | {"driver_reaction_time_s": plant.driver.reaction_time_s,
+                                                        "driver_mode": Mode(plant.driver.mode).name},
+                       list(sim.world.events), k + 1, (k + 1) * dt)
+
+
+@dataclass
+class LoggedTrial:
+    result: TrialResult
+    out: Path
+    wall_s: float
+
+
+def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: Path | None = None) -> LoggedTrial:
+    """``bbw-sim trial`` in simulated time: run one trial and write trial.csv and trial.jsonl in ``out``."""
+    from ..io.triallog import TrialLogWriter
+
+    on_display = None
+    if record_frames is not None:
+        from ..display.loopside import snapshot_of
+        from ..display.record import FrameRecorder
+
+        recorder = FrameRecorder(record_frames, cfg.vehicle.lead_car.width_m)
+        on_display = lambda sim, t: recorder.add(snapshot_of(sim, t, False))  # noqa: E731
+    t0 = time.perf_counter()
+    with TrialLogWriter(out, columns=COLUMNS) as log:
+        log.event("trial", t_s=0.0, mode="simulated-time", **SimCore(cfg, spec).metadata())
+        result = run_trial(cfg, spec, on_row=log.row,
+                           on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
+        log.event("end", t_s=result.duration_s, **result.summary)
+    return LoggedTrial(result, Path(out), time.perf_counter() - t0)

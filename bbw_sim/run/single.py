@@ -1,0 +1,24 @@
+"""``bbw-sim trial``: one trial, in simulated time or (with a rig config) in real time, printed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .. import console
+from ..trial import SimConfig, TrialSpec
+
+
+def run_single(cfg: SimConfig, spec: TrialSpec, out: Path, *, realtime: bool, with_plant: bool = False,
+               quiet: bool = False, display: str | None = None, record_frames: Path | None = None) -> int:
+    """Run one trial and print its outcome; the exit status (0, or 130 after Ctrl-C in real time)."""
+    if realtime:
+        from .live.single import run_trial_live
+
+        return run_trial_live(cfg, spec, out, with_plant=with_plant, quiet=quiet, display=display or "auto",
+                              record_frames=record_frames)
+    from .simulated import run_logged_trial
+
+    done = run_logged_trial(cfg, spec, out, record_frames)
+    console.print_outcome(done.result.summary, done.result.metadata, out, done.wall_s, done.result.duration_s,
+                          quiet)
+    return 0

@@ -1,0 +1,23 @@
+"""The one composed core of a trial: pure, deterministic for a given seed, no clock, no I/O.
+
+* :mod:`.settings` -- :class:`SimConfig`, every config file one run reads (:func:`load_config`);
+* :mod:`.spec`     -- :class:`TrialSpec` (model, situation, seed) and the seeding;
+* :mod:`.world`    -- :class:`VehicleWorld`: brake chain, ABS, wheel, vehicle, lead car, events;
+* :mod:`.core`     -- :class:`SimCore`: the simulator PC's tick (impedance control + world + log row);
+* :mod:`.plant`    -- :class:`PlantCore`: the rig side (pedal-motor mechanics + simulated driver);
+* :mod:`.row`      -- :class:`LogRow`, whose fields are the columns of trial.csv.
+
+Nothing here imports the bus, the display, the log writers, the scheduler or
+the CLI (``tests/test_architecture.py`` checks this).  The drivers that run
+the core in some time base live in :mod:`bbw_sim.run`.
+"""
+
+from .core import SimCore
+from .plant import PlantCore
+from .row import COLUMNS, UNITS, LogRow
+from .settings import SimConfig, load_config
+from .spec import TrialSpec, trial_rngs
+from .world import TrialEvent, VehicleWorld
+
+__all__ = ["SimCore", "PlantCore", "LogRow", "COLUMNS", "UNITS", "SimConfig", "load_config", "TrialSpec",
+           "trial_rngs", "TrialEvent", "VehicleWorld"]

@@ -1,0 +1,97 @@
+"""What the simulator PC computes every control tick: :class:`SimCore`.
+
+Input: the measured stroke (and, in real time, whether the link is healthy).
+Output: the motor torque, the visual cue and one :class:`~.row.LogRow`.
+The impedance control law (:mod:`bbw_sim.models.impedance`) renders the active
+model's pedal feel; the :class:`~.world.VehicleWorld` steps the brake chain,
+ABS, wheel, vehicle and lead car.  Pure and deterministic for a given seed:
+no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..models.impedance import ControllerState, ImpedanceController
+from ..models.systems import brake_system
+from .row import LogRow
+from .settings import SimConfig
+from .spec import TrialSpec, trial_rngs
+from .world import VehicleWorld
+
+NAN = math.nan
+
+
+class SimCore:
+    """One control tick of the simulator PC: controller + world + cue + log row."""
+
+    def __init__(self, cfg: SimConfig, spec: TrialSpec) -> None:
+        spec.validate(cfg)
+        self.cfg = cfg
+        self.spec = spec
+        self.system = brake_system(cfg.models, cfg.pedal, spec.model, cfg.control_rate_hz)
+        world_rng, _ = trial_rngs(spec.seed)
+        self.world = VehicleWorld(cfg, self.system, spec.situation, world_rng)
+        self.controller = ImpedanceController.from_config(self.system, cfg.controller, cfg.dt)
+        self.cs = ControllerState()
+        self.torque_nm = 0.0
+
+    def tick(self, t: float, stroke_m: float, enabled: bool = True, pad_force_n: float = NAN,
+             cns_command_m: float = NAN, state_age_s: float = 0.0) -> LogRow:
+        """Read stroke -> torque; step the world from t to t + dt; return the log row for t."""
+        w = self.world
+        self.cs, out = self.controller.step(self.cs, stroke_m, t, w.b.abs_active, w.road_wet_icy, enabled)
+        self.torque_nm = out.torque_nm
+        b, wh, ld = w.b, w.w, w.l
+        row = LogRow(
+            t_s=t, pedal_stroke_m=stroke_m, pedal_velocity_m_s=out.velocity_m_s, pedal_force_n=out.force_n,
+            motor_torque_nm=out.torque_nm, wheel_speed_rad_s=wh.omega_rad_s, speed_m_s=wh.v_m_s, slip=wh.slip,
+            brake_pressure_pa=b.wheel_pressure_pa, abs_active=int(b.abs_active), gap_m=w.gap_m,
+            lead_speed_m_s=ld.v_m_s, master_pressure_pa=b.master_pressure_pa, brake_torque_nm=b.brake_torque_nm,
+            friction_force_n=wh.friction_n, position_m=wh.x_m, visual_angle_rad=w.visual_angle_rad,
+            stiffness_scale=out.stiffness_scale, vibration_n=out.vibration_n, pad_force_n=pad_force_n,
+            cns_command_m=cns_command_m, phase=int(w.phase), pedal_state_age_s=state_age_s,
+        )
+        w.step(stroke_m, t)
+        return row
+
+    def cue(self) -> tuple[float, float, int]:
+        """What the subject sees (VisualCue): lead car visual angle, own speed, phase."""
+        w = self.world
+        return w.visual_angle_rad, w.w.v_m_s, int(w.phase)
+
+    def summary(self) -> dict[str, Any]:
+        w = self.world
+        return {
+            "outcome": w.outcome,
+            "stop_gap_m": w.stop_gap_m,
+            "collision_speed_m_s": w.collision_speed_m_s,
+            "collision_relative_speed_m_s": w.collision_rel_speed_m_s,
+            "abs_cycles": w.b.abs_cycles,
+            "peak_stroke_m": w.peak_stroke_m,
+        }
+
+    def metadata(self) -> dict[str, Any]:
+        from .. import __version__
+
+        w = self.world
+        sit = self.cfg.scenario.situations[self.spec.situation]
+        return {
+            "model": self.spec.model,
+            "model_description": self.system.description,
+            "situation": self.spec.situation,
+            "lead_behaviour": sit.lead,
+            "road": w.road,
+            "road_wet_icy": w.road_wet_icy,
+            "seed": self.spec.seed,
+            "abs": self.system.abs_enabled,
+            "dt_s": self.cfg.dt,
+            "initial_gap_m": w.initial_gap_m,
+            "lead_brake_time_s": w.lead.brake_time_s,
+            "lead_decel_m_s2": w.lead.decel_m_s2,
+            "mu_peak": w.tyre.mu_peak,
+            "mu_locked": w.tyre.mu_locked,
+            "bbw_sim_version": __version__,
+            "config_sha256": self.cfg.digest,
+        }

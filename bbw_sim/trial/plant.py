@@ -1,0 +1,40 @@
+"""The rig's side of one tick, for the virtual rig: :class:`PlantCore`.
+
+The pedal-motor mechanics with the simulated driver's leg on them, the driver
+braking on what it sees in the visual cue.  Input: the motor torque.  Output:
+the stroke.  Pure: the tick time is passed in.
+"""
+
+from __future__ import annotations
+
+from ..models.driver import SimulatedDriver
+from ..models.leg import LegParams
+from ..models.pedal_plant import PedalPlant, PlantState
+from ..models.systems import brake_system
+from .settings import SimConfig
+from .spec import TrialSpec, trial_rngs
+
+
+class PlantCore:
+    """The pedal-motor plant with the simulated driver's leg on it."""
+
+    def __init__(self, cfg: SimConfig, spec: TrialSpec) -> None:
+        self.cfg = cfg
+        system = brake_system(cfg.models, cfg.pedal, spec.model, cfg.control_rate_hz)
+        leg = LegParams.from_config(cfg.driver.leg)
+        self.plant = PedalPlant.from_config(cfg.plant, leg, cfg.controller.lever_arm_m, cfg.pedal.max_stroke_m)
+        _, driver_rng = trial_rngs(spec.seed)
+        self.driver = SimulatedDriver(cfg.driver, leg, system.feel.surface, cfg.vehicle.lead_car.width_m,
+                                      cfg.pedal.max_stroke_m, driver_rng)
+        self.state = PlantState.at_rest(leg)
+        self.x0_m = leg.rest_position_m
+
+    def see(self, t: float, visual_angle_rad: float, speed_m_s: float) -> None:
+        self.driver.perceive(t, visual_angle_rad, speed_m_s)
+
+    def tick(self, t: float, torque_nm: float, dt: float) -> float:
+        """Advance from t to t + dt with the motor torque held; return the stroke at t + dt."""
+        x0, xd0 = self.driver.command(t)
+        self.x0_m = x0
+        self.state = self.plant.step(self.state, torque_nm, x0, xd0, dt)
+        return self.state.pedal_m

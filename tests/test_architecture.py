@@ -1,0 +1,161 @@
+"""The house's shape, checked from the imports (read as text by ``ast``, nothing is run).
+
+* the core (``bbw_sim.trial`` and ``bbw_sim.models``) is pure: it imports none of the
+  bus, the display, the log writers, the scheduler, the drivers or the CLI, nor python-can
+  or pygame;
+* no import cycles anywhere in the package, counting imports inside functions too;
+* arrows point down: CLI -> run -> trial -> models -> config; the edges (rig, rt, io,
+  display) are imported by run/ (and the plant) only, never by the core.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "bbw_sim"
+ROOT = "bbw_sim"
+
+#: What each part may import from the package (besides itself and the leaf modules below).
+LEAVES = {"bbw_sim", "bbw_sim.errors", "bbw_sim.phases"}
+ALLOWED = {
+    "config": {"config"},
+    "models": {"config", "models"},
+    "trial": {"config", "models", "trial"},
+    "io": {"io"},
+    "rt": {"rt"},
+    "analysis": {"analysis", "io", "models"},
+    "display": {"display", "config", "models", "rt"},
+    "rig": {"rig", "config", "trial", "models", "rt", "io"},
+    "run": {"run", "trial", "models", "config", "rig", "rt", "io", "display", "console"},
+    "console": set(),
+    "cli": {"config", "trial", "run", "rig", "analysis", "console"},
+    "__main__": {"cli"},
+}
+#: Third-party packages the pure core must never import (the bus and the screen).
+EDGE_LIBRARIES = {"can", "pygame", "cantools"}
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(PACKAGE.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+
+
+def _resolve(mod: str, path: Path, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    base = mod.split(".")
+    if path.name != "__init__.py":
+        base = base[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def imports_of(mod: str) -> set[str]:
+    """Every module ``mod`` imports (package-internal names resolved to modules), anywhere in it."""
+    path = MODULES[mod]
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            target = _resolve(mod, path, node)
+            for a in node.names:
+                sub = f"{target}.{a.name}"
+                out.add(sub if sub in MODULES else target)
+    return out
+
+
+def internal(names: set[str]) -> set[str]:
+    return {n for n in names if n == ROOT or n.startswith(ROOT + ".")}
+
+
+def part_of(mod: str) -> str:
+    parts = mod.split(".")
+    return parts[1] if len(parts) > 1 else ""
+
+
+GRAPH = {m: internal(imports_of(m)) - {m} for m in MODULES}
+
+
+def test_the_package_is_read_whole():
+    assert {"bbw_sim.trial.core", "bbw_sim.run.live.driver", "bbw_sim.rig.protocol.layout", "bbw_sim.cli"} <= set(MODULES)
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in MODULES if part_of(m) in ("trial", "models")))
+def test_the_core_is_pure(mod):
+    imported = imports_of(mod)
+    edges = {n for n in internal(imported)
+             if part_of(n) in ("rig", "display", "io", "rt", "run", "cli", "console", "analysis")}
+    libs = {n.split(".")[0] for n in imported} & EDGE_LIBRARIES
+    assert not edges and not libs, f"{mod} imports {sorted(edges | libs)}: the core must stay pure"
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in MODULES if m not in LEAVES))
+def test_arrows_point_down(mod):
+    part = part_of(mod)
+    allowed = ALLOWED[part] | {part}
+    bad = sorted(n for n in GRAPH[mod] if n not in LEAVES and part_of(n) not in allowed)
+    assert not bad, f"{mod} ({part}) imports {bad}; {part} may import only {sorted(allowed)}"
+
+
+def test_no_import_cycles():
+    """Tarjan's strongly connected components over the package's import graph: all of size one."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    cycles: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in GRAPH.get(v, ()):
+            if w not in GRAPH:
+                continue
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in sorted(GRAPH):
+        if v not in index:
+            visit(v)
+    assert not cycles, f"import cycles: {cycles}"
+
+
+def test_each_cli_verb_calls_one_module():
+    """cli.py's handlers: each imports its work from exactly one module besides config, trial and console."""
+    tree = ast.parse((PACKAGE / "cli.py").read_text(encoding="utf-8"))
+    for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name.startswith("cmd_")):
+        targets = {_resolve("bbw_sim.cli", PACKAGE / "cli.py", n) for n in ast.walk(fn) if isinstance(n, ast.ImportFrom)}
+        work = {t for t in targets if t not in ("bbw_sim", "bbw_sim.trial", "bbw_sim.console", "bbw_sim.config")}
+        assert len(work) <= 1, f"{fn.name} calls into {sorted(work)}"
+
+
+def test_the_log_row_is_the_csv_header():
+    from bbw_sim.trial import COLUMNS, UNITS, LogRow
+
+    assert COLUMNS == LogRow._fields and tuple(UNITS) == COLUMNS
