@@ -125,19 +125,7 @@ def test_estop_flag_and_event_cross_processes() -> None:
 def test_full_channel_drops_instead_of_blocking() -> None:
     channel = EventChannel(SPAWN, maxsize=2)
     ev = DisplayEvent(EventKind.PAUSE)
-    t0 = time.perf_counter()
-    results = [channel.put(ev) for _ in range(5)]
-    assert time.perf_counter() - t0 < 0.5
+    results = [channel.put(ev) for _ in range(5)]  # a blocking put would hang here (pytest-timeout)
     assert results == [True, True, False, False, False] and channel.dropped == 3
     channel.close(flush=False)
 
-
-def test_polling_the_flag_is_cheap() -> None:
-    flag = EStopFlag()
-    n = 100_000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        flag.is_set()
-    per_call_us = (time.perf_counter() - t0) / n * 1e6
-    print(f"\nEStopFlag.is_set(): {per_call_us:.3f} us per call (mean of {n})")
-    assert per_call_us < 5.0

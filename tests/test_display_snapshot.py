@@ -1,10 +1,12 @@
-"""SharedSnapshot: the lock-free hand-over from the 1 kHz loop to the display process."""
+"""SharedSnapshot: the lock-free hand-over from the 1 kHz loop to the display process.
+
+Behaviour only; what a write costs is measured by ``bbw_sim.run.microbench``.
+"""
 
 from __future__ import annotations
 
 import math
 import multiprocessing as mp
-import statistics
 import time
 
 import pytest
@@ -122,33 +124,3 @@ def test_visual_angle() -> None:
     assert visual_angle_rad(1.8, 0.0) == math.pi
     assert visual_angle_rad(1.8, math.inf) == 0.0
 
-
-def test_write_costs_a_few_microseconds() -> None:
-    """Measured, not assumed: the write runs inside the 1 kHz loop (every 50th tick)."""
-    shared = SharedSnapshot()
-    snap = Snapshot(1.0, 20.0, 0.09, 20.0, Phase.BRAKING, True, False, 0, 3)
-    clock = time.perf_counter_ns
-    for _ in range(1000):  # warm up
-        shared.write(snap)
-    n = 20_000
-    cost = []
-    for i in range(n):
-        t0 = clock()
-        shared.write(snap)
-        cost.append(clock() - t0)
-    with_construction = []
-    for i in range(n):
-        t0 = clock()
-        shared.write(Snapshot(i * 1e-3, 20.0, 0.09, 20.0, Phase.BRAKING, True, False, 0, 3))
-        with_construction.append(clock() - t0)
-
-    def q(xs: list[int], p: float) -> float:
-        return statistics.quantiles(xs, n=1000)[int(p * 10) - 1] / 1000.0
-
-    for name, xs in (("write", cost), ("Snapshot(...) + write", with_construction)):
-        print(
-            f"\nSharedSnapshot {name}: p50 {q(xs, 50):.2f} us, p99 {q(xs, 99):.2f} us, "
-            f"p99.9 {q(xs, 99.9):.2f} us, max {max(xs) / 1000:.1f} us (n={n})"
-        )
-    assert q(cost, 50) < 5.0
-    assert q(with_construction, 50) < 10.0

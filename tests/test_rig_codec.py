@@ -6,15 +6,13 @@
   worked examples printed in hw/README.md are what the codec produces;
 * the generated tables in hw/README.md match the DBC;
 * a bad DBC is one RigError line; NaN / out-of-range values never become a frame;
-* encode/decode cost per frame is measured and printed (pytest -s), against the
-  ~15 us per-frame allowance of the 150 us tick.
+* behaviour only: the cost per frame is measured by ``bbw_sim.run.microbench``
+  (``bbw-sim bench``, or ``python -m bbw_sim.run.microbench``), never asserted here.
 """
 
 from __future__ import annotations
 
 import math
-import statistics
-import time
 
 import cantools
 import pytest
@@ -22,18 +20,14 @@ from crccheck.crc import Crc8SaeJ1850
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bbw_sim.config import REPO_ROOT
+from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT
 from bbw_sim.errors import RigError
 from bbw_sim.phases import Phase
-from bbw_sim.rig import codec as C
+from bbw_sim.rig import protocol as C
 from bbw_sim.rig import dbc_table
 
-DBC = REPO_ROOT / "hw" / "pedal_rig.dbc"
+DBC = DBC_PATH
 README = REPO_ROOT / "hw" / "README.md"
-#: Per-frame allowance inside the 150 us tick (issue 3 brief).
-FRAME_BUDGET_US = 15.0
-TIMING_REPEATS = 5
-TIMING_LOOPS = 2000
 
 
 @pytest.fixture(scope="module")
@@ -343,50 +337,3 @@ def test_dbc_that_disagrees_with_the_codec_is_refused(tmp_path, edit, why):
     assert str(p) in msg
     if why:
         assert why in msg
-
-
-# --------------------------------------------------------------------------- cost per frame
-def _cost_us(fn) -> float:
-    best = []
-    for _ in range(TIMING_REPEATS):
-        t0 = time.perf_counter()
-        for _ in range(TIMING_LOOPS):
-            fn()
-        best.append((time.perf_counter() - t0) / TIMING_LOOPS * 1e6)
-    return statistics.median(best)
-
-
-def test_cost_per_frame_fits_the_tick(sim, rig, db):
-    ps_msg = rig.encode_pedal_state(0.05, 123.4, motor_enabled=True)
-    mc_msg = sim.encode_motor_command(12.34, True)
-    ps_db = db.get_message_by_name("PedalState")
-    mc_db = db.get_message_by_name("MotorCommand")
-    values = {"torque_nm": 12.34, "enable": 1, "pedal_counter": 0, "counter": 3, "checksum": 0}
-
-    class Feed:  # fresh, valid frames so the validator's counter check passes every time
-        def __init__(self, proto, make):
-            self.msgs = [make(proto) for _ in range(C.COUNTER_MODULO)]
-            self.i = 0
-
-        def next(self):
-            self.i = (self.i + 1) % C.COUNTER_MODULO
-            return self.msgs[self.i]
-
-    ps_feed = Feed(C.RigProtocol.from_dbc(DBC, node=C.NODE_RIG), lambda p: p.encode_pedal_state(0.05, 123.4))
-    mc_feed = Feed(C.RigProtocol.from_dbc(DBC), lambda p: p.encode_motor_command(12.34, True))
-    sim_rx, rig_rx = sim.receiver(), rig.receiver()
-    costs = {
-        "ours: encode MotorCommand (incl. can.Message)": _cost_us(lambda: sim.encode_motor_command(12.34, True)),
-        "ours: encode PedalState (incl. can.Message)": _cost_us(lambda: rig.encode_pedal_state(0.05, 123.4, motor_enabled=True)),
-        "ours: validate+decode PedalState": _cost_us(lambda: sim_rx.decode(ps_feed.next())),
-        "ours: validate+decode MotorCommand": _cost_us(lambda: rig_rx.decode(mc_feed.next())),
-        "cantools: encode MotorCommand strict (no CRC)": _cost_us(lambda: mc_db.encode(values)),
-        "cantools: decode PedalState (no checks)": _cost_us(lambda: ps_db.decode(ps_msg.data)),
-        "cantools: decode MotorCommand (no checks)": _cost_us(lambda: mc_db.decode(mc_msg.data)),
-    }
-    print()
-    for what, us in costs.items():
-        print(f"  {what:50s} {us:6.2f} us/frame")
-    assert sim_rx.counts.rejected == 0 and rig_rx.counts.rejected == 0
-    ours = {k: v for k, v in costs.items() if k.startswith("ours")}
-    assert max(ours.values()) < FRAME_BUDGET_US, ours

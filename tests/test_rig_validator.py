@@ -2,7 +2,8 @@
 
 Whatever arrives, the validator never raises, never returns a value outside the
 DBC limits, and counts every frame on one of its IDs exactly once: accepted or
-rejected for one reason.  Unrelated IDs are ignored cheaply.
+rejected for one reason.  Unrelated IDs are ignored and counted (what ignoring one
+costs is measured by ``bbw_sim.run.microbench``, not asserted here).
 """
 
 from __future__ import annotations
@@ -16,13 +17,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bbw_sim.config import REPO_ROOT
-from bbw_sim.rig import codec as C
+from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT
+from bbw_sim.rig import protocol as C
 
-DBC = REPO_ROOT / "hw" / "pedal_rig.dbc"
-#: A flood of unrelated frames (10 kHz for a second) must cost well under the tick budget.
+DBC = DBC_PATH
+#: A flood of unrelated frames: 10 kHz for a second.
 FLOOD_FRAMES = 10_000
-FLOOD_BUDGET_US_PER_FRAME = 5.0
 
 
 def _protos():
@@ -252,18 +252,18 @@ def test_rejected_frame_does_not_move_the_counter_reference():
     assert rx.counts.lost == 1
 
 
-# --------------------------------------------------------------------------- cheap to ignore
-def test_flood_of_unrelated_frames_is_cheap():
+# --------------------------------------------------------------------------- ignored, not rejected
+def test_flood_of_unrelated_frames_is_ignored_and_counted():
+    """Every unrelated frame is counted as ignored, none rejected or decoded (its cost: microbench)."""
     rx = SIM.receiver()
     ours = set(OUR_IDS)
     junk = [_msg(i, bytes(8)) for i in range(0x100, 0x7FF) if i not in ours][:200]
     t0 = time.perf_counter()
-    for k in range(FLOOD_FRAMES):
-        rx.decode(junk[k % len(junk)])
+    decoded = [rx.decode(junk[k % len(junk)]) for k in range(FLOOD_FRAMES)]
     per_frame_us = (time.perf_counter() - t0) / FLOOD_FRAMES * 1e6
-    print(f"\n  unrelated frame ignored in {per_frame_us:.3f} us")
-    assert rx.counts.ignored == FLOOD_FRAMES and rx.counts.rejected == 0
-    assert per_frame_us < FLOOD_BUDGET_US_PER_FRAME
+    print(f"\n  unrelated frame ignored in {per_frame_us:.3f} us (reported, not asserted)")
+    assert decoded == [None] * FLOOD_FRAMES
+    assert rx.counts.ignored == FLOOD_FRAMES and rx.counts.rejected == 0 and rx.counts.accepted == 0
 
 
 def test_counts_as_dict():

@@ -44,14 +44,12 @@ class SimCore:
         self.cs, out = self.controller.step(self.cs, stroke_m, t, w.b.abs_active, w.road_wet_icy, enabled)
         self.torque_nm = out.torque_nm
         b, wh, ld = w.b, w.w, w.l
+        # positional, in LogRow's field order (keywords cost ~1 us a tick): the field names are the columns
         row = LogRow(
-            t_s=t, pedal_stroke_m=stroke_m, pedal_velocity_m_s=out.velocity_m_s, pedal_force_n=out.force_n,
-            motor_torque_nm=out.torque_nm, wheel_speed_rad_s=wh.omega_rad_s, speed_m_s=wh.v_m_s, slip=wh.slip,
-            brake_pressure_pa=b.wheel_pressure_pa, abs_active=int(b.abs_active), gap_m=w.gap_m,
-            lead_speed_m_s=ld.v_m_s, master_pressure_pa=b.master_pressure_pa, brake_torque_nm=b.brake_torque_nm,
-            friction_force_n=wh.friction_n, position_m=wh.x_m, visual_angle_rad=w.visual_angle_rad,
-            stiffness_scale=out.stiffness_scale, vibration_n=out.vibration_n, pad_force_n=pad_force_n,
-            cns_command_m=cns_command_m, phase=int(w.phase), pedal_state_age_s=state_age_s,
+            t, stroke_m, out.velocity_m_s, out.force_n, out.torque_nm, wh.omega_rad_s, wh.v_m_s, wh.slip,
+            b.wheel_pressure_pa, int(b.abs_active), w.gap_m, ld.v_m_s, b.master_pressure_pa, b.brake_torque_nm,
+            wh.friction_n, wh.x_m, w.visual_angle_rad, out.stiffness_scale, out.vibration_n, pad_force_n,
+            cns_command_m, int(w.phase), state_age_s,
         )
         w.step(stroke_m, t)
         return row

@@ -42,11 +42,12 @@ Public API::
     rx.counts                # FrameCounts: accepted, ignored, lost and rejections by reason
     rx.resync()              # after your watchdog fired: accept the next counter, whatever it is
 
-Measured on the build machine (``tests/test_rig_codec.py``, pytest -s): encode
-about 2 us (MotorCommand) and 3.5 us (PedalState) including the can.Message;
-validate + decode about 2 us (MotorCommand) and 3 us (PedalState); an
-unrelated ID costs about 0.1 us.  cantools alone: strict encode about 5-11 us
-before counter and checksum, decode 1.4-2.6 us without any checks.
+Measured on the build machine (``python -m bbw_sim.run.microbench``, also printed
+by ``bbw-sim bench``): encode about 2 us (MotorCommand) and 3.5 us (PedalState)
+including the can.Message; validate + decode about 2 us (MotorCommand) and 3 us
+(PedalState); an unrelated ID costs about 0.1 us.  cantools alone: strict
+encode about 5-11 us before counter and checksum, decode 1.4-2.6 us without any
+checks.
 
 Encoders raise :class:`ValueError` for NaN, infinite or out-of-range values:
 the caller must never send such a frame (DESIGN.md: "NaN or out-of-range values
