@@ -272,6 +272,10 @@ class ControllerOverride(_Strict):
         return base.model_copy(update=self.model_dump(exclude_none=True))
 
 
+#: How far control_rate_hz / display_rate_hz may be from a whole number (float rounding only).
+WHOLE_RATIO_TOLERANCE = 1e-9
+
+
 class TimingConfig(_Strict):
     """config/timing.yaml: the control and display rates, read by the physics, the loop and the display."""
 
@@ -281,7 +285,7 @@ class TimingConfig(_Strict):
     @model_validator(mode="after")
     def _whole_ticks(self) -> "TimingConfig":
         ratio = self.control_rate_hz / self.display_rate_hz
-        if ratio < 1 or abs(ratio - round(ratio)) > 1e-9:
+        if ratio < 1 or abs(ratio - round(ratio)) > WHOLE_RATIO_TOLERANCE:
             raise ValueError(f"control_rate_hz ({self.control_rate_hz}) must be a whole multiple of "
                              f"display_rate_hz ({self.display_rate_hz}): the display is every n-th tick")
         return self

@@ -80,7 +80,7 @@ class RealtimeLog:
             raise UserError(status)
         self.stem = stem
         self.frames_file = frames_file
-        self._nan_row = (math.nan,) * (len(self.columns) - 1)
+        self._marker_pad = (math.nan,) * (len(self.columns) - 2)  # a marker row: (nan, trial index, nan...)
 
     @property
     def csv_path(self) -> Path:
@@ -112,7 +112,7 @@ class RealtimeLog:
         j = self.trial_index
         self.folder = Path(folder)
         self._events.put((TRIAL_MESSAGE, {"index": j, "folder": str(folder)}))
-        ok = self.rows.push((math.nan, float(j)) + self._nan_row[1:])
+        ok = self.rows.push((math.nan, float(j)) + self._marker_pad)
         if self.frames is not None:
             ok = self.frames.push((math.nan, j, MARKER_FLAG, 0, b"")) and ok
         return ok

@@ -63,8 +63,8 @@ def load_rig_config(path: str | Path) -> RigConfig:
     return rig
 
 
-#: Relative tolerance when the DBC's cycle times are compared with timing.yaml's rates.
-PERIOD_TOLERANCE = 1e-9
+#: Relative tolerance when the DBC's cycle times (whole ms) are compared with timing.yaml's rates.
+PERIOD_TOLERANCE = 1e-6
 #: DBC frame -> the timing.yaml rate its GenMsgCycleTime must equal.
 FRAME_RATES = {"MotorCommand": "control_rate_hz", "PedalState": "control_rate_hz",
                "VisualCue": "display_rate_hz"}
@@ -90,7 +90,7 @@ def load_protocol(cfg: "SimConfig", node: str = NODE_SIMULATOR) -> RigProtocol:
     for frame, key in FRAME_RATES.items():
         rate = getattr(cfg.timing, key)
         period = proto.period_s(frame)
-        if abs(period * rate - 1.0) > PERIOD_TOLERANCE + 1e-6:
+        if abs(period * rate - 1.0) > PERIOD_TOLERANCE:
             raise RigError(f"rig DBC {proto.path}: {frame} cycle time {period * 1000:g} ms disagrees with "
                            f"{key} = {rate:g} Hz in {cfg.files.get('timing', 'timing.yaml')}")
     return proto

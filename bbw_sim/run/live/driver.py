@@ -187,9 +187,9 @@ class LiveDriver:
         """Start arming trial ``spec``: its folder, its core, its ``trial`` event."""
         assert self.log is not None
         folder = self._folder_of(len(self.trials), spec)
-        if new_folder and not self.log.next_trial(folder):
-            self.abort("log_ring_full")
         if new_folder:
+            if not self.log.next_trial(folder):
+                self.abort("log_ring_full")
             self.link.new_trial(spec)
         rec = TrialRecord(spec, Path(folder), metadata=self.link.sim.metadata())
         self.trials.append(rec)
