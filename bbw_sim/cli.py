@@ -58,6 +58,20 @@ def _model(text: str) -> int:
     return int(text, 10)
 
 
+def _factor(text: str) -> float:
+    """A positive, finite decimal factor (``--speed 2``, ``--speed 0.5``)."""
+    v = float(text) if _DECIMAL.fullmatch(text) else math.nan
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"bad factor {text!r}: a positive number, e.g. 2 or 0.5")
+    return v
+
+
+def _trial_number(text: str) -> int:
+    if not _ASCII_DIGITS.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"bad trial number {text!r}: a whole number, as in summary.csv")
+    return int(text, 10)
+
+
 def _seconds(text: str) -> float:
     """A duration: a positive, finite decimal number of seconds."""
     v = float(text) if _DECIMAL.fullmatch(text) else math.nan
@@ -94,6 +108,16 @@ def _monitor_options(parser: argparse.ArgumentParser) -> None:
                              "UDP Server, JSON protocol; README 'Watching a trial live')")
     parser.add_argument("--no-monitor", action="store_true",
                         help="real time: no live monitor panel on the terminal (it shows when stdout is one)")
+
+
+def _feel_options(parser: argparse.ArgumentParser, required: bool) -> None:
+    """``fit`` and ``surface``: which feel is fitted (eq. 10 or eq. 8) and to which logged force."""
+    parser.add_argument("--feel", choices=("linear", "booster"), required=required, default=None,
+                        help="linear: eq. 10, F = C1 x + C2 dx/dt; booster: eq. 8 (C3 held at 1)"
+                             + ("" if required else "; with LOGs and no FEEL: the feel to fit and draw"))
+    parser.add_argument("--force", choices=("auto", "pedal", "pad"), default="auto",
+                        help="the force fitted: pedal_force_n (the rendered feel's), pad_force_n (the rig's force "
+                             "sensor); auto (default): pad for real-time rig logs with a pad force, else pedal")
 
 
 def _text(text: str) -> str:
@@ -188,6 +212,54 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("sessions", type=_path, nargs="+", help="session folders, or folders holding them (e.g. logs/)")
     an.add_argument("--out", type=_path, default=Path("analysis"), help="a new folder for the results (default analysis/)")
 
+    rp = sub.add_parser("replay", help="run a logged trial or session again: check it, show it, play its frames")
+    rp.add_argument("path", type=_path, help="a trial folder, or a session folder (sub-XX/ses-YY)")
+    rp.add_argument("--trial", type=_trial_number, default=None, metavar="K",
+                    help="of a session: only trial K (its number in summary.csv and in its folder's name)")
+    rp.add_argument("--check", action="store_true",
+                    help="feed the logged inputs through the core again: every column must come out exactly "
+                         "as logged (exit 1 naming the column and row if not)")
+    rp.add_argument("--display", choices=("window", "dummy", "auto"), default=None,
+                    help="show the trial as the subject saw it (dummy: SDL's off-screen driver)")
+    rp.add_argument("--record-frames", type=_path, default=None, metavar="DIR",
+                    help="write the display's frames as PNG files into DIR (a new or empty folder)")
+    rp.add_argument("--speed", type=_factor, default=1.0, metavar="X",
+                    help="play at X times real speed (display and --can; default 1)")
+    rp.add_argument("--can", type=_text, default=None, metavar="CONFIG",
+                    help="play the trial's raw frames (trial.blf) onto the bus of this rig config with their "
+                         "original timing, for candump or cantools monitor; MotorCommand frames are left out")
+    rp.add_argument("--with-motor-commands", action="store_true",
+                    help="with --can: send the MotorCommand frames too (only on a virtual bus: never to a rig)")
+    rp.add_argument("--quiet", action="store_true", help="no progress display")
+
+    fi = sub.add_parser("fit", help="identify a pedal feel (eq. 10 linear, eq. 8 booster) from logged stroke, rate "
+                                    "and force; write it as a pedal.yaml feel")
+    fi.add_argument("logs", type=_path, nargs="+", metavar="LOG",
+                    help="trial folders (holding trial.csv) or CSV files with pedal_stroke_m, pedal_velocity_m_s "
+                         "and pedal_force_n (or pad_force_n)")
+    _feel_options(fi, required=True)
+    fi.add_argument("--out", type=_path, default=None, metavar="FEEL.yaml",
+                    help="write the fit as a pedal.yaml feel entry here (never overwritten)")
+    fi.add_argument("--name", default="measured", help="the feel's name in pedal.yaml (default: measured)")
+
+    su = sub.add_parser("surface", help="draw the impedance surface F(x, dx/dt) of a feel, with logged points "
+                                        "on it (the paper's Fig. 5)")
+    su.add_argument("sources", type=_text, nargs="+", metavar="FEEL|LOG",
+                    help="a FEEL.yaml written by fit, or pedal:NAME (a feel of the pedal.yaml in use, e.g. "
+                         "pedal:booster); and/or LOGs, whose points are drawn (without a FEEL: fitted first, --feel)")
+    _feel_options(su, required=False)
+    su.add_argument("--out", type=_path, required=True, metavar="FIG.png", help="the figure (.png, .svg or .pdf; "
+                                                                               "never overwritten)")
+
+    ex = sub.add_parser("export", help="a trial or a whole session as one ASAM MDF 4 (.mf4) or Parquet file")
+    ex.add_argument("path", type=_path, metavar="PATH",
+                    help="a trial folder (trial.csv + trial.jsonl) or a session folder (e.g. logs/sub-01/ses-01)")
+    ex.add_argument("--format", choices=("mf4", "parquet"), required=True,
+                    help="mf4: ASAM MDF 4 (asammdf, MDF tools); parquet: one table (pandas, polars, R)")
+    ex.add_argument("--out", type=_path, default=None, metavar="FILE",
+                    help="the file to write (default PATH/trial.mf4 or PATH/session.parquet, ...; never overwritten)")
+    ex.add_argument("--quiet", action="store_true", help="no progress display")
+
     i = sub.add_parser("init", help="copy the default configs, scenarios and DBC into a lab folder to edit")
     i.add_argument("folder", type=_path, help="a new (or empty) folder")
     return p
@@ -199,17 +271,6 @@ def _refuse_existing(path: Path | None, option: str) -> None:
         raise UserError(f"{path} already exists and is never overwritten: choose another {option}")
 
 
-def _refuse_frames_folder(folder: Path | None) -> None:
-    """``--record-frames DIR``: a new or empty folder, so no frame of another recording is overwritten."""
-    if folder is None or not folder.exists():
-        return
-    if not folder.is_dir():
-        raise UserError(f"--record-frames {folder}: exists and is not a folder")
-    if any(folder.iterdir()):
-        raise UserError(f"--record-frames {folder}: the folder is not empty; frames are never overwritten: "
-                        f"choose a new or empty folder")
-
-
 def cmd_trial(args: argparse.Namespace) -> int:
     from .trial import TrialSpec, load_config
 
@@ -217,7 +278,6 @@ def cmd_trial(args: argparse.Namespace) -> int:
         raise UserError("--monitor-udp needs --rig CONFIG: the monitor watches the real-time loop")
     if args.plot:
         _refuse_existing(args.out / TRIAL_PNG, "--out (--plot draws OUT/trial.png)")
-    _refuse_frames_folder(args.record_frames)
     cfg = load_config(args.config_dir, args.scenario, args.rig)
     spec = TrialSpec(args.model, args.situation, args.seed, args.driver)
     spec.validate(cfg)
@@ -304,8 +364,88 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-HANDLERS = {"trial": cmd_trial, "plot": cmd_plot, "plant": cmd_plant, "bench": cmd_bench, "init": cmd_init,
-            "session": cmd_session, "analyze": cmd_analyze}
+def cmd_replay(args: argparse.Namespace) -> int:
+    from .run.replay import replay
+    from .trial import load_config
+
+    if args.with_motor_commands and args.can is None:
+        raise UserError("--with-motor-commands goes with --can CONFIG")
+    show = args.display is not None or args.record_frames is not None
+    return replay(args.path, args.trial, check=args.check, display=args.display, record_frames=args.record_frames,
+                  speed=args.speed, can_cfg=load_config(args.config_dir, None, args.can) if args.can else None,
+                  with_motor_commands=args.with_motor_commands, quiet=args.quiet,
+                  look_cfg=load_config(args.config_dir) if show else None)
+
+
+def _pedal_feels(config_dir: Path | None) -> tuple[object, Path, object]:
+    """``fit`` and ``surface``: the pedal.yaml in use (validated), its path, and ``check(where, data=None)``,
+    which validates ``data`` (None: the YAML file ``where``) as that pedal.yaml's ``feels:`` mapping
+    through its schema and returns the feels, or raises a ConfigError naming ``where`` (analysis/
+    imports no config: the schema is handed to it)."""
+    from .config import PedalConfig, config_dir_or_default, read_yaml, validate
+
+    path = config_dir_or_default(config_dir) / "pedal.yaml"
+    raw = read_yaml(path)
+    pedal = validate(PedalConfig, raw, path)
+
+    def check(where: Path, data: object = None) -> object:
+        feels = read_yaml(where) if data is None else data
+        if isinstance(feels, dict) and "feels" in feels:
+            raise UserError(f"{where} is a whole pedal.yaml, not a FEEL file: draw one of its feels with "
+                            f"--config-dir {where.parent} and pedal:NAME")
+        return validate(PedalConfig, {**raw, "feels": feels}, where).feels
+
+    return pedal, path, check
+
+
+def cmd_fit(args: argparse.Namespace) -> int:
+    from . import console
+    from .analysis.fit import fit_logs
+
+    _refuse_existing(args.out, "--out")
+    pedal, _, check = _pedal_feels(args.config_dir)
+    r = fit_logs(args.logs, args.feel, force=args.force, out=args.out, name=args.name,
+                 max_stroke_m=pedal.max_stroke_m, check_feels=check)
+    for note in r.notes:
+        console.warn(note)
+    console.param_table(r.feel.title, r.feel.table_rows(), r.lines())
+    if r.refused is not None:
+        raise UserError(r.refused)
+    return 0
+
+
+def cmd_surface(args: argparse.Namespace) -> int:
+    from . import console
+    from .analysis.surface import draw_surface
+
+    _refuse_existing(args.out, "--out")
+    pedal, path, check = _pedal_feels(args.config_dir)
+    r = draw_surface(args.sources, args.out, feel=args.feel, force=args.force, pedal=pedal, pedal_path=path,
+                     check_feels=check)
+    for note in r.notes:
+        console.warn(note)
+    if r.fit is not None:
+        console.param_table(r.fit.title, r.fit.table_rows(), r.fit.summary_lines())
+    console.info(r.summary())
+    return 0
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from . import console
+    from .analysis.export import export
+    from .trial import UNITS
+
+    done = export(args.path, args.format, args.out, units=UNITS,
+                  progress=lambda total: console.SessionProgress(total, 0, args.quiet))
+    for note in done.notes:
+        console.warn(note)
+    console.info(f"{done.kind} {args.path} -> {done.out}: {done.trials} trial(s), {done.rows} rows, "
+                 f"{done.columns} columns")
+    return 0
+
+
+HANDLERS = {"export": cmd_export, "fit": cmd_fit, "surface": cmd_surface, "trial": cmd_trial, "plot": cmd_plot, "plant": cmd_plant, "bench": cmd_bench, "init": cmd_init,
+            "session": cmd_session, "analyze": cmd_analyze, "replay": cmd_replay}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -81,6 +81,37 @@ def figures_table(title: str, rows: Iterable[tuple[str, str, str, str]]) -> None
     _out.print(table)
 
 
+def replay_check_table(worst: dict[str, dict[str, float]], columns: Iterable[str]) -> None:
+    """``replay --check``: the largest |logged - replayed| of every column, one column per replay pass."""
+    table = Table(title="replay --check: largest difference per column", show_lines=False)
+    table.add_column("column")
+    for name in worst:
+        table.add_column(name, justify="right")
+    for c in columns:
+        vals = [w.get(c) for w in worst.values()]
+        table.add_row(c, *("-" if v is None else "0" if v == 0 else f"[red]{v:.6g}[/red]" for v in vals))
+    _out.print(table)
+
+
+def param_table(title: str, rows: Iterable[tuple[str, str, str, str, str, str]], lines: Iterable[str] = ()) -> None:
+    """``fit``: a table (parameter, estimate, +- 95 % half-width, CI low, CI high, unit), then ``lines``
+    as plain text (paths and YAML are never read as rich markup)."""
+    from rich.text import Text
+
+    table = Table(title=Text(title), show_lines=False)
+    table.add_column("parameter")
+    table.add_column("estimate", justify="right")
+    table.add_column("± 95%", justify="right")
+    table.add_column("95% CI low", justify="right")
+    table.add_column("95% CI high", justify="right")
+    table.add_column("unit")
+    for r in rows:
+        table.add_row(*(Text(c) for c in r))
+    _out.print(table)
+    for line in lines:
+        _out.print(line, markup=False)
+
+
 def realtime_warnings(lines: Iterable[str]) -> None:
     """The real-time measures the system refused (SCHED_FIFO, mlockall, CPU pinning), one warning line
     each, before the first trial: the experimenter must know the loop's timing is not what it should be."""
@@ -248,3 +279,51 @@ class MonitorScreen:
         panel = monitor_panel(self._shown, self.warnings, self.udp_label, self._udp)
         parts = [self._bar.get_renderable(), panel] if self._bar is not None else [panel]
         self._live.update(Group(*parts), refresh=True)
+
+
+class StudyProgress:
+    """``bbw-sim study``: one rich bar of the trials done over the whole study, with the drivers done,
+    the trial-steps per second and the time left; finished drivers as lines above it.
+
+    Its console is bound to the terminal when it is made: a study's sessions run with their own
+    output redirected (to nothing), and the bar must not follow them there."""
+
+    def __init__(self, drivers: int, trials: int, quiet: bool = False) -> None:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+            TimeRemainingColumn
+
+        self.quiet = quiet
+        self._console = Console(file=sys.stdout, highlight=False, soft_wrap=True)
+        self._p = Progress(TextColumn("study"), BarColumn(), TextColumn("drivers {task.fields[drivers]}/" f"{drivers}"),
+                           TextColumn("· trials"), MofNCompleteColumn(), TextColumn("· {task.fields[rate]} trial-steps/s"),
+                           TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(), console=self._console,
+                           disable=quiet, transient=False, redirect_stdout=False, redirect_stderr=False)
+        self._task = self._p.add_task("study", total=trials, drivers=0, rate="-")
+
+    def __enter__(self) -> "StudyProgress":
+        self._p.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._p.__exit__(*exc)
+
+    def update(self, drivers_done: int, trials_done: int, steps_per_s: float) -> None:
+        self._p.update(self._task, completed=trials_done, drivers=drivers_done,
+                       rate=f"{steps_per_s:,.0f}" if steps_per_s > 0 else "-")
+
+    def line(self, text: str) -> None:
+        """A line above the bar (plain text: labels and paths are never read as markup)."""
+        if not self.quiet:
+            self._p.console.print(text, markup=False)
+
+
+def comparison_table(title: str, rows: Iterable[tuple[str, str, str, str]]) -> None:
+    """``bbw-sim study``: each effect (effect, ours, the paper's, verdict), plain text (never markup)."""
+    from rich.text import Text
+
+    table = Table(title=Text(title), show_lines=False)
+    for name in ("effect", "ours", "paper", "verdict"):
+        table.add_column(name)
+    for r in rows:
+        table.add_row(*(Text(c) for c in r))
+    _out.print(table)

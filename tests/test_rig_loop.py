@@ -24,7 +24,9 @@ import yaml
 from conftest import CI_BUS, DBC_PATH, REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
+from bbw_sim.run.replay import check_trial, describe_difference
 from bbw_sim.run.simulated import run_trial
+from test_replay import edit
 from bbw_sim.trial import TrialSpec, load_config
 
 PROTO_RIG = RigProtocol.from_dbc(DBC_PATH, node=NODE_RIG)
@@ -84,6 +86,17 @@ def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
     with can.LogReader(str(out / "trial.blf")) as reader:
         ids = {m.arbitration_id for m, _ in zip(reader, range(5000))}
     assert {0x010, 0x011, 0x030} <= ids, f"[{which}] raw frames logged: {sorted(map(hex, ids))}"
+    # replay --check (issue 11): the logged inputs through the core give every column exactly, and the
+    # inputs themselves are those of the frames on the bus (trial.blf)
+    res = check_trial(out)
+    assert set(res.passes) == {"core", "frames"}, f"[{which}] {res.passes.keys()} {res.notes}"
+    assert res.exact, f"[{which}] {describe_difference(res)}"
+    row = int(np.argmax(d["pedal_stroke_m"]))  # the pedal pressed: the stroke and torque move every tick
+    for column, value in (("pedal_stroke_m", repr(float(d["pedal_stroke_m"][row]) + 1e-4)),
+                          ("enabled", "0")):
+        bad = edit(out, tmp_path / f"edited-{column}", row, column, value)
+        name, first = check_trial(bad).first_difference()
+        assert (name, first.column, first.first_row) == ("frames", column, row), f"[{which}] {name} {first}"
 
 
 def _start_plant(rig: Path, log_dir: Path | None = None) -> subprocess.Popen:
@@ -411,6 +424,8 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
                 enables.append(bool(m.data[2] & 1))
     runs = np.diff(np.flatnonzero(np.diff(np.r_[1, np.array(enables, int), 1]) != 0))
     assert runs.size and runs.max() >= 900, f"[{which}] no second of disabled motor commands while paused"
+    res = check_trial(out)  # replay --check: a pause steps no tick, so the paused trial replays exactly
+    assert res.exact and "frames" in res.passes, f"[{which}] {describe_difference(res)} {res.notes}"
 
 
 DYING = textwrap.dedent("""

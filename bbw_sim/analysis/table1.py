@@ -47,6 +47,21 @@ def compare(dry: Sequence[float], wet: Sequence[float]) -> float:
     return float(stats.ttest_ind(np.asarray(dry, float), np.asarray(wet, float)).pvalue)
 
 
+def p_from_summary(dry_mean: float, dry_ci: float, dry_n: int, wet_mean: float, wet_ci: float, wet_n: int,
+                   level: float = CONFIDENCE) -> float:
+    """:func:`compare`'s p from what a table prints instead of the samples: each group's mean, the
+    half-width of its Student-t confidence interval (:func:`mean_ci`) and n.  The SD is recovered
+    from the half-width, ``ci = t_{(1+level)/2, n-1} sd / sqrt(n)``; nan if either n < 2."""
+    if dry_n < 2 or wet_n < 2:
+        return math.nan
+
+    def sd(ci: float, n: int) -> float:
+        return ci * math.sqrt(n) / float(stats.t.ppf(0.5 + level / 2, n - 1))
+
+    return float(stats.ttest_ind_from_stats(dry_mean, sd(dry_ci, dry_n), dry_n, wet_mean, sd(wet_ci, wet_n), wet_n,
+                                            equal_var=True).pvalue)
+
+
 @dataclass(frozen=True)
 class Cell:
     group: str

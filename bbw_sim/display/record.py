@@ -16,6 +16,19 @@ from ..errors import UserError
 from .snapshot import Snapshot
 
 
+def refuse_frames_folder(folder: Path | None) -> None:
+    """``--record-frames DIR``: a new or empty folder, so that no frame of another recording is
+    overwritten or mixed with this one (one line naming the folder otherwise).  Called before a run
+    starts, so nothing else is done first."""
+    if folder is None or not (folder.exists() or folder.is_symlink()):
+        return
+    if not folder.is_dir():
+        raise UserError(f"--record-frames {folder}: exists and is not a folder")
+    if any(folder.iterdir()):
+        raise UserError(f"--record-frames {folder}: the folder is not empty; frames are never overwritten: "
+                        f"choose a new or empty folder")
+
+
 class FrameRecorder:
     def __init__(self, folder: str | Path, lead_width_m: float) -> None:
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")

@@ -84,9 +84,10 @@ HEALTH_REASONS = ("disk_full", "log_write_failed", "log_writer_died", "log_write
 
 class RealtimeLog:
     def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
-                 frames_file: str | None = None, rate_hz: float = 1000.0) -> None:
+                 frames_file: str | None = None, rate_hz: float = 1000.0, exact: Sequence[str] = ()) -> None:
         self.folder = Path(folder)
         self.columns = tuple(columns)
+        self.exact = tuple(exact)  # columns written with round-trip precision (RowFile)
         self.rows = ShmRing("d" * len(self.columns), max(1, int(RING_SECONDS * rate_hz)))
         self.frames = ShmRing(FRAME_FORMAT, FRAME_RING_CAPACITY) if frames_file else None
         self.trial_index = 0
@@ -101,7 +102,7 @@ class RealtimeLog:
         parent, child = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(
             target=_writer_main,
-            args=(str(self.folder), stem, self.columns, self.rows.spec(),
+            args=(str(self.folder), stem, (self.columns, self.exact), self.rows.spec(),
                   self.frames.spec() if self.frames else None, frames_file, self._events, self._stop, child,
                   (self._heartbeat, self._status, self._error, self._settled)),
             name="bbw-log-writer",
@@ -273,10 +274,10 @@ class _TrialFiles:
     Trial j is complete once its three files are closed; then (and only if nothing has gone
     wrong) it gets its completion marker."""
 
-    def __init__(self, folder: str, stem: str, columns: tuple[str, ...], frames_file: str | None,
+    def __init__(self, folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[str, ...]], frames_file: str | None,
                  beat: Callable[[], None], dropped: Callable[[], int],
                  report: Callable[[BaseException], None]) -> None:
-        self.stem, self.columns, self.frames_file = stem, columns, frames_file
+        (self.columns, self.exact), self.stem, self.frames_file = columns, stem, frames_file
         self.beat, self.dropped, self.report = beat, dropped, report
         self.folders = {0: folder}
         self.refused: set[int] = set()  # trials whose folder was taken: reported, their records dropped
@@ -290,7 +291,7 @@ class _TrialFiles:
         self.events: EventFile | None = None
         self.canlog: Any = None
         self._refuse_taken(folder)
-        self.rows = RowFile(folder, columns, stem)
+        self.rows = RowFile(folder, self.columns, stem, self.exact)
         self.events = EventFile(folder, stem)
         self.canlog = self._open_frames(folder)
 
@@ -404,7 +405,7 @@ class _TrialFiles:
         self.beat()
         self.rows_j = j
         if j not in self.refused:
-            self.rows = RowFile(folder, self.columns, self.stem)
+            self.rows = RowFile(folder, self.columns, self.stem, self.exact)
 
     def _close_rows(self) -> None:
         old, self.rows = self.rows, None
@@ -527,7 +528,7 @@ def _name_process(name: bytes) -> None:
         pass
 
 
-def _writer_main(folder: str, stem: str, columns: tuple[str, ...], rows_spec: tuple, frames_spec: tuple | None,
+def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[str, ...]], rows_spec: tuple, frames_spec: tuple | None,
                  frames_file: str | None, events: Any, stop: Any, status: Any, shared: tuple) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's to handle; we drain until told
     _name_process(WRITER_PROCESS_NAME)

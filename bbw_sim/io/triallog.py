@@ -19,7 +19,9 @@ Files per trial, side by side:
 Rows are written as they come and flushed at least every
 ``FLUSH_PERIOD_ROWS`` rows (100 ms of trial time), so a crash loses at most
 that much.  Numbers are written with ``VALUE_FORMAT`` (9 significant digits:
-0.01 mm in 10 km, 0.1 Pa in 10 MPa), so the same trial gives the same bytes.
+0.01 mm in 10 km, 0.1 Pa in 10 MPa), so the same trial gives the same bytes;
+the columns the caller names ``exact`` (the inputs a replay feeds back into the
+core) with ``EXACT_FORMAT``, which reads back as the very same float64.
 Nothing is ever overwritten.  Closing a file flushes it, fsyncs it and fsyncs
 its folder, so a closed trial is on disk whatever happens next.  A write that
 fails (a full disk, an I/O error) raises :class:`LogWriteError`, which names
@@ -45,12 +47,13 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Collection, Iterable, Sequence
 
 from ..errors import LogError, UserError
 
 FLUSH_PERIOD_ROWS = 100
 VALUE_FORMAT = "%.9g"
+EXACT_FORMAT = "%.17g"  # 17 significant digits: every float64 reads back bit for bit (IEEE 754 round trip)
 MARKER_SUFFIX = ".complete.json"  # <stem>.complete.json: the completion marker
 MARKER_FORMAT = 1  # version of the marker's layout
 HASH_CHUNK_BYTES = 1 << 20  # files are hashed in chunks of this size (the real-time writer beats between them)
@@ -164,12 +167,14 @@ def _close_log_file(f: "RowFile | EventFile") -> None:
 class RowFile:
     """``<stem>.csv`` in ``folder``: a header of ``columns``, then one row per call."""
 
-    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial") -> None:
+    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
+                 exact: Collection[str] = ()) -> None:
         self.folder = Path(folder)
         _make_folder(self.folder)
         self.path = self.folder / f"{stem}.csv"
         self._f = _open_new(self.path)
-        self._fmt = VALUE_FORMAT.__mod__
+        # one printf line for the whole row: VALUE_FORMAT, EXACT_FORMAT for the ``exact`` columns
+        self._line = ",".join(EXACT_FORMAT if c in exact else VALUE_FORMAT for c in columns) + "\n"
         self._pending = 0
         self.rows = 0
         self.failed: LogWriteError | None = None
@@ -188,7 +193,7 @@ class RowFile:
 
     def row(self, values: Sequence[float | int | bool]) -> None:
         try:
-            self._f.write(",".join(map(self._fmt, values)) + "\n")
+            self._f.write(self._line % tuple(values))
             self.rows += 1
             self._pending += 1
             if self._pending >= FLUSH_PERIOD_ROWS:
@@ -253,13 +258,14 @@ class TrialLogWriter:
     raises :class:`LogWriteError`; after it, :meth:`try_event` still tries to add an event
     (e.g. ``end``) to the JSONL file."""
 
-    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial") -> None:
+    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
+                 exact: Collection[str] = ()) -> None:
         self.folder = Path(folder)
         self.stem = stem
         for p in (self.folder / f"{stem}.csv", self.folder / f"{stem}.jsonl", self.folder / marker_name(stem)):
             if p.exists():
                 raise UserError(f"{p} already exists; logs are never overwritten: choose another --out")
-        self._rows = RowFile(folder, columns, stem)
+        self._rows = RowFile(folder, columns, stem, exact)
         try:
             self._events = EventFile(folder, stem)
         except UserError:

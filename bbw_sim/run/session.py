@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
-import json
 import math
 import signal
 import time
@@ -95,13 +94,6 @@ def driver_for_subject(subject: str) -> int:
     if subject.isdigit():
         return min(int(subject), MAX_DRIVER_INDEX)
     return zlib.crc32(subject.encode()) % MAX_DRIVER_INDEX + 1
-
-
-def _resolved(cfg: SimConfig) -> dict[str, Any]:
-    """Every value the session runs with (the files after validation and the rig's overrides)."""
-    parts = ("vehicle", "brake", "pedal", "models", "driver", "plant", "controller", "timing", "scenario", "rig")
-    return {k: json.loads(getattr(cfg, k).model_dump_json(by_alias=True)) for k in parts
-            if getattr(cfg, k) is not None}
 
 
 def _now() -> str:
@@ -271,7 +263,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                 "mode": "real-time" if realtime else "simulated-time", "with_plant": with_plant,
                 "simulated_driver": driver, "bbw_sim_version": __version__, "config_sha256": cfg.digest,
                 "config": {k: str(v) for k, v in sorted(cfg.files.items())},
-                "config_resolved": _resolved(cfg),
+                "config_resolved": cfg.resolved,
                 "started": _now(), "ended": None, "status": STATUS_RUNNING}
         s.write_session(info)
         s.write_columns(_columns_doc())

@@ -16,7 +16,7 @@ from typing import Any, Callable
 
 from ..models.driver import Mode
 from ..models.population import draw_driver
-from ..trial import COLUMNS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
+from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
 
 
 @dataclass
@@ -97,7 +97,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         recorder = FrameRecorder(record_frames, cfg.vehicle.lead_car.width_m)
         on_display = lambda sim, t: recorder.add(snapshot_of(sim, t, False))  # noqa: E731
     t0 = time.perf_counter()
-    log = TrialLogWriter(out, columns=COLUMNS)
+    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS)
     running = True
     try:
         log.event("trial", t_s=0.0, mode="simulated-time", **SimCore(cfg, spec).metadata(),

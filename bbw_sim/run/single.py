@@ -14,6 +14,9 @@ def run_single(cfg: SimConfig, spec: TrialSpec, out: Path, *, realtime: bool, wi
     """Run one trial and print its outcome; the exit status (0, or 130 after Ctrl-C in real time).
     In real time ``monitor`` draws the experimenter's live panel (on a terminal) and ``monitor_udp``
     (host, port) streams it as UDP JSON."""
+    from ..display.record import refuse_frames_folder
+
+    refuse_frames_folder(record_frames)  # before anything runs
     if realtime:
         from .live.single import run_trial_live
 

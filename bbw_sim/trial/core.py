@@ -15,7 +15,7 @@ from typing import Any
 
 from ..models.impedance import ControllerState, ImpedanceController
 from ..models.systems import brake_system
-from .row import LogRow
+from .row import LOG_FORMAT, LogRow
 from .settings import SimConfig
 from .spec import TrialSpec, trial_rngs
 from .world import VehicleWorld
@@ -54,7 +54,7 @@ class SimCore:
             t, stroke_m, out.velocity_m_s, out.force_n, out.torque_nm, wh.omega_rad_s, wh.v_m_s, wh.slip,
             b.wheel_pressure_pa, int(b.abs_active), w.gap_m, ld.v_m_s, b.master_pressure_pa, b.brake_torque_nm,
             wh.friction_n, wh.x_m, w.visual_angle_rad, out.stiffness_scale, out.vibration_n, pad_force_n,
-            cns_command_m, int(w.phase), state_age_s, torque_applied_nm, wall_s,
+            cns_command_m, int(w.phase), state_age_s, torque_applied_nm, wall_s, int(enabled),
         )
         w.step(stroke_m, t)
         return row
@@ -96,5 +96,9 @@ class SimCore:
             "mu_peak": w.tyre.mu_peak,
             "mu_locked": w.tyre.mu_locked,
             "bbw_sim_version": __version__,
+            "log_format": LOG_FORMAT,
+            "driver": self.spec.driver,
             "config_sha256": self.cfg.digest,
+            # every value the trial ran with: bbw-sim replay rebuilds the very same core from it
+            "config_resolved": self.cfg.resolved,
         }

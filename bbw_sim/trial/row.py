@@ -37,10 +37,22 @@ class LogRow(NamedTuple):
     pedal_state_age_s: float  # s, age of the PedalState this tick used (real time; 0 in simulated time)
     torque_applied_nm: float  # N*m, torque the rig reports applying (MotorFeedback; simulated time: the plant's)
     wall_s: float  # s, monotonic wall clock since the trial's first tick (real time; nan in simulated time)
+    enabled: int  # 0/1, the link's verdict this tick: 1 torque allowed; 0 torque off (a fault, E-stop, re-arm)
 
 
 #: The CSV header: the row's fields, in order.
 COLUMNS: tuple[str, ...] = LogRow._fields
+
+#: Version of the trial log's contract (columns, their meaning, the ``trial`` event), written in the
+#: ``trial`` event as ``log_format``.  1: bbw-sim 0.3 and older (no field).  2: the ``enabled`` column,
+#: ``pedal_stroke_m`` written exactly, the resolved config in the ``trial`` event (``bbw-sim replay --check``).
+LOG_FORMAT = 2
+
+#: The logged inputs :meth:`bbw_sim.trial.core.SimCore.tick` computes from (besides t = row index x dt
+#: and the ``enabled`` flag, a 0/1): written with round-trip precision, so that a replay feeds the core
+#: the very same float64 it consumed (``bbw-sim replay --check``).  The other columns are written with 9
+#: significant digits; a replay compares them at that precision.
+EXACT_COLUMNS: tuple[str, ...] = ("pedal_stroke_m",)
 
 #: Unit of every column ("" for a dimensionless number, "0/1" for a flag, "enum" for a code).
 UNITS: dict[str, str] = {
@@ -50,6 +62,6 @@ UNITS: dict[str, str] = {
     "master_pressure_pa": "Pa", "brake_torque_nm": "N*m", "friction_force_n": "N", "position_m": "m",
     "visual_angle_rad": "rad", "stiffness_scale": "", "vibration_n": "N", "pad_force_n": "N",
     "cns_command_m": "m", "phase": "enum", "pedal_state_age_s": "s", "torque_applied_nm": "N*m",
-    "wall_s": "s",
+    "wall_s": "s", "enabled": "0/1",
 }
 assert tuple(UNITS) == COLUMNS, "UNITS must describe every LogRow field, in order"

@@ -8,11 +8,15 @@ the DBC, and may override the controller with that rig's own values.
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import Any
 
+from .. import __version__
 from .. import config as C
+from ..errors import UserError
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,17 @@ class SimConfig:
         """SHA-256 (first 16 hex) of every config file used: logged with each trial (read once)."""
         return {k: hashlib.sha256(p.read_bytes()).hexdigest()[:16] for k, p in sorted(self.files.items())}
 
+    @cached_property
+    def resolved(self) -> dict[str, Any]:
+        """Every value this config holds (each file after validation and the rig's overrides), as JSON
+        types: logged with each trial and session, and read back by :func:`from_resolved`."""
+        return {k: json.loads(getattr(self, k).model_dump_json(by_alias=True)) for k in RESOLVED_PARTS
+                if getattr(self, k) is not None}
+
+
+#: The parts of a SimConfig that :attr:`SimConfig.resolved` holds (rig: None in simulated time)
+RESOLVED_PARTS = ("vehicle", "brake", "pedal", "models", "driver", "plant", "controller", "timing", "scenario", "rig")
+
 
 _SCHEMAS = {
     "vehicle": C.VehicleConfig, "brake": C.BrakeConfig, "pedal": C.PedalConfig, "models": C.ModelsConfig,
@@ -81,3 +96,23 @@ def load_config(config_dir: str | Path | None = None, scenario: str | Path | Non
             raise C.ConfigError(files["scenario"], f"situations.{name}.road", s.road,
                                 f"not a surface of {files['vehicle']}; known: {', '.join(sorted(cfg.vehicle.surfaces))}")
     return cfg
+
+
+def from_resolved(resolved: dict[str, Any], where: str | Path = "<logged config>") -> SimConfig:
+    """The :class:`SimConfig` a trial ran with, from its logged ``config_resolved`` (no file is read).
+    A part that no longer validates (a log of another version) is one ConfigError naming ``where``."""
+    schemas = _SCHEMAS | {"scenario": C.ScenarioConfig, "rig": C.RigConfig}
+    parts: dict[str, Any] = {}
+    for k in RESOLVED_PARTS:
+        if k not in resolved:
+            if k == "rig":
+                continue
+            raise UserError(f"{where}: the logged config (config_resolved) has no {k!r} part")
+        try:
+            # lax: JSON made the int keys strings; the values were validated strictly when the trial ran
+            parts[k] = schemas[k].model_validate(resolved[k], strict=False)
+        except Exception as exc:  # pydantic's ValidationError: a log of another version
+            lines = str(exc).splitlines()
+            raise UserError(f"{where}: the logged config (config_resolved.{k}) does not validate in bbw-sim "
+                            f"{__version__}: {' '.join(lines[1:3]) if len(lines) > 1 else lines[0]}") from None
+    return SimConfig(**parts)

@@ -40,7 +40,7 @@ from ...rig.bus import drain, load_protocol, open_bus
 from ...rig.protocol import FaultCode, PedalState, new_session
 from ...rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions, probe_warnings
 from ...rt.procstat import cpu_seconds
-from ...trial import COLUMNS, SimConfig, TrialSpec
+from ...trial import COLUMNS, EXACT_COLUMNS, SimConfig, TrialSpec
 from .link import ECHO, FAULT_CODES, FAULT_NUMBERS, FATAL, SimulatorLink
 from .monitor import STATE_ARMING, STATE_IDLE, STATE_OPERATOR, STATE_PAUSED, STATE_RUNNING, UNKNOWN_FAULT
 from .operator import OperatorInput
@@ -204,7 +204,7 @@ class LiveDriver:
                                                     FRAMES_PER_S)
             check_free_space(folder_of(0, first), self.trial_bytes)
             self.log = RealtimeLog(folder_of(0, first), COLUMNS, frames_file=FRAMES_FILE,
-                                   rate_hz=cfg.control_rate_hz)
+                                   rate_hz=cfg.control_rate_hz, exact=EXACT_COLUMNS)
             self._begin(first, new_folder=False)
             if self.with_plant:
                 plant = start_plant(cfg, first, self.plant_stats)
@@ -262,7 +262,7 @@ class LiveDriver:
         self.trials.append(rec)
         self.trial_no = self.trial_base + len(self.trials)
         self.log.event("trial", t_s=0.0, mode="real-time", rig=self.cfg.rig.name, bus=self.where,
-                       dbc_sha256=self.proto.sha256, **rec.metadata)
+                       dbc=str(self.proto.path), dbc_sha256=self.proto.sha256, **rec.metadata)
         self.state = "arm"
         self.armed_ticks = 0
         self.k = 0  # ticks the world has stepped in this trial
