@@ -153,3 +153,17 @@ def test_a_crashed_trial_replays_the_rows_it_kept(trial, tmp_path):
     (cut / "trial.complete.json").unlink()
     res = check_trial(cut)
     assert res.exact and any("last row" in n or "cut" in n for n in res.notes), res.notes
+
+
+@pytest.mark.parametrize("verb", [("replay", "{t}", "--check"), ("plot", "{t}", "--png", "{o}/x.png"),
+                                  ("export", "{t}", "--format", "parquet", "--out", "{o}/x.parquet"),
+                                  ("fit", "{t}", "--feel", "linear")])
+def test_every_reader_refuses_a_log_of_a_newer_format_in_one_line(trial, tmp_path, verb):
+    newer = shutil.copytree(trial, tmp_path / "newer")
+    lines = (newer / "trial.jsonl").read_text().splitlines()
+    ev = json.loads(lines[0])
+    ev["log_format"] = 3
+    (newer / "trial.jsonl").write_text("\n".join([json.dumps(ev)] + lines[1:]) + "\n")
+    args = [a.format(t=newer, o=tmp_path) for a in verb]
+    _one_line(bbw(*args), "trial.jsonl line 1", "newer")
+    assert not any(tmp_path.glob("x.*")), "nothing is written from a log this version cannot read"

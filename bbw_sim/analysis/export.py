@@ -68,7 +68,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 from .. import __version__
 from ..errors import LogError, UserError
-from ..io.triallog import check_complete, read_events, read_rows
+from ..io.triallog import check_complete, log_format, read_events, read_rows
 from ..phases import Phase
 
 TRIAL_CSV, TRIAL_JSONL = "trial.csv", "trial.jsonl"
@@ -270,6 +270,7 @@ def _trial(folder: Path, index: int | None, notes: list[str]) -> _Trial:
     events = read_events(jsonl_path, notes)
     if not events or events[0].get("event") != "trial":
         raise LogError(f"{jsonl_path} line 1 is not the trial event (not a bbw-sim trial log)")
+    log_format(events[0], jsonl_path)  # a newer log's columns may mean other things: refused, one line
     return _Trial(folder, index, columns, dict(events[0]), [dict(e) for e in events[1:]], jsonl)
 
 

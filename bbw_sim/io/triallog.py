@@ -52,6 +52,10 @@ from typing import Any, Callable, Collection, Iterable, Sequence
 from ..errors import LogError, UserError
 
 FLUSH_PERIOD_ROWS = 100
+#: Version of the trial log's contract (columns, their meaning, the ``trial`` event), which the writers put
+#: in the ``trial`` event as ``log_format``.  1: bbw-sim 0.3 and older (no field).  2 (bbw-sim 0.4): the
+#: ``enabled`` column, ``pedal_stroke_m`` written exactly, the resolved config in the ``trial`` event.
+LOG_FORMAT = 2
 VALUE_FORMAT = "%.9g"
 EXACT_FORMAT = "%.17g"  # 17 significant digits: every float64 reads back bit for bit (IEEE 754 round trip)
 MARKER_SUFFIX = ".complete.json"  # <stem>.complete.json: the completion marker
@@ -455,6 +459,29 @@ def _cut_tail(text: str, p: Path, notes: list[str], what: str) -> str:
     return kept
 
 
+def log_format(trial_event: dict[str, Any], path: str | Path) -> int:
+    """The log format of a trial whose ``trial`` event (line 1 of ``path``) this is; a log of a newer
+    format than this version reads is a LogError naming the file (its columns may mean something else)."""
+    fmt = trial_event.get("log_format", 1)
+    if not isinstance(fmt, int) or isinstance(fmt, bool) or fmt < 1:
+        raise LogError(f"{path} line 1: log_format {fmt!r} is not a format version")
+    if fmt > LOG_FORMAT:
+        raise LogError(f"{path} line 1: log format {fmt} is newer than this bbw-sim reads (up to {LOG_FORMAT}): "
+                       f"use the version that wrote it ({trial_event.get('bbw_sim_version', '?')}) or a newer one")
+    return fmt
+
+
+def _refuse_newer(jsonl: Path) -> None:
+    """:func:`log_format` of the trial event on the first line of ``jsonl``, if there is one."""
+    try:
+        with open(jsonl, "rb") as f:
+            first = json.loads(f.readline().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return  # no such file, or not readable: read_events says what is wrong with it
+    if isinstance(first, dict) and first.get("event") == "trial":
+        log_format(first, jsonl)
+
+
 def read_events(path: str | Path, notes: list[str] | None = None) -> Events:
     """Read a trial JSONL file into a list of dicts.  A torn last line (cut by a crash) is dropped
     and said so in ``notes`` (if given) and in the result's ``notes``."""
@@ -484,10 +511,12 @@ def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
     A last row cut by a crash (no newline at its end) is dropped and said so: a line such as
     ``"trial.csv: last row is incomplete (cut by a crash or a full disk), dropped"`` is appended to ``notes``
     (if given) and is in the result's ``notes``.  Any other row that does not hold exactly one
-    number per column is a :class:`LogError` naming the file and the line."""
+    number per column is a :class:`LogError` naming the file and the line.  A CSV beside the JSONL of
+    a trial of a newer log format (:func:`log_format`) is a LogError too: its columns may mean other things."""
     import numpy as np
 
     p = Path(path)
+    _refuse_newer(p.with_suffix(".jsonl"))
     said: list[str] = []
     text = _read_text(p)
     if not text:

@@ -37,7 +37,8 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from ..errors import LogError, UserError
-from ..trial import COLUMNS, EXACT_COLUMNS, LOG_FORMAT, LogRow, SimConfig, SimCore, TrialSpec
+from ..io.triallog import LOG_FORMAT, log_format
+from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, SimConfig, SimCore, TrialSpec
 
 TRIAL_CSV = "trial.csv"
 TRIAL_JSONL = "trial.jsonl"
@@ -153,11 +154,10 @@ def load_trial(folder: Path) -> LoggedTrial:
     ev = events[0] if events else {}
     if ev.get("event") != "trial":
         raise UserError(f"{jsonl} line 1: not a trial log (its first event is not 'trial')")
-    fmt = ev.get("log_format", 1)
-    if not isinstance(fmt, int) or fmt > LOG_FORMAT:
-        raise UserError(f"{jsonl} line 1: log format {fmt!r} is newer than this bbw-sim reads "
-                        f"(up to {LOG_FORMAT}): replay it with the version that wrote it "
-                        f"({ev.get('bbw_sim_version', '?')})")
+    try:
+        fmt = log_format(ev, jsonl)
+    except LogError as exc:
+        raise UserError(str(exc)) from None
     if fmt < LOG_FORMAT or "config_resolved" not in ev:
         raise UserError(f"{jsonl} line 1: log format {fmt} (bbw-sim {ev.get('bbw_sim_version', '?')}) does not "
                         f"hold the resolved config and the enabled column a replay needs (format {LOG_FORMAT}, "

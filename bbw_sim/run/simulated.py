@@ -86,7 +86,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     trial gets no completion marker."""
     from ..errors import UserError
     from ..io.diskspace import check_free_space, trial_bytes_estimate
-    from ..io.triallog import LogWriteError, TrialLogWriter
+    from ..io.triallog import LOG_FORMAT, LogWriteError, TrialLogWriter
 
     check_free_space(out, trial_bytes_estimate(COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s))
     on_display = None
@@ -100,7 +100,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS)
     running = True
     try:
-        log.event("trial", t_s=0.0, mode="simulated-time", **SimCore(cfg, spec).metadata(),
+        log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **SimCore(cfg, spec).metadata(),
                   simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict())
         result = run_trial(cfg, spec, on_row=log.row,
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)

@@ -14,10 +14,10 @@ the core in some time base live in :mod:`bbw_sim.run`.
 
 from .core import SimCore
 from .plant import PlantCore
-from .row import COLUMNS, EXACT_COLUMNS, LOG_FORMAT, UNITS, LogRow
+from .row import COLUMNS, EXACT_COLUMNS, UNITS, LogRow
 from .settings import SimConfig, load_config
 from .spec import TrialSpec, trial_rngs
 from .world import TrialEvent, VehicleWorld
 
-__all__ = ["SimCore", "PlantCore", "LogRow", "COLUMNS", "EXACT_COLUMNS", "LOG_FORMAT", "UNITS", "SimConfig", "load_config", "TrialSpec",
+__all__ = ["SimCore", "PlantCore", "LogRow", "COLUMNS", "EXACT_COLUMNS", "UNITS", "SimConfig", "load_config", "TrialSpec",
            "trial_rngs", "TrialEvent", "VehicleWorld"]

@@ -15,7 +15,7 @@ from typing import Any
 
 from ..models.impedance import ControllerState, ImpedanceController
 from ..models.systems import brake_system
-from .row import LOG_FORMAT, LogRow
+from .row import LogRow
 from .settings import SimConfig
 from .spec import TrialSpec, trial_rngs
 from .world import VehicleWorld
@@ -96,7 +96,6 @@ class SimCore:
             "mu_peak": w.tyre.mu_peak,
             "mu_locked": w.tyre.mu_locked,
             "bbw_sim_version": __version__,
-            "log_format": LOG_FORMAT,
             "driver": self.spec.driver,
             "config_sha256": self.cfg.digest,
             # every value the trial ran with: bbw-sim replay rebuilds the very same core from it

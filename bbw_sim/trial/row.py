@@ -43,11 +43,6 @@ class LogRow(NamedTuple):
 #: The CSV header: the row's fields, in order.
 COLUMNS: tuple[str, ...] = LogRow._fields
 
-#: Version of the trial log's contract (columns, their meaning, the ``trial`` event), written in the
-#: ``trial`` event as ``log_format``.  1: bbw-sim 0.3 and older (no field).  2: the ``enabled`` column,
-#: ``pedal_stroke_m`` written exactly, the resolved config in the ``trial`` event (``bbw-sim replay --check``).
-LOG_FORMAT = 2
-
 #: The logged inputs :meth:`bbw_sim.trial.core.SimCore.tick` computes from (besides t = row index x dt
 #: and the ``enabled`` flag, a 0/1): written with round-trip precision, so that a replay feeds the core
 #: the very same float64 it consumed (``bbw-sim replay --check``).  The other columns are written with 9

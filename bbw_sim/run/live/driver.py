@@ -35,6 +35,7 @@ from ...display.channels import EventKind
 from ...errors import RigError, UserError
 from ...io.diskspace import check_free_space, trial_bytes_estimate
 from ...io.rtlog import RealtimeLog
+from ...io.triallog import LOG_FORMAT
 from ...phases import Phase
 from ...rig.bus import drain, load_protocol, open_bus
 from ...rig.protocol import FaultCode, PedalState, new_session
@@ -261,7 +262,7 @@ class LiveDriver:
         rec = TrialRecord(spec, Path(folder), metadata=self.link.sim.metadata())
         self.trials.append(rec)
         self.trial_no = self.trial_base + len(self.trials)
-        self.log.event("trial", t_s=0.0, mode="real-time", rig=self.cfg.rig.name, bus=self.where,
+        self.log.event("trial", t_s=0.0, mode="real-time", log_format=LOG_FORMAT, rig=self.cfg.rig.name, bus=self.where,
                        dbc=str(self.proto.path), dbc_sha256=self.proto.sha256, **rec.metadata)
         self.state = "arm"
         self.armed_ticks = 0
