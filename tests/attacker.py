@@ -8,13 +8,17 @@ MODE is one of
   flood     random 8-byte payloads on the MotorCommand ID at 5 kHz;
   pedal     right after each genuine PedalState, one with counter + 1 and the stroke at 100 mm.
 It waits for the genuine traffic first, then attacks for SECONDS and prints, as JSON, how
-many frames it sent and the bus time (epoch s) of its first one.
+many frames it sent, the bus time (epoch s) of its first one, and how many of its own frames the
+bus looped back to it.  udp_multicast echoes a sender's own frames even with
+receive_own_messages false: the attacker remembers what it sent and never reacts to those
+(otherwise "hijack" and "pedal" answer their own frames and become a self-amplifying storm).
 """
 
 from __future__ import annotations
 
 import json
 import random
+from collections import Counter
 import sys
 import time
 
@@ -54,9 +58,12 @@ def main() -> int:
         return 1
     sim.session = session
     t0 = time.monotonic()
+    mine: Counter[tuple[int, bytes]] = Counter()  # (ID, payload) of frames sent, not yet seen back
+    echoes = 0
 
     def send(msg) -> None:
         nonlocal sent, first
+        mine[(msg.arbitration_id, bytes(msg.data))] += 1  # before send: the echo may come back at once
         bus.send(msg)
         sent += 1
         if first is None:
@@ -81,6 +88,11 @@ def main() -> int:
             m = bus.recv(0.01)
             if m is None:
                 continue
+            key = (m.arbitration_id, bytes(m.data))
+            if mine[key] > 0:  # our own frame, looped back by the bus: not genuine traffic
+                mine[key] -= 1
+                echoes += 1
+                continue
             if mode == "hijack" and m.arbitration_id == mc:
                 sim._tx_counter[mc] = ((m.data[6] & 0x0F) + 1) % 16
                 send(sim.encode_motor_command(torque, True))
@@ -88,7 +100,7 @@ def main() -> int:
                 rigp._tx_counter[ps] = ((m.data[6] & 0x0F) + 1) % 16
                 send(rigp.encode_pedal_state(SPOOF_STROKE_M, 300.0, motor_enabled=True))
     bus.shutdown()
-    print(json.dumps({"sent": sent, "first_t": first, "session": session}))
+    print(json.dumps({"sent": sent, "first_t": first, "session": session, "echoes": echoes}))
     return 0
 
 

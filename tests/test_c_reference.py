@@ -42,8 +42,12 @@ TORQUE_TOL_NM = 1e-9
 # Time bases of the runs: the tick clock (``now``) and the bus clock (frame timestamps) differ,
 # as in the plant (monotonic clock vs kernel receive stamps); rounding differs with the magnitude.
 BASES = ((0.0, 0.0), (12345.678, 1.7e9 + 0.123))
+# Each vector runs on both bases with R4 measured from the receive stamps (the plant's way: the stamp
+# offset set to the tick clock minus the bus clock), and once with no offset (a command counts as
+# received at the tick that reads it: the guard's default, and what tests/inproc.py relies on).
+RUNS = tuple((now0, ts0, now0 - ts0) for now0, ts0 in BASES) + ((BASES[0][0], BASES[0][1], None),)
 MAX_ONSETS = 8
-RX_ACCEPTED, RX_OTHER_SESSION, RX_IGNORED = 0, 1, 2
+RX_ACCEPTED, RX_OTHER_SESSION, RX_IGNORED, RX_FOREIGN = 0, 1, 2, 8
 CAN_EXTENDED, CAN_REMOTE, CAN_ERROR, CAN_FD = 0x01, 0x02, 0x04, 0x08
 TOTALS = {"vectors": 0, "ticks": 0, "frames": 0, "onsets": 0}
 
@@ -84,6 +88,8 @@ SHIM = r"""
 #include "bbw_rig_guard.h"
 #define N(x) (double)(x)
 size_t shim_sizeof_guard(void) { return sizeof(struct bbw_rig_guard); }
+int shim_held(const struct bbw_rig_guard *g) { return g->held; }
+unsigned shim_held_ticks(const struct bbw_rig_guard *g) { return g->held_ticks; }
 void shim_layout(size_t *o) {
     o[0] = sizeof(struct bbw_can_frame); o[1] = offsetof(struct bbw_can_frame, timestamp_s);
     o[2] = sizeof(struct bbw_rig_tick); o[3] = offsetof(struct bbw_rig_tick, onsets);
@@ -148,9 +154,17 @@ def lib(tmp_path_factory):
     L.bbw_rig_guard_trip.argtypes = [ctypes.c_void_p, ctypes.c_uint8, ctypes.c_uint16]
     L.bbw_rig_guard_receives.restype = ctypes.c_bool
     L.bbw_rig_guard_receives.argtypes = [ctypes.c_uint32]
+    L.bbw_rig_guard_sends.restype = ctypes.c_bool
+    L.bbw_rig_guard_sends.argtypes = [ctypes.c_uint32]
+    L.bbw_rig_guard_set_stamp_offset.restype = None
+    L.bbw_rig_guard_set_stamp_offset.argtypes = [ctypes.c_void_p, ctypes.c_double]
     L.bbw_rig_guard_counts.restype = ctypes.POINTER(Counts)
     L.bbw_rig_guard_counts.argtypes = [ctypes.c_void_p]
     L.shim_sizeof_guard.restype = ctypes.c_size_t
+    L.shim_held.restype = ctypes.c_int
+    L.shim_held.argtypes = [ctypes.c_void_p]
+    L.shim_held_ticks.restype = ctypes.c_uint
+    L.shim_held_ticks.argtypes = [ctypes.c_void_p]
     L.shim_layout.argtypes = [ctypes.POINTER(ctypes.c_size_t)]
     L.shim_constants.argtypes = [ctypes.POINTER(ctypes.c_double)]
     layout = (ctypes.c_size_t * 10)()
@@ -195,6 +209,9 @@ class Vector:
     trips: dict[int, FaultCode] = field(default_factory=dict)
     stamps: dict[int, float] = field(default_factory=dict)
     take_events: bool = True
+    #: tick -> s the bus clock has been stepped back by from that tick on (a caller that resamples
+    #: its stamp offset every tick, as the plant does, follows the step)
+    clock_back: dict[int, float] = field(default_factory=dict)
 
     def add(self, k: int, *frames: tuple[float, can.Message]) -> None:
         self.ticks.append((k, list(frames)))
@@ -209,18 +226,23 @@ class Trace:
     onsets: list[list[tuple[int, int]]] = field(default_factory=list)
     cleared: list[list[int]] = field(default_factory=list)
     session: list[int] = field(default_factory=list)
+    held: list[bool] = field(default_factory=list)  # R1b: the tick held (more than one command)
 
     def codes(self) -> list[int]:
         return [c for tick in self.onsets for c, _ in tick]
 
 
-def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0) -> Trace:
+def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0,
+             stamp_offset_s: float | None = None) -> Trace:
     dt = cfg.dt
     limits = RigLimits.from_plant(cfg.plant)
     py = CommandGuard(load_protocol(cfg, node=NODE_RIG), limits, dt)
     cg = ctypes.create_string_buffer(lib.shim_sizeof_guard())
     assert lib.bbw_rig_guard_init(cg, ctypes.byref(Limits(limits.torque_limit_nm, limits.pull_limit_nm,
                                                           limits.max_slew_nm_per_s, limits.watchdog_s)), dt) == 0
+    if stamp_offset_s is not None:
+        py.stamp_offset_s = stamp_offset_s
+        lib.bbw_rig_guard_set_stamp_offset(cg, stamp_offset_s)
     counts = lib.bbw_rig_guard_counts(cg).contents
     tick = Tick()
     trace = Trace()
@@ -228,7 +250,10 @@ def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0)
     n_onsets = n_cleared = 0  # events already compared (take_events False)
     for k, frames in vec.ticks:
         now = base_now + k * dt
-        where = f"vector {vec.name!r}, base {base_now}/{base_ts}, tick {k}"
+        where = f"vector {vec.name!r}, base {base_now}/{base_ts}, offset {stamp_offset_s}, tick {k}"
+        if stamp_offset_s is not None and k in vec.clock_back:
+            py.stamp_offset_s = stamp_offset_s + vec.clock_back[k]
+            lib.bbw_rig_guard_set_stamp_offset(cg, py.stamp_offset_s)
         if k in vec.trips:
             py._trip(vec.trips[k])
             lib.bbw_rig_guard_trip(cg, int(vec.trips[k]), 0)
@@ -239,6 +264,8 @@ def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0)
             c = lib.bbw_rig_guard_receive(cg, ctypes.byref(_c_frame(msg)), now, None)
             assert (p is not None) == (c in (RX_ACCEPTED, RX_OTHER_SESSION)), \
                 f"{where}, frame {i} {msg}: Python {p!r}, C result {c}"
+            foreign = (msg.arbitration_id in py.own_ids and not msg.is_extended_id)
+            assert (c == RX_FOREIGN) == foreign, f"{where}, frame {i} {msg}: C result {c}"
             nframes += 1
         pc = py.rx.counts
         assert [getattr(counts, n) for n in COUNT_FIELDS] == [getattr(pc, n) for n in COUNT_FIELDS], where
@@ -263,11 +290,13 @@ def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0)
         assert abs(p_torque - c_torque) <= TORQUE_TOL_NM and tick.torque_nm == c_torque, \
             f"{where}: torque Python {p_torque!r} N*m, C {c_torque!r} N*m"
         assert c_state == p_state, f"{where}: Python {p_state} != C {c_state}"
+        assert (bool(lib.shim_held(cg)), lib.shim_held_ticks(cg)) == (py.held, py.held_ticks), f"{where}: R1b hold"
         trace.torque.append(p_torque)
         trace.code.append(int(py.code))
         trace.onsets.append(p_onsets)
         trace.cleared.append(p_state["cleared"])
         trace.session.append(p_state["session"])
+        trace.held.append(py.held)
     TOTALS["vectors"] += 1
     TOTALS["ticks"] += len(vec.ticks)
     TOTALS["frames"] += nframes
@@ -275,8 +304,8 @@ def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0)
     return trace
 
 
-def run_all_bases(lib, cfg, vec: Vector) -> Trace:
-    traces = [run_both(lib, cfg, vec, *base) for base in BASES]
+def run_all_bases(lib, cfg, vec: Vector, runs=RUNS) -> Trace:
+    traces = [run_both(lib, cfg, vec, *run) for run in runs]
     return traces[0]
 
 
@@ -426,6 +455,7 @@ def test_counter_hijack(lib, cfg):
     # tick 101 (index 100) carries the first forged frame; the next genuine frame is stale
     assert tr.onsets[101] == [(FaultCode.SECOND_SENDER, 0x10)]
     assert all(t == 0.0 for t in tr.torque[101:])
+    assert tr.held[100] and tr.torque[100] == tr.torque[99] == 30.0  # R1b: the forged one never applied
 
 
 @pytest.mark.parametrize("valid_crc", [False, True])
@@ -751,6 +781,7 @@ def test_a_clock_stepping_back_is_no_second_sender_or_bad_frame(lib, cfg):
         if k > 400:
             ts -= 1e-6 * (k - 400)  # ... and then it runs slow, by a microsecond a tick
         vec.stamps[id(m)] = ts
+        vec.clock_back[k] = (k - 1 + GENUINE_AT) * dt - ts  # the plant resamples its stamp offset
         vec.add(k, (GENUINE_AT, m))
     tr = run_all_bases(lib, cfg, vec)
     assert tr.codes() == [] and tr.torque[-1] == 30.0
@@ -779,6 +810,7 @@ def test_a_clock_stepping_back_is_no_second_sender_or_bad_frame(lib, cfg):
             frames = [(GENUINE_AT, sim.cmd(30.0, True, k)) for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES)]
         for _, m in frames:
             vec.stamps[id(m)] = 0.0123 if 20 <= k <= 30 else (k - 1 + GENUINE_AT) * dt
+        vec.clock_back[k] = (k - 1 + GENUINE_AT) * dt - vec.stamps[id(frames[0][1])]  # resampled offset
         vec.add(k, *frames)
     tr = run_all_bases(lib, cfg, vec)
     assert tr.codes() == [FaultCode.SECOND_SENDER] and tr.onsets[29] == [(FaultCode.SECOND_SENDER, 0x10)]
@@ -908,6 +940,110 @@ def test_seeded_random_mix(lib, cfg, seed):
     vec = random_mix(cfg, seed, 4000)
     tr = run_all_bases(lib, cfg, vec)
     assert any(t != 0.0 for t in tr.torque)  # the mix does apply torque between its faults
+
+
+# --------------------------------------------------------------------------- R1b, the exit burst, own IDs, R4
+@pytest.mark.parametrize("forged_first", [False, True])
+def test_a_forged_command_in_the_genuine_ones_tick_is_never_applied(lib, cfg, forged_first):
+    """R1b: with the sniffed session and the next counter, after (or before) the genuine command in
+    one tick: held (or latched at once), never applied."""
+    sim = Sim(cfg, SESSION_A)
+    bad = Sim(cfg, SESSION_A)
+    vec = Vector(f"forged in the genuine tick (first: {forged_first})")
+    for k in range(1, 61):
+        g = sim.cmd(4.32, True, k)
+        frames = [(GENUINE_AT, g)]
+        if k == 40:
+            c = counter_of(sim.p, g) + (0 if forged_first else 1)
+            frames.append((GENUINE_AT + (-0.1 if forged_first else 0.1), bad.forge(150.0, True, c, SESSION_A)))
+        vec.add(k, *frames)
+    tr = run_all_bases(lib, cfg, vec)
+    assert max(tr.torque) == tr.torque[38] == 4.32
+    assert tr.torque[39] == (0.0 if forged_first else 4.32) and all(t == 0.0 for t in tr.torque[40:])
+    assert tr.codes() == [FaultCode.SECOND_SENDER]
+
+
+def test_commands_queued_by_a_stall_of_the_rig_are_held(lib, cfg):
+    """R1b: a rig that did not run for a few ticks reads the queued commands in one tick (stamps one
+    period apart, consecutive counters): held, no fault; then the next single command is applied."""
+    sim = Sim(cfg, SESSION_A)
+    vec = Vector("rig stall")
+    for k in range(1, 101):
+        if 50 <= k < 53:
+            continue  # the rig does not run; the commands of ticks 50..53 wait in its socket
+        if k == 53:
+            frames = [(GENUINE_AT + 0.01 * j, sim.cmd(10.0 + kk, True, kk)) for j, kk in enumerate(range(50, 54))]
+            for (_, m), kk in zip(frames, range(50, 54)):
+                vec.stamps[id(m)] = (kk - 1 + GENUINE_AT) * cfg.dt  # received one period apart
+        else:
+            frames = [(GENUINE_AT, sim.cmd(10.0 + k, True, k))]
+        vec.add(k, *frames)
+    tr = run_all_bases(lib, cfg, vec)
+    i = [k for k, _ in vec.ticks].index(53)
+    assert tr.codes() == [] and tr.held[i] and tr.torque[i] == tr.torque[i - 1]
+    assert not tr.held[i + 1] and tr.torque[i + 1] == 10.0 + 54
+
+
+def test_the_exit_burst_is_no_second_sender(lib, cfg):
+    """The simulator's exit after frames at the late edge of their jitter: the tick's command, then
+    DISABLE_REPEATS disable frames at once.  Torque zero in that tick (R1b with a disable frame), and
+    the disable frames of the locked session with the next counters do not count toward the rate."""
+    from bbw_sim.run.live.driver import DISABLE_REPEATS
+    sim = Sim(cfg, SESSION_A)
+    vec = Vector("exit burst")
+    for k in range(1, 41):
+        frac = 0.95 if k % 2 else 0.05  # bunched: two frames 0.1 ms apart every 2 ms
+        vec.add(k, (frac, sim.cmd(30.0, True, k)))
+    burst = [(0.96, sim.cmd(30.0, True, 41))] + [(0.97 + 0.001 * j, sim.p.disable_frame())
+                                                  for j in range(DISABLE_REPEATS + RATE_SLACK_FRAMES)]
+    vec.add(41, *burst)
+    tr = run_all_bases(lib, cfg, vec)
+    assert tr.codes() == [] and tr.torque[-1] == 0.0 and tr.torque[-2] == 30.0
+
+
+def test_frames_on_the_rigs_own_ids_are_a_second_sender(lib, cfg):
+    """R2: a standard frame on PedalState, MotorFeedback, RigFault or RigStatus (IDs only the rig sends)
+    is a second sender with that ID as detail; a 29-bit frame with the same number is not."""
+    rig = load_protocol(cfg, node=NODE_RIG)
+    spoofs = [rig.encode_pedal_state(0.1, 0.0), rig.encode_motor_feedback(0.0, 0, 1),
+              rig.encode_fault(FaultCode.NONE, False), rig.encode_rig_status(40.0, 0, 0, 150.0)]
+    for spoof in spoofs:
+        sim = Sim(cfg, SESSION_A)
+        vec = Vector(f"own ID 0x{spoof.arbitration_id:03X}")
+        for k in range(1, 31):
+            extra = []
+            if k == 10:
+                extra = [(0.5, copy(spoof, is_extended_id=True))]
+            if k == 20:
+                extra = [(0.5, copy(spoof))]
+            vec.add(k, (GENUINE_AT, sim.cmd(20.0, True, k)), *extra)
+        tr = run_all_bases(lib, cfg, vec)
+        assert tr.onsets[19] == [(FaultCode.SECOND_SENDER, spoof.arbitration_id)] and tr.codes() == \
+            [FaultCode.SECOND_SENDER], spoof
+    assert [i for i in range(0x800) if lib.bbw_rig_guard_sends(i)] == sorted(CommandGuard(
+        load_protocol(cfg, node=NODE_RIG), RigLimits.from_plant(cfg.plant), cfg.dt).own_ids)
+
+
+def test_the_watchdog_runs_from_the_receive_time(lib, cfg):
+    """R4 from the receive stamp: a command received 0.9 ms before the tick that reads it; the torque is
+    zero at the first tick more than watchdog_s after it arrived (with the stamp offset), one tick
+    later without it."""
+    sim = Sim(cfg, SESSION_A)
+    vec = Vector("watchdog from the receive time")
+    for k in range(1, 21):
+        vec.add(k, (0.1, sim.cmd(10.0, True, k)))
+    for k in range(21, 40):
+        vec.add(k)
+    first_zero = {}
+    for now0, ts0, off in RUNS:
+        tr = run_both(lib, cfg, vec, now0, ts0, off)
+        first_zero[off is None] = next(i for i, t in enumerate(tr.torque) if t == 0.0)
+    wd_ticks = round(cfg.plant.watchdog_s / cfg.dt)
+    # the last command arrived at 19.1 periods and is read by the tick at 20 (index 19): from its receive
+    # time the torque is zero at 25 (index 24: 5.9 ms after it arrived, watchdog_s + less than a period);
+    # from the reading tick, at 25 or 26 (age exactly watchdog_s at 25: float rounding decides)
+    assert first_zero[False] == 19 + wd_ticks
+    assert first_zero[True] in (19 + wd_ticks, 19 + wd_ticks + 1)
 
 
 def test_report_totals():

@@ -376,3 +376,72 @@ def test_a_full_disk_stops_the_writer_with_one_line_and_keeps_the_rows(small_dis
     if ev[-1]["event"] == "end":  # tried after the failure: there if the JSONL file had room in its page
         assert ev[-1]["abort_reason"] == "disk_full"
 
+
+
+# ------------------------------------------------------------------ a trial the loop did not finish (audit D1)
+ORPHAN_ROWS = 500  # rows the killed loop logged
+ORPHAN = """
+import os, signal, sys, time
+from bbw_sim.io.rtlog import RealtimeLog
+if __name__ == "__main__":
+    log = RealtimeLog(sys.argv[1], ("t_s", "a_m", "b_n"), frames_file="trial.blf")
+    log.event("trial", t_s=0.0)
+    for k in range(int(sys.argv[2])):
+        log.row((k * 1e-3, 1.0, 2.0))
+    print(log.proc.pid, flush=True)
+    os.kill(os.getpid(), signal.SIGKILL)  # the loop dies; its writer still holds the rows
+"""
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1][0] == "Z"
+    except OSError:
+        return True
+
+
+def test_a_trial_whose_loop_was_killed_keeps_its_rows_without_a_marker(tmp_path):
+    """SIGKILL of the loop's process: the writer sees its parent gone, writes every row it was given,
+    closes the files synced, and writes no completion marker (the trial was cut)."""
+    out = tmp_path / "t"
+    p = subprocess.run([sys.executable, "-c", ORPHAN, str(out), str(ORPHAN_ROWS)], capture_output=True, text=True,
+                       timeout=HEALTH_TIMEOUT_S, cwd=REPO)
+    assert p.returncode == -signal.SIGKILL, p.stderr
+    writer = int(p.stdout.split()[0])
+    wait_for(lambda: _gone(writer), "the orphaned writer ended")
+    assert not (out / marker_name()).exists()
+    assert check_complete(out) is not None
+    assert read_rows(out / "trial.csv")["t_s"].size == ORPHAN_ROWS
+    assert "end" not in [e["event"] for e in read_events(out / "trial.jsonl")]  # readable; no end: cut
+
+
+def test_a_log_closed_as_incomplete_marks_only_the_trials_before(tmp_path):
+    """close(complete=False) (a trial that never started, or an exception): the trials the loop switched
+    away from keep their markers; the last one is closed synced, its rows kept, without a marker."""
+    log = RealtimeLog(tmp_path / "t0", COLS, frames_file="trial.blf")
+    try:
+        k = _rows(log, 300)
+        assert log.next_trial(tmp_path / "t1")
+        _rows(log, 200, k)
+    finally:
+        log.close(complete=False)
+    assert log.lost is None
+    assert check_complete(tmp_path / "t0") is None and read_marker(tmp_path / "t0")["rows"] == 300
+    assert not (tmp_path / "t1" / marker_name()).exists() and check_complete(tmp_path / "t1") is not None
+    assert read_rows(tmp_path / "t1" / "trial.csv")["t_s"].size == 200
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT, signal.SIGINT], ids=lambda s: s.name)
+def test_the_writer_outlives_a_terminals_signals(tmp_path, sig):
+    """A closed terminal (SIGHUP), Ctrl-\\ and Ctrl-C reach the whole process group: the writer ignores
+    them (the loop handles them and closes the log), so the trial still closes whole, with its marker."""
+    log = RealtimeLog(tmp_path / "t", COLS)
+    try:
+        k = _rows(log, 100)
+        os.kill(log.proc.pid, sig)
+        _rows(log, 100, k)
+        time.sleep(0.2)
+        assert log.proc.is_alive() and log.health() is None, log.describe()
+    finally:
+        log.close()
+    assert log.lost is None and read_marker(tmp_path / "t")["rows"] == 200

@@ -9,6 +9,7 @@ names the bus used.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -34,6 +35,12 @@ TRIAL_TIMEOUT_S = 90.0
 WATCHDOG_S = 0.005  # the 5 ms of issue 3 (config/rig*.yaml controller.watchdog_s, plant.yaml watchdog_s)
 TICK_S = 0.001
 WATCHDOG_TICKS = int(round(WATCHDOG_S / TICK_S))  # ticks within the watchdog: at most one command each
+#: ticks of detection beyond the watchdog: both sides measure it from the frame's receive time and
+#: check it every tick, so one tick due just before the frame arrived may still run after it
+DETECTION_TICKS = 1
+#: the simulator's extra tick if its PedalState watchdog ran from the tick that read the frame: 0, since
+#: the driver gives the link the offset of the bus's receive stamps (SimulatorLink.stamp_offset_s)
+SIM_STAMP_TICKS = 0
 KILL_AFTER_S = 4.0  # s of trial before a process is killed (the lead car has not braked yet: t >= 3 s)
 FLOOD_RATE_HZ = 10_000
 FLOOD_ID = 0x555  # an ID the protocol does not use
@@ -127,17 +134,25 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[str, str]:
 
 def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     which, rig = bus
-    plant = _start_plant(rig)
-    out = tmp_path / "t"
-    trial = _start_trial(rig, out)
+    blf = tmp_path / "listener.blf"
+    rec = subprocess.Popen(on_bus(sys.executable, "-c", RECORDER, str(rig), str(blf), str(TRIAL_TIMEOUT_S)),
+                           cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+    plant = trial = None
     try:
+        assert rec.stdout.readline().strip() == "ready"
+        plant = _start_plant(rig)
+        out = tmp_path / "t"
+        trial = _start_trial(rig, out)
         wait_for_event(out / "trial.jsonl", "trial", 30)
         time.sleep(KILL_AFTER_S)
         plant.kill()  # SIGKILL: no goodbye frame
         _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
     finally:
-        _stop(plant)
-        _stop(trial)
+        for proc in (plant, trial):
+            if proc is not None:
+                _stop(proc)
+        rec.send_signal(signal.SIGTERM)  # the listener finishes its BLF
+        _stop(rec)
     assert trial.returncode == 2, f"[{which}] {err}"
     ours = [ln for ln in err.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert len(ours) == 1 and "aborted" in ours[0] and "watchdog" in ours[0], f"[{which}] {err}"
@@ -157,19 +172,26 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     assert np.all(age[first:] > WATCHDOG_S), f"[{which}] PedalState came back after the kill?"
     assert last["last_pedal_state_age_s"] == pytest.approx(age[first], abs=1e-6)
     assert np.abs(torque[: max(0, first - 100)]).max() > 0, f"[{which}] the pedal was rendering before the kill"
-    # from the bus's side (the BLF's kernel receive and send times): after the last PedalState, at
-    # most one command per tick within the 5 ms watchdog may still carry enable=1, then only enable=0
-    # (+1 for the tick that sent a command while that PedalState already waited in the socket)
+    # from an independent listener's BLF (kernel receive times), in simulator ticks (one MotorCommand
+    # each; frame counts, not the code's own durations): after the last PedalState on the bus, the
+    # commands of the ticks within the 5 ms watchdog (WATCHDOG_TICKS), plus one period of detection (a
+    # tick begun just before that PedalState arrived that sent its command just after), may still
+    # carry enable=1, then only enable=0 (SIM_STAMP_TICKS: see its comment)
     import can
 
-    with can.LogReader(str(out / "trial.blf")) as reader:
+    mc = PROTO_RIG.layout("MotorCommand")
+    with can.LogReader(str(blf)) as reader:
         frames = list(reader)
-    t_last = max(m.timestamp for m in frames if m.arbitration_id == 0x011 and m.is_rx)
-    after = [m for m in frames if m.arbitration_id == 0x010 and not m.is_rx and m.timestamp > t_last]
-    enabled = [m.timestamp - t_last for m in after if m.data[2] & 1]
-    assert len(after) > 100 and len(enabled) <= WATCHDOG_TICKS + 2, (
+    last_ps = max(i for i, m in enumerate(frames) if m.arbitration_id == 0x011)
+    t_last = frames[last_ps].timestamp
+    after = [(m.timestamp - t_last, (mc.unpack(m.data) or (None,))[0]) for m in frames[last_ps + 1:]
+             if m.arbitration_id == 0x010]
+    enabled = [dt for dt, f in after if f is not None and f.enable]
+    assert len(after) > 100 and len(enabled) <= WATCHDOG_TICKS + DETECTION_TICKS + SIM_STAMP_TICKS, (
         f"[{which}] enable=1 sent {len(enabled)} times after the last PedalState (at +{enabled} s)")
-    print(f"[{which}] last enable=1 {max(enabled, default=0) * 1000:.2f} ms after the last PedalState on the bus")
+    assert all(f is not None and not f.enable for _, f in after[len(enabled):]), f"[{which}] enable=1 came back"
+    print(f"[{which}] simulator: {len(enabled)} enable=1 commands after the last PedalState on the bus, the last "
+          f"{max(enabled, default=0) * 1000:.2f} ms after it (independent listener)")
 
 
 RECORDER = textwrap.dedent("""
@@ -223,21 +245,35 @@ def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
     assert age[last_on] <= WATCHDOG_S, f"[{which}]"
     # the command stream really stopped: the age grows past the watchdog and stays there
     assert age[-1] > 0.4, f"[{which}]"
-    # from an independent listener's BLF (kernel receive times): after the last MotorCommand on the
-    # bus, the rig reports a non-zero applied torque (MotorFeedback) for at most the 5 ms watchdog
-    # (one feedback per rig tick, +1 for a tick that ran while that command waited in its socket)
+    # from an independent listener's BLF (kernel receive times), in rig ticks (frame counts, not the
+    # code's own durations): the rig measures its watchdog from the last command's receive time and
+    # checks it every tick, so the ticks that began after that command arrived and still applied
+    # torque are those within the 5 ms (WATCHDOG_TICKS of them) plus one period of detection (a tick
+    # due just before the command arrived that ran just after it).  A rig tick is its PedalState then
+    # its MotorFeedback, back to back; a tick began after the command if its PedalState was recorded
+    # after it (so a feedback still in flight from an earlier tick does not count).
     import can
 
     fb = PROTO_RIG.layout("MotorFeedback")
     with can.LogReader(str(blf)) as reader:
         frames = list(reader)
-    t_last = max(m.timestamp for m in frames if m.arbitration_id == 0x010)
-    feedback = [(m.timestamp - t_last, fb.unpack(m.data)[0].torque_applied_nm)
-                for m in frames if m.arbitration_id == fb.frame_id and m.timestamp > t_last]
-    on = [dt for dt, tq in feedback if tq != 0.0]
-    assert len(feedback) > 100 and len(on) <= WATCHDOG_TICKS + 2, (
-        f"[{which}] the rig applied torque {len(on)} ms after the last command (at +{on} s)")
-    print(f"[{which}] rig torque zero {max(on, default=0) * 1000:.2f} ms after the last MotorCommand on the bus")
+    last_mc = max(i for i, m in enumerate(frames) if m.arbitration_id == 0x010)
+    t_last = frames[last_mc].timestamp
+    ticks, pedal_after = [], False  # (time after the last command, torque) of each later rig tick
+    for m in frames[last_mc + 1:]:
+        if m.arbitration_id == 0x011:
+            pedal_after = True
+        elif m.arbitration_id == fb.frame_id and pedal_after:
+            f = (fb.unpack(m.data) or (None,))[0]
+            ticks.append((m.timestamp - t_last, f.torque_applied_nm if f is not None else math.nan))
+            pedal_after = False
+    on = [dt for dt, tq in ticks if tq != 0.0]
+    zero = next(dt for dt, tq in ticks if tq == 0.0)
+    assert len(ticks) > 100 and len(on) <= WATCHDOG_TICKS + DETECTION_TICKS, (
+        f"[{which}] the rig applied torque in {len(on)} ticks after the last command (at +{on} s)")
+    assert all(tq == 0.0 for _, tq in ticks[len(on):]), f"[{which}] torque came back without commands"
+    print(f"[{which}] rig: {len(on)} ticks with torque after the last MotorCommand on the bus; first zero "
+          f"MotorFeedback {zero * 1000:.2f} ms after it (independent listener)")
 
 
 FLOODER = textwrap.dedent("""

@@ -16,7 +16,9 @@ from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.guard import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES, RATE_WINDOW_PERIODS,
                                CommandGuard, RigLimits)
 from bbw_sim.rig.protocol import NODE_RIG, FaultCode
-from bbw_sim.run.live.link import FATAL, TORQUE_MISMATCH_TICKS
+from bbw_sim.run.live.driver import DISABLE_REPEATS
+from bbw_sim.run.live.link import FATAL, TORQUE_MISMATCH_TICKS, SimulatorLink
+from bbw_sim.trial import TrialSpec
 
 from inproc import CFG, DT, Pair
 
@@ -40,6 +42,14 @@ def attacker(session: int | None = None):
     return proto
 
 
+def assert_forged_never_applied(p: Pair, start: int) -> None:
+    """From ``start`` on, each tick's torque is zero or the previous tick's (held, R1b): never one
+    a forged command asked for, not even slew-limited for one tick."""
+    for i in range(start, len(p.applied)):
+        assert p.applied[i] in (0.0, p.applied[i - 1]), (
+            f"tick {i}: applied {p.applied[i]} N*m after {p.applied[i - 1]} N*m during the attack")
+
+
 def assert_attacker_never_applied(p: Pair, start: int) -> None:
     during = p.applied[start:]
     assert all(a == 0.0 for a in during), f"applied during the attack: {sorted(set(during))[:5]}"
@@ -56,9 +66,10 @@ def test_a_foreign_sender_with_its_own_counter_is_refused_within_a_period(sniffe
     for _ in range(ATTACK_TICKS):
         p.to_rig.append(bad.encode_motor_command(torque, True))
         p.tick()
-    # the first forged frame may pass (a session sniffed off the bus, a counter that happens to fit);
-    # the genuine frame right after it then repeats a counter: latched, torque zero, from the next tick
-    assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 1:])
+    # the first forged frame shares its tick with a genuine one: neither is applied (R1b, held); the
+    # next genuine frame then repeats the counter the forged one took: latched, torque zero
+    assert_forged_never_applied(p, SETTLE_TICKS)
+    assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 2:])
     assert min(p.applied) >= -CFG.plant.pull_limit_nm
     assert p.rig.latched
     assert FaultCode.SECOND_SENDER in p.rig.guard.faults or p.rig.guard.faults == [FaultCode.OVER_TORQUE]
@@ -74,7 +85,9 @@ def test_a_counter_hijack_is_refused_at_once():
         genuine = p.rig.guard.rx._last_counter[p.rig.guard.mc_id]
         bad._tx_counter[bad.frame_id("MotorCommand")] = (genuine + 1) % 16
         p.to_rig.append(bad.encode_motor_command(ATTACK_TORQUE_NM, True))
-    # the genuine command of the tick after the first forged one is stale: latched from there on
+    # the genuine command of the tick after the first forged one is stale: latched from there on;
+    # the forged one, in the genuine one's tick, was never applied (R1b)
+    assert_forged_never_applied(p, SETTLE_TICKS)
     assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 2:])
     assert min(p.applied) >= 0.0
     assert FaultCode.SECOND_SENDER in p.rig.guard.faults
@@ -371,3 +384,214 @@ def test_rig_frames_lost_on_the_way_are_no_second_sender():
         p.run(250)  # the rig's watchdog latched meanwhile: re-armed once its RigFault repeat names it
         assert p.sim.fatal is None, f"{lost} lost: {p.sim.fatal_detail}"
         assert all(a > 0.0 for a in p.applied[-20:])
+
+
+# --------------------------------------------------------------------------- R1b, the exit burst, own IDs, R4
+GENUINE_NM = 4.32  # N*m, the genuine command of the audit's reproducer (/tmp/audit8/one_tick.py)
+FORGED_NM = 150.0  # N*m, within the push limit: only R1b stands between it and the pedal
+
+
+@pytest.mark.parametrize("slew_nm_per_s", [CFG.plant.max_slew_nm_per_s, 1e5])  # 1e5: the schema's maximum
+@pytest.mark.parametrize("forged_first", [False, True])
+def test_a_forged_command_in_the_genuine_ones_tick_is_never_applied(slew_nm_per_s, forged_first):
+    """R1b: a forged MotorCommand with the sniffed session and the next counter, arriving in the same
+    rig tick as the genuine one (after it, or before it), is never applied, not even one slew step."""
+    lim = RigLimits(CFG.plant.torque_limit_nm, CFG.plant.pull_limit_nm, slew_nm_per_s, CFG.plant.watchdog_s)
+    g = CommandGuard(load_protocol(CFG, node=NODE_RIG), lim, DT)
+    sim, att = attacker(0x1234), attacker(0x1234)
+    mc = att.frame_id("MotorCommand")
+    out = []
+    for k in range(30):
+        now = k * DT
+        m = sim.encode_motor_command(GENUINE_NM, True)
+        m.timestamp = now - 0.5 * DT
+        frames = [m]
+        if k == 20:
+            att._tx_counter[mc] = (m.data[6] + (0 if forged_first else 1)) % 16
+            f = att.encode_motor_command(FORGED_NM, True)
+            f.timestamp = now - (0.6 if forged_first else 0.4) * DT
+            frames = [f, m] if forged_first else [m, f]
+        for fr in frames:
+            g.receive(fr, now)
+        out.append(g.step(now))
+    if forged_first:  # the genuine frame repeats the forged counter in the same tick: latched at once
+        assert out[18:24] == [GENUINE_NM, GENUINE_NM, 0.0, 0.0, 0.0, 0.0]
+    else:  # held in the forged tick, latched when the next genuine frame repeats its counter
+        assert out[18:24] == [GENUINE_NM, GENUINE_NM, GENUINE_NM, 0.0, 0.0, 0.0]
+    assert g.faults == [FaultCode.SECOND_SENDER] and max(out) == GENUINE_NM
+
+
+def test_genuine_commands_queued_by_a_stall_of_the_rig_are_held_not_a_fault():
+    """R1b: a rig that stalls reads the commands queued meanwhile in one tick: it holds its torque for
+    that tick (no fault: they carry consecutive counters), then follows the next single command."""
+    p = settled()
+    before = p.applied[-1]
+    p.run(3, rig_runs=False)
+    p.run(1)
+    assert p.rig.guard.faults == [] and p.rig.guard.held and p.applied[-1] == before
+    p.run(50)
+    assert not p.rig.guard.held and p.sim.fault is None and p.applied[-1] > 0.0
+    assert p.rig.guard.held_ticks == 1
+
+
+def test_a_held_tick_reports_the_command_whose_torque_it_applies():
+    """R1b and MotorFeedback: in a held tick the rig applies the torque of the command before (held), so
+    its feedback names that command, not the newest; the simulator compares the two (torque_mismatch)
+    and a held genuine tick must not look like a rig doing what it was not told.  A held tick that drops
+    to zero names its disable frame."""
+    r = Rig()
+    for k in range(20):
+        r.tick(torque=10.0 + k)  # a ramp: every command asks for another torque
+    before = r.g.last_cmd.counter
+    applied = r.g.torque_nm
+    a = r.sender.encode_motor_command(40.0, True)
+    b = r.sender.encode_motor_command(41.0, True)
+    assert r.tick(a, b, send=False) == applied, "held: the torque of the command before"
+    assert r.g.held and r.g.applied_counter == before != r.g.last_cmd.counter
+    assert r.tick(torque=42.0) != applied and r.g.applied_counter == r.g.last_cmd.counter  # one again: applied
+    c = r.sender.encode_motor_command(43.0, True)
+    d = r.sender.disable_frame()
+    assert r.tick(c, d, send=False) == 0.0
+    assert r.g.applied_counter == r.g.last_cmd.counter, "dropped to zero: for the disable frame"
+    assert r.g.faults == []
+
+
+def test_the_exit_burst_drops_the_torque_at_once_and_is_no_second_sender():
+    """The simulator's exit (this tick's command, then DISABLE_REPEATS disable frames) in one rig tick:
+    zero at once (R1b with a disable frame), and disable frames of the locked session with the next
+    counter do not count toward the R2 rate."""
+    r = Rig()
+    for _ in range(20):
+        r.tick(torque=60.0)
+    last = r.sender.encode_motor_command(60.0, True)
+    burst = [r.sender.disable_frame() for _ in range(DISABLE_REPEATS)]
+    assert r.tick(last, *burst, send=False) == 0.0
+    assert r.g.faults == [] and r.g.seen_disable
+    # a longer burst still is no rate violation: each such frame can only stop the motor
+    r.tick(*[r.sender.disable_frame() for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES + 5)], send=False)
+    assert r.g.faults == []
+    # but commands that could move it count: the same burst of enable=1 frames is a second source
+    r.tick(*[r.sender.encode_motor_command(1.0, True) for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES)],
+           send=False)
+    assert r.g.faults == [FaultCode.SECOND_SENDER]
+
+
+JITTER_RUNS = 400
+JITTER_TICKS = 120
+ARRIVAL_S = 0.35e-3  # s after the rig's tick the command arrives (PhaseLock: round trip about 0.35 ms)
+BURST_GAP_S = 10e-6  # s between the frames of the exit burst
+STALL_TICKS = (1, 2, 3, 4)  # a stall of either side shorter than the watchdog (5 ms)
+
+
+def _jitter_run(rnd: random.Random, sd_s: float, sim_stall: int = 0, rig_stall: int = 0) -> CommandGuard:
+    """One run of the model: the rig ticks every period and reads what arrived since its last tick
+    (by receive stamp); the simulator's commands arrive ARRIVAL_S after each rig tick plus Gaussian
+    jitter (in order), it skips ``sim_stall`` ticks at tick 60 (the scheduler skips, no catch-up),
+    the rig does not run for ``rig_stall`` ticks at tick 80, and the run ends with the exit burst."""
+    g = CommandGuard(load_protocol(CFG, node=NODE_RIG), RigLimits.from_plant(CFG.plant), DT)
+    g.stamp_offset_s = 0.0  # stamps on the tick clock: R4 from the receive time, as in the plant
+    sim = attacker(0x77)
+    queue: list[can.Message] = []
+    last = -1.0
+    for k in range(JITTER_TICKS):
+        if not 60 <= k < 60 + sim_stall:
+            frames = [sim.encode_motor_command(4.0, True)]
+            if k == JITTER_TICKS - 1:
+                frames += [sim.disable_frame() for _ in range(DISABLE_REPEATS)]
+            t = max(last + 1e-6, k * DT + ARRIVAL_S + rnd.gauss(0.0, sd_s))
+            for j, m in enumerate(frames):
+                m.timestamp = last = t + j * BURST_GAP_S
+            queue += frames
+    tick = 0
+    for k in range(JITTER_TICKS + 3):
+        if 80 <= k < 80 + rig_stall:
+            continue
+        now = k * DT
+        while queue and queue[0].timestamp <= now:
+            g.receive(queue.pop(0), now)
+        g.step(now)
+        tick += 1
+    return g
+
+
+@pytest.mark.parametrize("sd_us", [100, 200])
+def test_jitter_and_stalls_never_latch_second_sender(sd_us):
+    """The model of exit_burst.py with real tick membership: JITTER_RUNS runs at each jitter, each with
+    a stall of the simulator or of the rig shorter than the watchdog and the exit burst at the end:
+    never second_sender or bad_frame; R1b only holds (counted).  A watchdog is right only when the
+    simulator's stall plus its jitter left more than watchdog_s between two commands."""
+    rnd = random.Random(sd_us)
+    false = watchdogs = held = 0
+    for n in range(JITTER_RUNS):
+        stall = STALL_TICKS[n % len(STALL_TICKS)]
+        sim_stall = stall if n % 2 else 0
+        g = _jitter_run(rnd, sd_us * 1e-6, sim_stall=sim_stall, rig_stall=0 if n % 2 else stall)
+        false += bool(set(g.faults) - {FaultCode.WATCHDOG})
+        if FaultCode.WATCHDOG in g.faults:
+            watchdogs += 1
+            assert sim_stall >= CFG.plant.watchdog_s / DT - 1, "a watchdog without a silence of 5 ms"
+        held += g.held_ticks
+        assert g.torque_nm == 0.0  # the exit burst ended the run
+    print(f"jitter sd {sd_us} us: second_sender/bad_frame in {false}/{JITTER_RUNS} runs, watchdog after a "
+          f"4-tick simulator stall in {watchdogs}, {held / (JITTER_RUNS * JITTER_TICKS):.2%} of ticks held (R1b)")
+    assert false == 0
+
+
+def test_a_frame_on_the_rigs_own_ids_that_it_did_not_send_is_a_second_sender():
+    """R2 on the rig: a PedalState, MotorFeedback, RigFault or RigStatus the rig did not send is another
+    node speaking for it; the bus's echo of one it did send (udp_multicast) is not."""
+    for name in ("PedalState", "MotorFeedback", "RigFault", "RigStatus"):
+        p = settled()
+        rig = p.rig
+        state, fb, _ = rig.step(p.k * DT, p.k * DT)
+        for m in (state, fb):
+            rig.sent_frame(m)
+        rig.receive(state, p.k * DT, p.k * DT)  # echoes of our own frames
+        rig.receive(fb, p.k * DT, p.k * DT)
+        assert not rig.guard._second
+        spoof = {"PedalState": lambda q: q.encode_pedal_state(0.1, 0.0),
+                 "MotorFeedback": lambda q: q.encode_motor_feedback(0.0, 0, 1),
+                 "RigFault": lambda q: q.encode_fault(FaultCode.NONE, False),
+                 "RigStatus": lambda q: q.encode_rig_status(40.0, 0, 0, 150.0)}[name](load_protocol(CFG, node=NODE_RIG))
+        spoof.timestamp = p.k * DT
+        rig.receive(spoof, p.k * DT, p.k * DT)
+        rig.step(p.k * DT, p.k * DT)
+        assert rig.events.onsets == [(FaultCode.SECOND_SENDER, spoof.arbitration_id)], name
+        assert rig.torque_nm == 0.0 and rig.guard.faults == [FaultCode.SECOND_SENDER]
+
+
+def test_the_rig_watchdog_runs_from_the_receive_time():
+    """R4 from the newest command's receive stamp, not from the tick that read it: a command received
+    0.9 ms before its tick counts from then, so the torque is zero at the first tick more than
+    watchdog_s after it arrived (at most watchdog_s + one period)."""
+    g = CommandGuard(load_protocol(CFG, node=NODE_RIG), RigLimits.from_plant(CFG.plant), DT)
+    g.stamp_offset_s = 1000.0  # the tick clock is 1000 s ahead of the bus clock
+    sim = attacker(0x55)
+    for k in range(1, 21):
+        m = sim.encode_motor_command(10.0, True)
+        m.timestamp = (k - 0.9) * DT - 1000.0
+        g.receive(m, k * DT)
+        g.step(k * DT)
+    rx = 19.1 * DT  # the last command's receive time on the tick clock
+    ticks = [k for k in range(21, 40) if g.step(k * DT) == 0.0]
+    first = ticks[0]
+    assert first * DT - rx > CFG.plant.watchdog_s >= (first - 1) * DT - rx
+    assert g.faults == [FaultCode.WATCHDOG] and first == 25  # 5.9 ms after it arrived; ticks read at 20 then 25
+
+
+def test_the_simulator_watchdog_runs_from_the_receive_time():
+    link = SimulatorLink(CFG, TrialSpec(2, "gentle-dry", 0), load_protocol(CFG))
+    link.stamp_offset_s = -5.0
+    rig = load_protocol(CFG, node=NODE_RIG)
+    for k in range(1, 21):
+        m = rig.encode_pedal_state(0.0, 0.0)
+        m.timestamp = (k - 0.9) * DT + 5.0
+        link.receive(m, k * DT)
+        link.step(k * DT, k * DT)
+    assert link.fault is None
+    assert link.last_t == pytest.approx(19.1 * DT)
+    sent = [link.step(k * DT, k * DT)[0] for k in range(21, 30)]
+    assert link.fault == "pedal_state_watchdog"
+    # the commands of ticks 21..24 (age <= 5 ms) carry enable=1, from tick 25 (5.9 ms) on enable=0
+    layout = load_protocol(CFG, node=NODE_RIG).layout("MotorCommand")
+    assert [bool(layout.unpack(m.data)[0].enable) for m in sent] == [True] * 4 + [False] * 5

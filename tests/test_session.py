@@ -146,6 +146,43 @@ def test_kill_9_mid_trial_then_resume_gives_the_uninterrupted_summary(tmp_path, 
     assert p.returncode == 2 and "complete" in p.stderr
 
 
+STOPPED_AFTER_TRIALS = 1  # trials in summary.csv before the stop signal (then the session is mid-way)
+EXIT_STOPPED = 130
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT], ids=lambda s: s.name)
+def test_a_hang_up_or_quit_stops_the_session_resumably(tmp_path, small, sig):
+    """A closed terminal (SIGHUP) or Ctrl-\\ (SIGQUIT) stops a session as Ctrl-C and SIGTERM do:
+    exit 130, session.json ``aborted`` with ``ended`` set, the --resume line; --resume then completes."""
+    out = tmp_path / "o"
+    ses = _ses(out, "h1")
+    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", "session", "--subject", "h1", "--protocol",
+                             str(small), "--out", str(out), "--seed", "5", "--quiet"], cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + RUN_TIMEOUT_S
+        while time.monotonic() < end and proc.poll() is None:
+            if (ses / "summary.csv").exists() and len(_summary(ses)) >= STOPPED_AFTER_TRIALS:
+                break
+            time.sleep(0.01)
+        assert proc.poll() is None, f"the session ended before the signal: {proc.communicate()}"
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == EXIT_STOPPED, err
+    assert "--resume" in err and "Traceback" not in err, err
+    info = json.loads((ses / "session.json").read_text())
+    assert info["status"] == "aborted" and info["ended"], info
+    assert STOPPED_AFTER_TRIALS <= len(_summary(ses)) < SMALL_TRIALS
+    p = bbw("session", "--subject", "h1", "--protocol", str(small), "--out", str(out), "--resume", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert json.loads((ses / "session.json").read_text())["status"] == "complete"
+    assert len(_summary(ses)) == SMALL_TRIALS
+
+
 def test_two_processes_never_write_one_session(tmp_path, small):
     out = tmp_path / "logs"
     p = bbw("session", "--subject", "s2", "--protocol", str(small), "--out", str(out), "--quiet")

@@ -19,7 +19,14 @@ ones when it meets the marker, so every row and frame lands in the folder of
 the trial it belongs to, without the loop ever waiting.  Once all of a trial's
 files are closed the writer adds its completion marker
 (:func:`~bbw_sim.io.triallog.write_marker`); a trial cut by a write error, or
-logged while any ring slot was dropped, gets none.
+logged while any ring slot was dropped, gets none.  Nor does a trial whose
+close was not orderly: the loop's process died (SIGKILL, a crash: the writer
+sees its parent gone, drains what the rings hold, closes the files synced and
+goes, leaving the last trial without a marker, so that
+:func:`~bbw_sim.io.triallog.check_complete` calls it incomplete with every row
+kept), or the loop closed the log with ``close(complete=False)`` (a trial that
+never started, or an exception).  A trial closed by :meth:`RealtimeLog.next_trial`
+was closed in order by the loop and keeps its marker.
 
 Nothing is lost silently.  :meth:`RealtimeLog.health` (cheap: the loop calls it
 every 100 ms) returns None while all is well, else the reason to stop the trial:
@@ -44,6 +51,7 @@ from __future__ import annotations
 import ctypes
 import math
 import multiprocessing as mp
+from multiprocessing import resource_tracker
 import os
 import queue
 import signal
@@ -77,6 +85,10 @@ PR_SET_NAME = 15  # prctl option (linux/prctl.h)
 # is about 1 s of frames at 3 frames/ms; 16 KiB is about 0.1 s: a crash loses about that much of trial.blf)
 BLF_CONTAINER_BYTES = 16 * 1024
 
+NO_TRIAL = -1  # the shared "trial without a marker" index while every trial may get its marker
+#: signals a terminal sends to its whole foreground process group (Ctrl-C, Ctrl-\, hang-up): the loop
+#: handles them (disable frame, end event, then close); the writer ignores them and drains until told
+WRITER_IGNORED_SIGNALS = (signal.SIGINT, signal.SIGQUIT, signal.SIGHUP)
 STATUS_OK, STATUS_DISK_FULL, STATUS_WRITE_FAILED = 0, 1, 2
 REASONS = {STATUS_DISK_FULL: "disk_full", STATUS_WRITE_FAILED: "log_write_failed"}
 HEALTH_REASONS = ("disk_full", "log_write_failed", "log_writer_died", "log_writer_stalled", "log_ring_dropped")
@@ -85,6 +97,10 @@ HEALTH_REASONS = ("disk_full", "log_write_failed", "log_writer_died", "log_write
 class RealtimeLog:
     def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
                  frames_file: str | None = None, rate_hz: float = 1000.0, exact: Sequence[str] = ()) -> None:
+        # the helper processes start with the terminal's group signals blocked (inherited), so a closed
+        # terminal's SIGHUP to the whole group cannot kill them under the loop: multiprocessing's
+        # resource tracker (started here unless something started it before) and the writer
+        start_resource_tracker()
         self.folder = Path(folder)
         self.columns = tuple(columns)
         self.exact = tuple(exact)  # columns written with round-trip precision (RowFile)
@@ -96,6 +112,7 @@ class RealtimeLog:
         self._heartbeat = ctx.RawValue(ctypes.c_double, time.monotonic())
         self._status = ctx.RawValue(ctypes.c_int, STATUS_OK)
         self._settled = ctx.RawValue(ctypes.c_int, -1)  # the last trial whose files are all closed and synced
+        self._unmarked = ctx.RawValue(ctypes.c_int, NO_TRIAL)  # close(complete=False): this trial gets no marker
         self._error = ctx.RawArray(ctypes.c_char, ERROR_TEXT_BYTES)
         self._events: Any = ctx.Queue()
         self._stop = ctx.Event()
@@ -104,11 +121,11 @@ class RealtimeLog:
             target=_writer_main,
             args=(str(self.folder), stem, (self.columns, self.exact), self.rows.spec(),
                   self.frames.spec() if self.frames else None, frames_file, self._events, self._stop, child,
-                  (self._heartbeat, self._status, self._error, self._settled)),
+                  (self._heartbeat, self._status, self._error, self._settled, self._unmarked)),
             name="bbw-log-writer",
             daemon=False,
         )
-        self.proc.start()
+        _shielded(self.proc.start)
         child.close()
         if not parent.poll(WRITER_START_TIMEOUT_S):
             self._kill()
@@ -217,10 +234,14 @@ class RealtimeLog:
     def dropped(self) -> int:
         return self.rows.dropped + (self.frames.dropped if self.frames else 0)
 
-    def close(self) -> None:
-        """Let the writer drain everything and close (the last trial gets its marker if complete).
+    def close(self, complete: bool = True) -> None:
+        """Let the writer drain everything and close (the last trial gets its marker if complete;
+        with ``complete`` false it gets none: its files are closed synced, every row kept, but
+        the loop did not finish it -- it never started, or an exception cut it).
         A stopped writer (SIGSTOP) is continued first; one that stops making progress for
         ``WRITER_CLOSE_STALL_S`` is killed, and :attr:`lost` says what was not saved."""
+        if not complete:
+            self._unmarked.value = self.trial_index  # before the stop: the writer reads it when it closes
         self._stop.set()
         self._continue()  # a stopped writer still holds rows: let it save them
         deadline = time.monotonic() + WRITER_STOP_TIMEOUT_S
@@ -286,6 +307,8 @@ class _TrialFiles:
         self.row_counts: dict[int, int] = {}
         self.rows_j = self.events_j = self.frames_j = 0
         self.failed = False
+        self.marking = True  # False once the loop is known dead: the trials closed from then on get no marker
+        self.unmarked: Callable[[], int] = lambda: NO_TRIAL  # the trial the loop closed with complete=False
         self.on_settled: Callable[[int], None] = lambda j: None  # trial j's files and marker are on disk
         self.rows: RowFile | None = None
         self.events: EventFile | None = None
@@ -324,6 +347,8 @@ class _TrialFiles:
         del self.open_parts[j]
         if self.dropped():
             return  # rows or frames were lost while this trial was logged: not known complete
+        if not self.marking or j == self.unmarked():
+            return  # its loop died, or never finished it: closed and synced, but not known complete
         names = [f"{self.stem}.csv", f"{self.stem}.jsonl"] + ([self.frames_file] if self.frames_file else [])
         write_marker(self.folders[j], self.stem, names, self.row_counts.get(j, 0), self.beat)
         self.on_settled(j)
@@ -352,7 +377,7 @@ class _TrialFiles:
             return
         if self.events is None:
             return
-        clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in fields.items()}
+        clean = _json_safe(fields)
         if self.failed:
             try:  # after a failure: an event of the failed trial (its end) if there is room, nothing else
                 self.events.event(name, **clean)
@@ -493,6 +518,41 @@ class _TrialFiles:
             self.events = None
 
 
+def start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker now (a no-op if it runs), immune to the signals a
+    terminal sends its whole process group (``WRITER_IGNORED_SIGNALS``: a closed terminal's SIGHUP
+    would kill it, and the processes still using shared memory would print warnings and tracebacks
+    on the way out).  Call it before the first process or shared memory of a live run (the display,
+    the monitor, this module's rings): the tracker is started by whichever comes first."""
+    _shielded(resource_tracker.ensure_running)
+
+
+def _shielded(start: Callable[[], Any]) -> Any:
+    """``start()`` with ``WRITER_IGNORED_SIGNALS`` blocked in this thread: a process it starts inherits
+    the block (a signal sent to it is held, never acted on, until it unblocks it), while one sent to
+    us meanwhile stays pending and is handled as soon as the block is lifted (nothing is lost)."""
+    try:
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, WRITER_IGNORED_SIGNALS)
+    except (AttributeError, OSError, ValueError):
+        return start()
+    try:
+        return start()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _json_safe(v: Any) -> Any:
+    """``v`` with every non-finite float, however deeply nested (a run of no ticks has NaN timing
+    figures), as None: JSON has no NaN."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_json_safe(x) for x in v]
+    return v
+
+
 def _abandon_canlog(log: Any) -> None:
     f = getattr(log, "file", None)
     if f is None:
@@ -530,9 +590,11 @@ def _name_process(name: bytes) -> None:
 
 def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[str, ...]], rows_spec: tuple, frames_spec: tuple | None,
                  frames_file: str | None, events: Any, stop: Any, status: Any, shared: tuple) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the loop's to handle; we drain until told
+    for sig in WRITER_IGNORED_SIGNALS:  # the loop's to handle; we drain until told (or the loop is gone)
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, WRITER_IGNORED_SIGNALS)  # blocked by _shielded while we started
     _name_process(WRITER_PROCESS_NAME)
-    heartbeat, state, error, settled = shared
+    heartbeat, state, error, settled, unmarked = shared
     parent = os.getppid()
 
     def beat() -> None:
@@ -555,6 +617,7 @@ def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[s
         files = _TrialFiles(folder, stem, columns, frames_file, beat,
                             lambda: ring_rows.dropped + (ring_frames.dropped if ring_frames else 0), report)
         files.on_settled = lambda j: setattr(settled, "value", max(settled.value, j))
+        files.unmarked = lambda: unmarked.value
     except Exception as exc:  # noqa: BLE001 - anything is one line to the user
         status.send(str(exc) if isinstance(exc, UserError) else f"cannot open the logs in {folder}: {exc}")
         for ring in (rows, frames):
@@ -612,16 +675,22 @@ def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[s
             except Exception:  # noqa: BLE001
                 pass
 
+    orphaned = False
     try:
         while not stop.is_set():
             beat()
             pass_once()
-            if os.getppid() != parent:  # the loop's process died (SIGKILL): keep what it logged, and go
+            if os.getppid() != parent and not stop.is_set():
+                # the loop's process died (SIGKILL, a crash) without closing the log: keep what it
+                # logged, and go; the trial it was in was not finished, so it gets no marker
+                orphaned = True
                 break
             time.sleep(WRITER_PERIOD_S)
         beat()
         time.sleep(WRITER_PERIOD_S)  # events put just before stop
-        pass_once()
+        pass_once()  # trials the loop switched away from in order still get their markers here
+        if orphaned:
+            files.marking = False
     finally:
         if files.failed:
             files.abandon()

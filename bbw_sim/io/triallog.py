@@ -383,6 +383,20 @@ def write_marker(folder: str | Path, stem: str, files: Iterable[str], rows: int,
     return path
 
 
+def write_new(path: str | Path, text: str, option: str) -> None:
+    """Write ``text`` into ``path``, created now (exclusive create, ``O_EXCL``): a file that appeared
+    there during the run -- after the up-front check -- is never overwritten; one line instead (the
+    figures are printed above)."""
+    try:
+        with open(path, "x", encoding="utf-8") as f:
+            f.write(text)
+    except FileExistsError:
+        raise UserError(f"{path} appeared during the run and is never overwritten: the figures above were "
+                        f"not saved; choose another {option}") from None
+    except OSError as exc:
+        raise UserError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
 def _remove_quietly(path: Path) -> None:
     try:
         path.unlink()

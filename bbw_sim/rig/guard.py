@@ -10,13 +10,28 @@ returns the torque to apply.  The rules, in the order they are checked:
 R1  validity: length, checksum, DBC range, counter (:class:`~.protocol.FrameValidator`); after a
     gap of more than ``MAX_COUNTER_STEP - 0.5`` periods (receive timestamps) since the last
     accepted MotorCommand, the counter reference starts anew (frames may have been lost).
+R1b one command per tick (no fault): in a tick in which more than one valid MotorCommand of
+    the locked session arrived, none of them is applied: the torque holds the previous tick's
+    value (it never moves toward any of them), or drops to zero at once if one of them is a
+    disable frame or a command of exactly 0 N*m; the hold lasts until a tick with exactly one
+    such command.  A forged command that arrives in the same tick as a genuine one is thus never
+    applied, and the next genuine command, whose counter the forged one has used, latches R2.
+    Genuine commands arrive several in one tick only after a stall of the rig (queued frames)
+    or a late frame (jitter): a held tick, not a fault.
 R2  one sender (fault ``second_sender``, latched):
     - more than :data:`RATE_SLACK_FRAMES` MotorCommand frames (valid or not) above
       the DBC rate within :data:`RATE_WINDOW_PERIODS` periods (a second source
       doubles the rate).  Only standard (11-bit) frames with the MotorCommand ID
       count: a 29-bit frame with the same number is another frame, which the
       validator ignores.  A receive timestamp earlier than the previous one (the
-      bus clock stepped back, e.g. by NTP) restarts the window from that frame;
+      bus clock stepped back, e.g. by NTP) restarts the window from that frame.
+      A disable frame (enable=0, 0 N*m) of the locked session whose counter is
+      exactly one past the previous command's does not count (the simulator's exit
+      burst repeats it; it can only stop the motor);
+    - a standard frame on an ID only the rig sends (PedalState, MotorFeedback,
+      RigFault, RigStatus): another node speaks for the rig.  A bus that loops a
+      node's own frames back (udp_multicast) must have them filtered out by the
+      caller first (:class:`~.plant.VirtualRig` does, by echo matching);
     - a MotorCommand with a valid checksum but a stale counter (a repeat or an
       old one: with one sender on CAN that cannot happen, with two it does at once);
     - a valid MotorCommand whose session differs from the one the rig is locked
@@ -25,8 +40,11 @@ R2  one sender (fault ``second_sender``, latched):
 R3  repeated rejections (fault ``bad_frame``, latched): :data:`BAD_FRAME_REJECTS`
     rejected frames of one ID within :data:`BAD_FRAME_WINDOW_S` (by ``now``; a ``now``
     earlier than that ID's previous rejection restarts its window).
-R4  watchdog (fault ``watchdog``, latched): no valid MotorCommand for
-    ``watchdog_s``; the counter reference and the session lock are dropped.
+R4  watchdog (fault ``watchdog``, latched): no valid MotorCommand for more than
+    ``watchdog_s``, measured from the newest one's *receive* time (its timestamp on the
+    tick clock: :attr:`CommandGuard.stamp_offset_s`), checked every tick, so the torque is
+    zero at most ``watchdog_s`` plus one period after the last command was received; the
+    counter reference and the session lock are dropped.
 R5  torque limits (fault ``over_torque``, latched): a command above
     ``torque_limit_nm`` (pushing the pedal back toward rest) or below
     ``-pull_limit_nm`` (pulling it toward the floor) is not applied.
@@ -56,6 +74,9 @@ from typing import Any
 from .protocol import FaultCode, MotorCommand
 from .protocol.senders import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES,  # noqa: F401 - R2/R3
                                RATE_WINDOW_PERIODS, SenderWatch)
+
+#: The frames only the rig sends: one of them that the rig did not send is a second sender (R2).
+RIG_SENT_FRAMES = ("PedalState", "MotorFeedback", "RigFault", "RigStatus")
 
 # R2's rate and stale-counter signs and R3's rejection window are SenderWatch's (shared with the
 # simulator's link); its constants are these rules' constants.
@@ -106,12 +127,27 @@ class CommandGuard:
         self._raised = False  # a fault was raised in this tick (since the last step), R6
         # R1's resync after a gap, R2's rate and stale counter (MotorCommand), R3's rejections (every ID);
         # its windows are bounded like the C rings (BBW_RATE_RING, BBW_REJECT_RING)
-        self.watch = SenderWatch(self.rx, dt_s, {self.mc_id}, {self.mc_id: dt_s})
+        self.watch = SenderWatch(self.rx, dt_s, {self.mc_id}, {self.mc_id: dt_s}, exempt=self._exit_frame)
+        self.own_ids = frozenset(proto.frame_id(n) for n in RIG_SENT_FRAMES)  # R2: only the rig sends these
+        #: s, the tick clock minus the bus clock of the receive timestamps (``now - time.time()`` for a
+        #: plant whose ``now`` is monotonic); None: the timestamps are not on a known clock and a
+        #: command counts as received at ``now`` (R4 measured from the tick that read it)
+        self.stamp_offset_s: float | None = None
+        self._tick_cmds = 0  # R1b: valid commands of the locked session received this tick
+        self._tick_zero = False  # R1b: one of them was a disable frame or a command of exactly 0 N*m
+        self._tick_zero_counter = 0  # R1b: the counter of this tick's disable/zero command
+        self.held = False  # R1b: the newest command came in a tick with more than one: not applied
+        self.held_ticks = 0  # R1b: ticks that held (for the plant's statistics)
         self._second: int | None = None  # CAN ID of a second-sender sign seen this tick
         self._bad: int | None = None  # CAN ID that raised bad_frame this tick
         self._events = GuardEvents()
 
     # ------------------------------------------------------------------ per frame
+    def _exit_frame(self, f: Any) -> bool:
+        """R2: a disable frame of the locked session (its rate does not count, see the module doc)."""
+        return (type(f) is MotorCommand and not f.enable and f.torque_nm == 0.0 and self.session is not None
+                and f.session == self.session)
+
     def receive(self, msg: Any, now: float) -> Any:
         """Validate one received frame (R1) and note the signs R2/R3 look for; returns the decoded frame."""
         fid = msg.arbitration_id
@@ -122,6 +158,8 @@ class CommandGuard:
         if watch.rejected:
             self._bad = fid  # R3
         if f is None:
+            if fid in self.own_ids and not msg.is_extended_id:
+                self._second = fid  # R2: a frame on an ID only the rig sends, and the rig did not send it
             return None
         if type(f) is MotorCommand:
             if self.session is None:
@@ -130,7 +168,12 @@ class CommandGuard:
                 self._second = fid  # R2: another simulator's session
                 return f
             self.last_cmd = f
-            self.last_t = now
+            off = self.stamp_offset_s
+            self.last_t = now if off is None else min(now, msg.timestamp + off)  # R4: its receive time
+            self._tick_cmds += 1
+            if not f.enable or f.torque_nm == 0.0:
+                self._tick_zero = True
+                self._tick_zero_counter = f.counter
             if not f.enable:
                 self.seen_disable = True
         return f
@@ -158,6 +201,14 @@ class CommandGuard:
             self._trip(FaultCode.BAD_FRAME, self._bad)
         self._second = None
         self._bad = None
+        if self._tick_cmds > 1:
+            self.held = True  # R1b: more than one command this tick: none of them is applied
+            self.held_ticks += 1
+        elif self._tick_cmds == 1:
+            self.held = False
+        zero = self._tick_zero
+        self._tick_cmds = 0
+        self._tick_zero = False
         fresh = now - self.last_t <= lim.watchdog_s
         if not fresh and self.last_cmd is not None and not self.watchdog:
             self.watchdog = True
@@ -177,6 +228,8 @@ class CommandGuard:
         if cmd is not None and fresh and cmd.enable and not self.latched:
             if cmd.torque_nm > lim.torque_limit_nm or cmd.torque_nm < -lim.pull_limit_nm:
                 self._trip(FaultCode.OVER_TORQUE, int(min(0xFFFF, abs(cmd.torque_nm))))  # R5
+            elif self.held:
+                target = 0.0 if zero else self.torque_nm  # R1b: hold (or off at once), never toward them
             else:
                 target = cmd.torque_nm
         if target == 0.0 or self.latched:
@@ -186,7 +239,12 @@ class CommandGuard:
             step = self.max_step_nm
             self.torque_nm += step if d > step else (-step if d < -step else d)
         if cmd is not None:
-            self.applied_counter = cmd.counter
+            # MotorFeedback names the command whose torque is applied: in a held tick (R1b) the one
+            # before (its torque is held), or the tick's disable/zero command when it drops to zero
+            if not self.held:
+                self.applied_counter = cmd.counter
+            elif zero:
+                self.applied_counter = self._tick_zero_counter
         self._raised = False  # the tick is over: faults raised from now on count for the next one
         return self.torque_nm
 

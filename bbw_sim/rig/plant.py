@@ -7,8 +7,11 @@ file as a reference implementation:
 every 1 ms
   1. receive: MotorCommand, VisualCue (what the subject sees), SimFault, each
      through the rig rules of :class:`~.guard.CommandGuard` (validity, one
-     sender and one session, repeated rejections, watchdog, asymmetric torque
-     limits, the re-arm latch, slew);
+     command per tick, one sender and one session, repeated rejections,
+     watchdog from the receive time, asymmetric torque limits, the re-arm
+     latch, slew); and every frame on the rig's own IDs (PedalState,
+     MotorFeedback, RigFault, RigStatus): the bus's echo of one we sent is
+     dropped, any other is a second sender (``second_sender``, detail = its ID);
   2. torque applied = what the guard allows this tick (zero on any fault);
   3. step the pedal-motor mechanics with the simulated driver's leg on them
      (:class:`bbw_sim.trial.PlantCore`), the driver braking on the VisualCue;
@@ -35,12 +38,14 @@ import numpy as np
 
 from ..errors import RigError, UserError
 from ..io.rtlog import RealtimeLog
+from ..io.triallog import write_new
 from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
 from ..trial import PlantCore, SimConfig, TrialSpec
 from .bus import drain, load_protocol, open_bus
-from .guard import CommandGuard, GuardEvents, RigLimits
+from .guard import RIG_SENT_FRAMES, CommandGuard, GuardEvents, RigLimits
 from .protocol import COUNTER_MODULO, NODE_RIG, FaultCode, MotorCommand, VisualCue
+from .protocol.senders import EchoMemory
 
 PLANT_COLUMNS = ("t_s", "torque_applied_nm", "torque_commanded_nm", "command_age_s", "pedal_stroke_m",
                  "pad_force_n", "cns_command_m", "watchdog_fault")
@@ -88,6 +93,7 @@ class VirtualRig:
         self.phase = Phase.IDLE
         self.pending_counter = 0
         self.events = GuardEvents()
+        self.echo = EchoMemory(self.guard.own_ids)  # our own frames, to tell their echo from a forgery
 
     @property
     def faults(self) -> int:
@@ -106,7 +112,13 @@ class VirtualRig:
         self.sent_at[counter] = stamp
         self.answered[counter] = False
 
+    def sent_frame(self, msg: Any) -> None:
+        """Remember a frame we sent on one of our IDs (call for each, before the bus can echo it)."""
+        self.echo.sent(msg)
+
     def receive(self, msg: Any, now: float, t: float) -> None:
+        if msg.arbitration_id in self.echo.ids and not msg.is_extended_id and self.echo.is_echo(msg):
+            return  # our own frame, looped back by the bus (udp_multicast does this)
         f = self.guard.receive(msg, now)
         if f is None:
             return
@@ -161,8 +173,10 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
               fifo: bool = True, exit_with_parent: bool = False) -> int:
     rig = cfg.rig
     proto = load_protocol(cfg, node=NODE_RIG)
-    bus = open_bus(rig, source=rig_path, receive_ids=proto.receiver().frame_ids)
+    plant_ids = proto.receiver().frame_ids
+    bus_ids = plant_ids | frozenset(proto.frame_id(n) for n in RIG_SENT_FRAMES)  # ours too: a forgery is a fault
     rate = cfg.control_rate_hz
+    bus = open_bus(rig, source=rig_path, receive_ids=bus_ids)
     plant = VirtualRig(cfg, spec, proto)
     log = RealtimeLog(log_dir, stem="plant", columns=PLANT_COLUMNS) if log_dir else None
     clock = MonotonicClock()
@@ -177,23 +191,29 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
     parent_check_every = int(rate * PARENT_CHECK_S)
     guard = plant.guard
 
+    def send(msg: Any) -> None:
+        plant.sent_frame(msg)  # remembered first: the echo may be read before send returns
+        bus.send(msg)
+
     def control(t: float) -> object:
         now = clock.now()
+        # R4 measures from the commands' kernel receive stamps (epoch): the tick clock minus that clock
+        guard.stamp_offset_s = now - time.time()
         for msg in drain(bus):
             plant.receive(msg, now, t)
         frame, feedback, row = plant.step(now, t)
-        bus.send(frame)
+        send(frame)
         plant.sent(plant.pending_counter, time.time())
-        bus.send(feedback)
+        send(feedback)
         ev = plant.events
         for code, detail in ev.onsets:  # RigFault at onset ...
-            bus.send(proto.encode_fault(code, True, detail))
+            send(proto.encode_fault(code, True, detail))
         for code in ev.cleared:  # ... once with active=0 when the latch is released ...
-            bus.send(proto.encode_fault(code, False))
+            send(proto.encode_fault(code, False))
         if guard.latched and not ev.onsets and k[0] % fault_every == 0:  # ... and every 100 ms while latched
-            bus.send(proto.encode_fault(guard.code, True))
+            send(proto.encode_fault(guard.code, True))
         if k[0] % status_every == 0:
-            bus.send(proto.encode_rig_status(MOTOR_TEMPERATURE_C, 0, 0, plant.torque_limit_nm))
+            send(proto.encode_rig_status(MOTOR_TEMPERATURE_C, 0, 0, plant.torque_limit_nm))
         if log is not None:
             log.row(row)
         k[0] += 1
@@ -211,7 +231,7 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
     finally:
         plant.torque_nm = 0.0
         try:
-            bus.send(proto.encode_fault(FaultCode.SHUTDOWN, True))
+            send(proto.encode_fault(FaultCode.SHUTDOWN, True))
         except Exception:  # noqa: BLE001 - best effort on the way out
             pass
         bus.shutdown()
@@ -225,12 +245,13 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
                 "round_trip_samples": int(rt.size),
                 "cpu_fraction": (time.process_time() - cpu0) / wall if wall > 0 else math.nan,
                 "watchdog_faults": guard.faults.count(FaultCode.WATCHDOG),
+                "held_ticks": guard.held_ticks,
                 "faults": [c.name.lower() for c in guard.faults],
                 "frames": plant.rx.counts.as_dict(),
                 "timing": sched.stats().summary(),
                 "setup": list(sched.setup_lines) + list(sched.setup_warnings),
             }
-            Path(stats_path).write_text(json.dumps(stats, default=float, indent=1))
+            write_new(stats_path, json.dumps(stats, default=float, indent=1), "--stats")
     return 0
 
 

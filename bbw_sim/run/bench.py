@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import shutil
 import tempfile
 import time
@@ -22,6 +21,7 @@ from typing import Any
 from .. import console
 from . import microbench
 from ..errors import UserError
+from ..io.triallog import write_new
 from ..trial import SimConfig, TrialSpec
 
 TARGETS = {  # issue 3's targets
@@ -148,9 +148,9 @@ def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, wit
     costs = microbench.measure()  # after the live run: it must not compete with the loop for the CPU
     microbench.print_table(costs)
     fig["in_process_us"] = {label: value for label, value, _unit in costs}
-    if json_path:
-        Path(json_path).write_text(json.dumps(fig, indent=1, default=float))
     if not keep:
         shutil.rmtree(out, ignore_errors=True)
         shutil.rmtree(plant_stats.parent, ignore_errors=True)
+    if json_path:
+        write_new(Path(json_path), json.dumps(fig, indent=1, default=float), "--json")
     return 0

@@ -27,6 +27,7 @@ import datetime as _dt
 import hashlib
 import math
 import signal
+import threading
 import time
 import zlib
 from pathlib import Path
@@ -227,7 +228,9 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                 rig: str = "sim", with_plant: bool = False, display: str = "auto", driver: int | None = None,
                 quiet: bool = False, plot: bool = False, monitor: bool = True,
                 monitor_udp: tuple[str, int] | None = None) -> int:
-    """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal.
+    """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal (any of
+    :data:`bbw_sim.run.live.driver.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
+    in one: session.json then says ``aborted`` with ``ended`` set, and ``--resume`` goes on).
     In real time the experimenter's live monitor runs for the whole session (its panel with
     ``monitor`` on a terminal, its UDP JSON stream to ``monitor_udp``), and the real-time
     measures the system refuses are printed before the first trial.
@@ -309,6 +312,9 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
 
         warnings = realtime_warnings(cfg)
         console.realtime_warnings(warnings)  # before the first trial, not only in its log
+        from ..io.rtlog import start_resource_tracker
+
+        start_resource_tracker()  # before the display's and the monitor's shared memory: a hang-up cannot kill it
     if realtime and display != "off":
         from ..display.loopside import LoopDisplay
 
@@ -320,7 +326,13 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         from .live.single import start_monitor
 
         mon = start_monitor(monitor, monitor_udp, warnings, quiet)
-    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    from .live.driver import STOP_SIGNALS  # the one tuple: Ctrl-C, kill, a closed terminal (SIGHUP), Ctrl-\
+    from .live.single import EXIT_INTERRUPTED
+
+    # only a process's main thread may set handlers: a session in a worker thread (a Dask worker's) is
+    # stopped by its worker, as any task is
+    on_main = threading.current_thread() is threading.main_thread()
+    old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS} if on_main else {}
     status = STATUS_ABORTED
     sim_s = 0.0  # s of simulated trial time run by this process
     wall0 = time.monotonic()
@@ -416,7 +428,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
             s.unlock()
     if status != STATUS_COMPLETE:
         console.warn(f"session stopped; every completed trial is in {s.path}; go on with --resume")
-        return 130
+        return EXIT_INTERRUPTED
     console.info(f"session complete: {len(trials)} trials in {s.path} (summary.csv); this run: "
                  f"{sim_s / 60:.1f} min of trials in {time.monotonic() - wall0:.1f} s wall")
     if plot:

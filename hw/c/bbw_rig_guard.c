@@ -93,6 +93,18 @@ int bbw_rig_guard_init(struct bbw_rig_guard *g, const struct bbw_rig_limits *lim
 
 const struct bbw_rx_counts *bbw_rig_guard_counts(const struct bbw_rig_guard *g) { return &g->counts; }
 
+bool bbw_rig_guard_sends(uint32_t id)
+{
+    return id == PEDAL_RIG_PEDAL_STATE_FRAME_ID || id == PEDAL_RIG_MOTOR_FEEDBACK_FRAME_ID ||
+           id == PEDAL_RIG_RIG_FAULT_FRAME_ID || id == PEDAL_RIG_RIG_STATUS_FRAME_ID;
+}
+
+void bbw_rig_guard_set_stamp_offset(struct bbw_rig_guard *g, double offset_s)
+{
+    g->has_offset = true;
+    g->stamp_offset_s = offset_s;
+}
+
 /* ------------------------------------------------------------------ R1: validity (FrameValidator.decode) */
 /* Unpack through the codec and check every payload signal against the DBC range
  * (layout.py FrameLayout.unpack); *counter gets the rolling counter. */
@@ -194,9 +206,13 @@ enum bbw_rx_result bbw_rig_guard_receive(struct bbw_rig_guard *g, const struct b
     int idx = rx_index(frame->id);
     enum bbw_rx_result r;
 
-    if (frame->id == PEDAL_RIG_MOTOR_COMMAND_FRAME_ID && !(frame->flags & BBW_CAN_EXTENDED)) {
+    bool rated = frame->id == PEDAL_RIG_MOTOR_COMMAND_FRAME_ID && !(frame->flags & BBW_CAN_EXTENDED);
+    bool had_reference = false;
+    uint32_t lost = g->counts.lost;
+    double ts = frame->timestamp_s;
+
+    if (rated) {
         /* R2 rate: 11-bit MotorCommand frames (valid or not, any other flags) by receive timestamp. */
-        double ts = frame->timestamp_s;
         if (g->rate_n > 0 && ts < g->rate_t[(g->rate_head + g->rate_n - 1u) % BBW_RATE_RING]) {
             g->rate_head = 0; /* the bus clock stepped back: restart the window from this frame */
             g->rate_n = 0;
@@ -207,7 +223,23 @@ enum bbw_rx_result bbw_rig_guard_receive(struct bbw_rig_guard *g, const struct b
         }
         g->rate_t[(g->rate_head + g->rate_n) % BBW_RATE_RING] = ts;
         g->rate_n++;
-        while (ts - g->rate_t[g->rate_head] > g->rate_window_s) {
+        /* R1: after a gap longer than MAX_COUNTER_STEP - 0.5 periods (receive timestamps) frames may
+           have been lost beyond what the counter can tell from an old frame: resynchronise */
+        if (ts - g->accepted_ts > ((double)BBW_MAX_COUNTER_STEP - 0.5) * g->dt_s)
+            g->rx[RX_MOTOR_COMMAND].last_counter = -1;
+        had_reference = g->rx[RX_MOTOR_COMMAND].last_counter >= 0;
+    }
+    r = validate(g, idx, frame, f);
+    if (rated) {
+        if (r == BBW_RX_ACCEPTED && had_reference && g->counts.lost == lost) {
+            /* R2: a disable frame (enable=0, 0 N*m) of the locked session with the counter exactly
+               last + 1 is not counted (the simulator's exit burst; it can only stop the motor) */
+            const struct pedal_rig_motor_command_t *m = &f->u.motor_command;
+            if (m->enable == 0u && pedal_rig_motor_command_torque_nm_decode(m->torque_nm) == 0.0 && g->locked &&
+                m->session == g->session)
+                g->rate_n--; /* the newest stamp, this frame's */
+        }
+        while (g->rate_n > 0 && ts - g->rate_t[g->rate_head] > g->rate_window_s) {
             g->rate_head = (uint8_t)((g->rate_head + 1u) % BBW_RATE_RING);
             g->rate_n--;
         }
@@ -215,12 +247,12 @@ enum bbw_rx_result bbw_rig_guard_receive(struct bbw_rig_guard *g, const struct b
             g->second = true;
             g->second_id = frame->id;
         }
-        /* R1: after a gap longer than MAX_COUNTER_STEP - 0.5 periods (receive timestamps) frames may
-           have been lost beyond what the counter can tell from an old frame: resynchronise */
-        if (ts - g->accepted_ts > ((double)BBW_MAX_COUNTER_STEP - 0.5) * g->dt_s)
-            g->rx[RX_MOTOR_COMMAND].last_counter = -1;
     }
-    r = validate(g, idx, frame, f);
+    if (r == BBW_RX_IGNORED && !(frame->flags & BBW_CAN_EXTENDED) && bbw_rig_guard_sends(frame->id)) {
+        g->second = true; /* R2: a frame on an ID only the rig sends, and this rig did not send it */
+        g->second_id = frame->id;
+        return BBW_RX_FOREIGN;
+    }
     if (r != BBW_RX_ACCEPTED && r != BBW_RX_IGNORED) {
         /* R3: rejections of one ID within BBW_BAD_FRAME_WINDOW_S, by now_s. */
         struct bbw_rx_state *rx = &g->rx[idx];
@@ -266,7 +298,14 @@ enum bbw_rx_result bbw_rig_guard_receive(struct bbw_rig_guard *g, const struct b
         g->cmd.session = m->session;
         g->cmd.counter = m->counter;
         g->has_cmd = true;
-        g->last_t = now_s;
+        /* R4: its receive time on the tick clock (never later than now_s) */
+        g->last_t = !g->has_offset ? now_s
+                  : (frame->timestamp_s + g->stamp_offset_s < now_s ? frame->timestamp_s + g->stamp_offset_s : now_s);
+        g->tick_cmds++; /* R1b */
+        if (!g->cmd.enable || g->cmd.torque_nm == 0.0) {
+            g->tick_zero = true;
+            g->tick_zero_counter = g->cmd.counter;
+        }
         if (!g->cmd.enable)
             g->seen_disable = true;
     }
@@ -307,7 +346,7 @@ double bbw_rig_guard_step(struct bbw_rig_guard *g, double now_s, struct bbw_rig_
     const struct bbw_rig_limits *lim = &g->limits;
     const struct bbw_motor_command *cmd = g->has_cmd ? &g->cmd : NULL;
     double target = 0.0;
-    bool fresh;
+    bool fresh, zero;
     uint8_t i;
 
     t->n_cleared = 0;
@@ -317,6 +356,15 @@ double bbw_rig_guard_step(struct bbw_rig_guard *g, double now_s, struct bbw_rig_
         bbw_rig_guard_trip(g, BBW_FAULT_BAD_FRAME, (uint16_t)g->bad_id);
     g->second = false;
     g->bad = false;
+    if (g->tick_cmds > 1u) {
+        g->held = true; /* R1b: more than one command this tick: none of them is applied */
+        g->held_ticks++;
+    } else if (g->tick_cmds == 1u) {
+        g->held = false;
+    }
+    zero = g->tick_zero;
+    g->tick_cmds = 0;
+    g->tick_zero = false;
     fresh = now_s - g->last_t <= lim->watchdog_s;
     if (!fresh && cmd != NULL && !g->watchdog) {
         g->watchdog = true;
@@ -338,6 +386,8 @@ double bbw_rig_guard_step(struct bbw_rig_guard *g, double now_s, struct bbw_rig_
         if (cmd->torque_nm > lim->torque_limit_nm || cmd->torque_nm < -lim->pull_limit_nm)
             bbw_rig_guard_trip(g, BBW_FAULT_OVER_TORQUE,
                  saturate_u16(cmd->torque_nm < 0.0 ? -cmd->torque_nm : cmd->torque_nm)); /* R5 */
+        else if (g->held)
+            target = zero ? 0.0 : g->torque_nm; /* R1b: hold (or off at once), never toward them */
         else
             target = cmd->torque_nm;
     }
@@ -348,8 +398,14 @@ double bbw_rig_guard_step(struct bbw_rig_guard *g, double now_s, struct bbw_rig_
         double s = g->max_step_nm;
         g->torque_nm += d > s ? s : (d < -s ? -s : d);
     }
-    if (cmd != NULL)
-        g->applied_counter = cmd->counter;
+    /* MotorFeedback names the command whose torque is applied: in a held tick (R1b) the one
+       before (its torque is held), or the tick's disable/zero command when it drops to zero */
+    if (cmd != NULL) {
+        if (!g->held)
+            g->applied_counter = cmd->counter;
+        else if (zero)
+            g->applied_counter = g->tick_zero_counter;
+    }
     g->raised = false; /* the tick is over: faults raised from now on count for the next one */
 
     t->torque_nm = g->torque_nm;

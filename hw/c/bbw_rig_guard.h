@@ -1,5 +1,5 @@
 /*
- * bbw_rig_guard.h -- the rig's MotorCommand rules R1-R7, in C99, for rig firmware.
+ * bbw_rig_guard.h -- the rig's MotorCommand rules R1-R7 (and R1b), in C99, for rig firmware.
  *
  * The reference C implementation of bbw_sim/rig/guard.py (CommandGuard): what a
  * pedal rig's firmware runs between its CAN driver and its motor drive.  The
@@ -56,7 +56,12 @@ extern "C" {
 /* ------------------------------------------------------------------ rule constants (guard.py) */
 /* R2: more than RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES MotorCommand frames (valid or
  * not; standard 11-bit frames only) within RATE_WINDOW_PERIODS periods of dt_s, by receive
- * timestamps, is a second source. */
+ * timestamps, is a second source.  A disable frame (enable=0, 0 N*m) of the locked session
+ * accepted with the counter exactly last + 1 is not counted (the simulator's exit burst).
+ * R1b (no fault): in a tick (between two steps) with more than one valid MotorCommand of the
+ * locked session none is applied: the torque holds, or drops to 0 if one of them is enable=0
+ * or exactly 0 N*m, until a tick with exactly one.  A standard frame on an ID only the rig
+ * sends is R2 too (BBW_RX_FOREIGN). */
 #define BBW_RATE_WINDOW_PERIODS 10 /* periods */
 #define BBW_RATE_SLACK_FRAMES 3    /* frames */
 /* R3: this many rejected frames of one ID ... */
@@ -127,7 +132,8 @@ enum bbw_rx_result {
     BBW_RX_BAD_LENGTH = 4,    /* DLC or payload length not 8 */
     BBW_RX_BAD_CHECKSUM = 5,
     BBW_RX_OUT_OF_RANGE = 6,  /* a raw value outside the DBC min/max */
-    BBW_RX_STALE_COUNTER = 7  /* step 0 or 8..15 */
+    BBW_RX_STALE_COUNTER = 7, /* step 0 or 8..15 */
+    BBW_RX_FOREIGN = 8        /* a standard frame on an ID only the rig sends: R2 second_sender */
 };
 
 /* A decoded, accepted frame (raw codec structs; use the codec's *_decode() for units). */
@@ -205,7 +211,14 @@ struct bbw_rig_guard { /* all state; treat as opaque */
     uint16_t session;
     bool has_cmd;
     struct bbw_motor_command cmd; /* newest valid command of the locked session */
-    double last_t;                /* s, now_s when it arrived */
+    double last_t;                /* s, its receive time on the now_s clock (now_s without an offset) */
+    bool has_offset;              /* bbw_rig_guard_set_stamp_offset() was called */
+    double stamp_offset_s;        /* s, now_s clock minus the timestamp_s clock */
+    uint32_t tick_cmds;           /* R1b: valid commands of the locked session since the last step */
+    bool tick_zero;               /* R1b: one of them was enable=0 or exactly 0 N*m */
+    uint8_t tick_zero_counter;    /* R1b: the counter of that disable/zero command */
+    bool held;                    /* R1b: the newest command came in a tick with more than one */
+    uint32_t held_ticks;          /* R1b: ticks that held */
     double accepted_ts;           /* s, receive timestamp of the last command R1 accepted */
     bool latched;
     uint8_t code;
@@ -258,6 +271,18 @@ void bbw_rig_guard_trip(struct bbw_rig_guard *g, uint8_t code, uint16_t detail);
 
 /* Whether a frame ID is one the rig receives. */
 bool bbw_rig_guard_receives(uint32_t id);
+/* Whether a frame ID is one only the rig sends (PedalState, MotorFeedback, RigFault, RigStatus):
+ * such a frame received is another node speaking for the rig (R2, BBW_RX_FOREIGN).  A CAN
+ * controller does not receive its own frames unless loopback is on; with loopback on, drop
+ * the rig's own frames before bbw_rig_guard_receive(). */
+bool bbw_rig_guard_sends(uint32_t id);
+
+/* R4 measures from each command's receive time: frame.timestamp_s + offset_s on the now_s clock
+ * (capped at now_s).  Call once at start-up with 0.0 when the CAN controller stamps frames with
+ * the tick timer (the usual firmware), or every tick with now_s minus the timestamp clock's
+ * reading.  Without it a command counts as received at the now_s of the tick that read it (the
+ * watchdog then fires up to one period late). */
+void bbw_rig_guard_set_stamp_offset(struct bbw_rig_guard *g, double offset_s);
 /* Receive statistics. */
 const struct bbw_rx_counts *bbw_rig_guard_counts(const struct bbw_rig_guard *g);
 

@@ -56,6 +56,7 @@ int main(void)
     printf("crc8(\"123456789\") = 0x%02X (expected 0x%02X)\n", bbw_crc8_sae_j1850(check, 9), BBW_CRC8_CHECK_VALUE);
     if (bbw_rig_guard_init(&g, NULL, dt) != 0)
         return 1;
+    bbw_rig_guard_set_stamp_offset(&g, 0.0); /* frames are stamped with the tick timer: R4 from receive time */
     for (k = 1; k <= 40; k++) {
         double now = k * dt;
         /* the simulator: 10 ticks of 50 N*m, 10 ms silence, then enable=0 x2 and enable=1 again */

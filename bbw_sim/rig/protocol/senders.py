@@ -6,7 +6,11 @@ rig, PedalState and MotorFeedback on the simulator) it raises:
 
 * ``rate``: more 11-bit frames of that ID than ``RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES`` within
   ``RATE_WINDOW_PERIODS`` periods, by receive timestamp (a stall of the receiver that queues
-  frames does not count; a clock stepping back restarts the window);
+  frames does not count; a clock stepping back restarts the window).  A frame the caller's
+  ``exempt`` accepts (on the rig: a disable frame of the locked session) that the validator
+  accepted with the counter exactly one past the previous one is taken back out of the window:
+  the simulator's exit burst (the tick's command, then the disable frame repeated) is no second
+  source, and such a frame can only stop the motor;
 * ``stale``: a frame with a valid checksum but a stale counter.  After a gap of more than
   ``MAX_COUNTER_STEP - 0.5`` of the ID's periods since its last accepted frame the counter
   reference restarts first (frames may have been lost beyond what the counter can tell);
@@ -20,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 from .frames import MAX_COUNTER_STEP, Frame
@@ -42,8 +46,10 @@ class SenderWatch:
     """Decodes through ``rx`` and notes the signs above; ``watched`` are the IDs of the trusted peer's
     periodic frames, ``periods`` the DBC period of every ID whose counter restarts after a gap."""
 
-    def __init__(self, rx: FrameValidator, dt_s: float, watched: Iterable[int], periods: Mapping[int, float]) -> None:
+    def __init__(self, rx: FrameValidator, dt_s: float, watched: Iterable[int], periods: Mapping[int, float],
+                 exempt: Callable[[Frame], bool] | None = None) -> None:
         self.rx = rx
+        self._exempt = exempt
         self.watched = frozenset(watched)
         self._rate_window_s = RATE_WINDOW_PERIODS * dt_s
         self.rate_max = RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES
@@ -67,17 +73,24 @@ class SenderWatch:
             if stamps and ts < stamps[-1]:
                 stamps.clear()  # the bus clock stepped back (an NTP step): restart the window
             stamps.append(ts)
-            while ts - stamps[0] > self._rate_window_s:
-                stamps.popleft()
-            if len(stamps) > self.rate_max:
-                self.rate = True
-                self.rate_frames = len(stamps)
+        else:
+            stamps = None
         gap = self._resync_gap_s.get(fid)
         if gap is not None and not msg.is_extended_id and ts - self.accepted_ts(fid) > gap:
             self.rx.resync(fid)
         counts = self.rx.counts
-        rejected, stale = counts.rejected, counts.stale_counter
+        rejected, stale, lost = counts.rejected, counts.stale_counter, counts.lost
+        had_reference = fid in self.rx._last_counter  # noqa: SLF001 - the counter reference (no resync)
         f = self.rx.decode(msg)
+        if stamps is not None:
+            if (f is not None and self._exempt is not None and had_reference and counts.lost == lost
+                    and self._exempt(f)):
+                stamps.pop()  # accepted with the counter exactly last + 1, and exempt: not counted
+            while stamps and ts - stamps[0] > self._rate_window_s:
+                stamps.popleft()
+            if len(stamps) > self.rate_max:
+                self.rate = True
+                self.rate_frames = len(stamps)
         if counts.rejected != rejected:
             times = self._rejects.get(fid)
             if times is None:
@@ -96,3 +109,35 @@ class SenderWatch:
         if f is not None:
             self._accepted_ts[fid] = ts
         return f
+
+
+#: Frames sent, per ID, kept to recognise the bus's echo of them (a few periods' worth)
+ECHO_DEPTH = 32
+
+
+class EchoMemory:
+    """The frames a node sent on its own IDs, to tell the bus's echo of them (udp_multicast loops a
+    sender's frames back even with ``receive_own_messages`` false) from a frame another node sent on
+    one of those IDs.  Echoes come back in the order they were sent; a frame that matches none of the
+    remembered ones is foreign."""
+
+    def __init__(self, ids: Iterable[int], depth: int = ECHO_DEPTH) -> None:
+        self.ids = frozenset(ids)
+        self._depth = depth
+        self._sent: dict[int, deque[bytes]] = {fid: deque() for fid in self.ids}
+
+    def sent(self, msg: Any) -> None:
+        q = self._sent.get(msg.arbitration_id)
+        if q is not None and not msg.is_extended_id:
+            q.append(bytes(msg.data))
+            if len(q) > self._depth:
+                q.popleft()
+
+    def is_echo(self, msg: Any) -> bool:
+        """Whether ``msg`` (on one of ``ids``) is the echo of a frame sent (consumed once)."""
+        q = self._sent[msg.arbitration_id]
+        d = bytes(msg.data)
+        while q:
+            if q.popleft() == d:
+                return True
+        return False

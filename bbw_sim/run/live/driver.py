@@ -19,7 +19,14 @@ write) is one of three explicit steps, chosen by the driver's state:
 ``ABORT_AFTER_S``, a dead log writer or display).  Logging never happens in the
 loop: rows and frames go into shared-memory rings that a writer process drains
 (:mod:`bbw_sim.io.rtlog`), one folder per trial.  Every exit path -- the end of
-the run, Ctrl-C, SIGTERM, an exception, a bus error -- sends the disable frame first.
+the run, Ctrl-C, SIGTERM, SIGHUP, SIGQUIT, an exception, a bus error -- sends the disable frame first.
+
+The stop signals (:data:`STOP_SIGNALS`) are handled from the start of :meth:`LiveDriver.run`,
+before the log writer and the plant are started: a stop while the run waits for the rig or arms
+ends it the same way as one in the middle of a trial (disable frames, SimFault shutdown, the
+trial's ``end`` event with outcome ``interrupted`` and ``stop_signal``).  A trial that never
+armed has no rows and no completion marker: a trial that did not start is incomplete
+(:func:`bbw_sim.io.triallog.check_complete` says so), as is one an exception cut.
 """
 
 from __future__ import annotations
@@ -166,13 +173,25 @@ class LiveDriver:
     def run(self, specs: Iterable[TrialSpec], folder_of: Callable[[int, TrialSpec], Path],
             seconds: float | None = None) -> LiveReport:
         """Run ``specs`` one after the other (each armed first), trial i logged in ``folder_of(i, spec)``;
-        stop after ``seconds`` if given, on a fault that lasts, or on SIGINT/SIGTERM."""
-        cfg, rig = self.cfg, self.cfg.rig
-        assert rig is not None
+        stop after ``seconds`` if given, on a fault that lasts, or on one of :data:`STOP_SIGNALS`
+        (handled from here on: before the log writer, the plant and the wait for the rig)."""
         self._specs: Iterator[TrialSpec] = iter(specs)
         first = next(self._specs, None)
         if first is None:
             raise ValueError("no trial to run")
+        self.stop_signal: str | None = None
+        self.sched: RateScheduler | None = None
+        old = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
+        try:
+            return self._run(first, folder_of, seconds)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+
+    def _run(self, first: TrialSpec, folder_of: Callable[[int, TrialSpec], Path],
+             seconds: float | None) -> LiveReport:
+        cfg, rig = self.cfg, self.cfg.rig
+        assert rig is not None
         self._folder_of = folder_of
         self.proto = proto = load_protocol(cfg)
         proto.session = new_session()  # this run's session: the rig locks to it (hw/README.md, "One sender")
@@ -182,6 +201,8 @@ class LiveDriver:
                                   receive_ids=proto.receiver().frame_ids | self.link.own_ids)
         self.clock = MonotonicClock()
         self.sched = RateScheduler(self.clock, cfg.control_rate_hz, realtime=realtime_options(cfg, self.fifo))
+        if self.stop_signal is not None:
+            self.sched.request_stop()  # a stop before the scheduler existed: its run returns at once
         # the monitor's clock_s: the loop's `now` on time.perf_counter's (system-wide monotonic) clock
         self._mon_clock0 = time.perf_counter() - self.clock.now()
         self.lock = PhaseLock(self.period)
@@ -195,10 +216,11 @@ class LiveDriver:
         self._latched_ticks = 0
         self.fault_code_wait_ticks = int(round(FAULT_CODE_WAIT_PERIODS * proto.period_s("RigFault")
                                                * cfg.control_rate_hz))
-        self.stop_signal: str | None = None
+        self.state = "arm"
         self.operator.start()
         plant = None
         self.log: RealtimeLog | None = None
+        complete = False  # the last trial's log closed in order (its marker written)
         try:
             # bytes one trial's logs may take (the same for every trial of the run)
             self.trial_bytes = trial_bytes_estimate(COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s,
@@ -207,20 +229,17 @@ class LiveDriver:
             self.log = RealtimeLog(folder_of(0, first), COLUMNS, frames_file=FRAMES_FILE,
                                    rate_hz=cfg.control_rate_hz, exact=EXACT_COLUMNS)
             self._begin(first, new_folder=False)
-            if self.with_plant:
+            if self.with_plant and self.stop_signal is None:
                 plant = start_plant(cfg, first, self.plant_stats)
-            self._wait_for_rig(CONNECT_TIMEOUT_S, plant)
+            self._wait_for_rig(CONNECT_TIMEOUT_S, plant)  # returns at once on a stop signal
             self.sched.add_task("control", self._control, cfg.control_rate_hz)
-            old = {s: signal.signal(s, self._on_signal) for s in STOP_SIGNALS}
             cpu0 = time.process_time()
             wcpu0 = cpu_seconds(self.log.proc.pid)
             wall0 = time.perf_counter()
             try:
-                result = self.sched.run(duration_s=seconds)
+                result = self.sched.run(duration_s=seconds)  # after a stop signal: no tick, at once
             finally:
                 send_disable(bus, proto, self.log)
-                for s, h in old.items():
-                    signal.signal(s, h)
                 if self.monitor is not None:
                     try:
                         self._monitor_between(self.clock.now(), STATE_IDLE)  # the loop is over: torque off
@@ -234,15 +253,16 @@ class LiveDriver:
             self._finish_current(result, interrupted)
             for line in result.warnings:
                 self.log.event("realtime_warning", t_s=0.0, text=line)
+            complete = self.state == "tick"  # a trial that never armed has no rows: not complete
             return LiveReport(self.trials, result, self.sched.stats(), self.link, self.aborted, self.abort_t_s,
                               self.abort_detail, interrupted, cpu, wall, wcpu)
         except Exception:
-            send_disable(bus, proto)
+            send_disable(bus, proto, self.log)
             raise
         finally:
             stop_plant(plant)
             if self.log is not None:
-                self.log.close()
+                self.log.close(complete=complete)
             bus.shutdown()
 
     # ------------------------------------------------------------------ trial boundaries
@@ -295,7 +315,7 @@ class LiveDriver:
         """Close the trial the run stopped in (complete, aborted, interrupted or never started)."""
         t_s = max(0, self.k - 1) * self.period
         if self.state == "arm":
-            outcome = "aborted" if self.aborted else "not_started"
+            outcome = "aborted" if self.aborted else "interrupted" if interrupted else "not_started"
         elif self.aborted:
             outcome = "aborted"
         elif interrupted:
@@ -314,8 +334,11 @@ class LiveDriver:
         return STOP
 
     def _on_signal(self, signum: int, frame: Any) -> None:
+        """A stop signal: only flags (safe at any point of :meth:`run`); the loop, the wait for the
+        rig and the arming each end on it, and the exit path sends the disable frame."""
         self.stop_signal = signal.Signals(signum).name
-        self.sched.request_stop()
+        if self.sched is not None:
+            self.sched.request_stop()
 
     def pause(self) -> None:
         """Toggle pause: motor off, the world and the trial clock frozen (display's P key)."""
@@ -511,6 +534,8 @@ class LiveDriver:
         now = self.clock.now()
         link, log = self.link, self.log
         assert log is not None
+        # the PedalState watchdog runs from each frame's receive stamp (epoch) on our monotonic clock
+        link.stamp_offset_s = now - time.time()
         for msg in drain(self.bus):
             if link.receive(msg, now) is not ECHO:
                 # every received frame, a foreign one too (the evidence), stamped with the bus's
@@ -535,18 +560,26 @@ class LiveDriver:
         self.log.frame(time.time(), msg, received=False)  # the send time on the bus's (epoch) clock
 
     def _wait_for_rig(self, timeout_s: float, plant: Any) -> None:
-        """Send disable frames until the rig's first valid PedalState arrives."""
-        clock, bus, link, proto = self.clock, self.bus, self.link, self.proto
+        """Send disable frames until the rig's first valid PedalState arrives (or a stop signal);
+        the frames sent and received go into the trial's BLF as the loop's do."""
+        clock, bus, link, log = self.clock, self.bus, self.link, self.log
+        assert log is not None
         t_end = clock.now() + timeout_s
         while clock.now() < t_end:
+            if self.stop_signal is not None:
+                return  # the caller's exit path sends the disable frames and ends the trial
             if plant is not None and plant.poll() is not None:
                 raise RigError(f"the plant process exited with status {plant.returncode} before answering "
                                f"on {self.where}")
             msg = link.disable()
             link.sent(msg)
             bus.send(msg)
+            log.frame(time.time(), msg, received=False)
             for msg in drain(bus):
-                if type(link.receive(msg, clock.now())) is PedalState:
+                got = link.receive(msg, clock.now())
+                if got is not ECHO:
+                    log.frame(msg.timestamp, msg, received=True)
+                if type(got) is PedalState:
                     return
             time.sleep(CONNECT_POLL_S)
         raise RigError(f"no PedalState from the rig on {self.where} within {timeout_s:.0f} s: is it powered, "

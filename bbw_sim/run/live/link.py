@@ -13,6 +13,8 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   (``second_rig_sender``); repeated rejections of one ID are ``rig_frames_rejected``
   (the same :class:`~bbw_sim.rig.protocol.senders.SenderWatch` signs and constants
   as the rig's own rules R1-R3);
+* the watchdog: no valid PedalState for more than ``controller.watchdog_s``, measured from the
+  newest one's receive time (:attr:`SimulatorLink.stamp_offset_s`), checked every tick;
 * plausibility: a stroke that moves faster than ``controller.max_stroke_rate_m_s``
   between consecutive PedalStates is ``implausible_stroke``;
 * the session: once armed, MotorFeedback must echo this simulator's session
@@ -30,11 +32,11 @@ for any other reason waits for the operator (:meth:`SimulatorLink.operator_rearm
 from __future__ import annotations
 
 import math
-from collections import deque
 from typing import Any
 
 from ...rig.protocol import COUNTER_MODULO, Fault, FaultCode, MotorFeedback, PedalState, RigStatus
-from ...rig.protocol.senders import BAD_FRAME_WINDOW_S, RATE_WINDOW_PERIODS, RESYNC_GAP_PERIODS, SenderWatch
+from ...rig.protocol.senders import (BAD_FRAME_WINDOW_S, ECHO_DEPTH, RATE_WINDOW_PERIODS,  # noqa: F401
+                                    RESYNC_GAP_PERIODS, EchoMemory, SenderWatch)
 from ...trial import LogRow, SimConfig, SimCore, TrialSpec
 
 NAN = math.nan
@@ -48,8 +50,6 @@ TORQUE_MISMATCH_TICKS = 3
 
 #: What :meth:`SimulatorLink.receive` returns for the bus's echo of a frame we sent.
 ECHO = object()
-#: Frames we sent, per ID, kept to recognise the bus's echo of them (a few periods' worth)
-ECHO_DEPTH = 32
 
 #: Reasons that abort the run at once (someone else on the bus, or a rig that does what we did not ask).
 FATAL = frozenset({"foreign_sender", "second_rig_sender", "rig_frames_rejected", "implausible_stroke",
@@ -79,7 +79,7 @@ class SimulatorLink:
                             proto.signal_range("VisualCue", "speed_m_s"))
         self.mc_id = proto.frame_id("MotorCommand")
         self.own_ids = frozenset(proto.layout(n).frame_id for n in ("MotorCommand", "VisualCue", "SimFault"))
-        self._echo: dict[int, deque[bytes]] = {fid: deque() for fid in self.own_ids}
+        self._echo = EchoMemory(self.own_ids)  # what we sent, to tell the bus's echo from a foreign frame
         self.rig_ids = frozenset(proto.layout(n).frame_id for n in ("PedalState", "MotorFeedback"))
         self.watchdog_s = cfg.controller.watchdog_s
         self.dt = cfg.dt
@@ -88,6 +88,10 @@ class SimulatorLink:
         self.last: PedalState | None = None
         self.last_t = -math.inf
         self.last_rx_stamp = math.nan  # the PedalState's receive timestamp (bus clock, epoch s)
+        #: s, the tick clock (``now``) minus the bus clock of the receive timestamps: the driver sets it
+        #: every tick (``now - time.time()``) so that the PedalState watchdog runs from the newest
+        #: PedalState's kernel receive time; None: it runs from the tick that read the frame (``now``)
+        self.stamp_offset_s: float | None = None
         self.feedback: MotorFeedback | None = None
         self.status: RigStatus | None = None
         self.fault: str | None = None
@@ -146,19 +150,7 @@ class SimulatorLink:
     # ------------------------------------------------------------------ per frame
     def sent(self, msg: Any) -> None:
         """Remember a frame we sent, so that the bus's echo of it is not taken for another sender."""
-        q = self._echo[msg.arbitration_id]
-        q.append(bytes(msg.data))
-        if len(q) > ECHO_DEPTH:
-            q.popleft()
-
-    def _is_echo(self, fid: int, data: Any) -> bool:
-        # echoes come back in the order we sent them; a frame that matches none of ours is foreign
-        q = self._echo[fid]
-        d = bytes(data)
-        while q:
-            if q.popleft() == d:
-                return True
-        return False
+        self._echo.sent(msg)
 
     def _fatal(self, reason: str, detail: str) -> None:
         if self.fatal is None:
@@ -168,7 +160,7 @@ class SimulatorLink:
     def receive(self, msg: Any, now: float) -> Any:
         fid = msg.arbitration_id
         if fid in self.own_ids:
-            if self._is_echo(fid, msg.data):
+            if self._echo.is_echo(msg):
                 return ECHO  # our own frame, looped back by the bus (udp_multicast does this)
             self._fatal("foreign_sender", f"a frame with CAN ID 0x{fid:03X}, which only this simulator sends, "
                                           f"came from another sender on the bus")
@@ -200,7 +192,8 @@ class SimulatorLink:
                                 f"in {step} period(s), faster than controller.max_stroke_rate_m_s = "
                                 f"{self.cfg.controller.max_stroke_rate_m_s:g} m/s")
             self.last = f
-            self.last_t = now
+            off = self.stamp_offset_s
+            self.last_t = now if off is None else min(now, msg.timestamp + off)  # its receive time
             self.last_rx_stamp = msg.timestamp
             if f.fault:
                 self._fault_seen = True

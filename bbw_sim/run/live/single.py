@@ -8,6 +8,7 @@ from pathlib import Path
 
 from ... import console
 from ...errors import RigError, UserError
+from ...io.rtlog import start_resource_tracker
 from ...trial import SimConfig, TrialSpec
 from .driver import LiveDriver, realtime_warnings
 from .monitor import MonitorProcess
@@ -35,6 +36,7 @@ def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bo
         raise UserError(f"{out / 'trial.csv'} already exists; logs are never overwritten: choose another --out")
     warnings = realtime_warnings(cfg)
     console.realtime_warnings(warnings)  # before the trial arms, not only in its log
+    start_resource_tracker()  # before the display's and the monitor's shared memory: a hang-up cannot kill it
     screen = mon = None
     t0 = time.perf_counter()
     try:
