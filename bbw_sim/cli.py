@@ -260,6 +260,22 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the file to write (default PATH/trial.mf4 or PATH/session.parquet, ...; never overwritten)")
     ex.add_argument("--quiet", action="store_true", help="no progress display")
 
+    st = sub.add_parser("study", help="a virtual replication: N simulated drivers through the protocol, then "
+                                      "Table 1, Figs. 12-14 and the comparison with the paper")
+    st.add_argument("--drivers", type=int, required=True, metavar="N", help="how many simulated drivers")
+    st.add_argument("--seed", type=_seed, default=0, help="the study's seed (each driver's traits and session seed)")
+    st.add_argument("--out", type=_path, required=True, metavar="DIR",
+                    help="the study's folder (new or empty; the same command on it again resumes the study)")
+    st.add_argument("--protocol", type=_text, default="park2005", help="protocol file, or park2005 (default)")
+    st.add_argument("--vary", type=_path, default=None, metavar="FILE",
+                    help="a YAML of config overrides (e.g. driver: {leg: {stiffness_n_per_m: {mean: 1500}}})")
+    st.add_argument("--dask", type=_text, default=None, metavar="ADDRESS|local",
+                    help="run the chunks on Dask: local (a LocalCluster) or a scheduler, e.g. tcp://HOST:8786")
+    st.add_argument("--workers", type=int, default=None,
+                    help="worker processes (default: one per core; 1: in this process); with --dask local, its workers")
+    st.add_argument("--chunk-size", type=int, default=1, metavar="M", help="drivers per chunk (default 1)")
+    st.add_argument("--quiet", action="store_true", help="no progress display")
+
     i = sub.add_parser("init", help="copy the default configs, scenarios and DBC into a lab folder to edit")
     i.add_argument("folder", type=_path, help="a new (or empty) folder")
     return p
@@ -444,8 +460,17 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_study(args: argparse.Namespace) -> int:
+    from .run.study import run_study
+    from .trial import load_config
+
+    cfg = load_config(args.config_dir, args.scenario, None)
+    return run_study(cfg, drivers=args.drivers, seed=args.seed, out=args.out, protocol=args.protocol, vary=args.vary,
+                     dask=args.dask, workers=args.workers, chunk_size=args.chunk_size, quiet=args.quiet)
+
+
 HANDLERS = {"export": cmd_export, "fit": cmd_fit, "surface": cmd_surface, "trial": cmd_trial, "plot": cmd_plot, "plant": cmd_plant, "bench": cmd_bench, "init": cmd_init,
-            "session": cmd_session, "analyze": cmd_analyze, "replay": cmd_replay}
+            "session": cmd_session, "analyze": cmd_analyze, "replay": cmd_replay, "study": cmd_study}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -135,7 +135,7 @@ def consistent(cell: tuple, n_dry: int = N_PER_ROAD, n_wet: int = N_PER_ROAD) ->
 
 # ------------------------------------------------------------------ the transcription
 def test_the_cells_are_transcribed_from_the_paper_as_the_project_quotes_them():
-    from bbw_sim.run.drivercheck import PAPER_TABLE1
+    from bbw_sim.analysis.table1 import PAPER_TABLE1
 
     assert {(m, q): v for m, cells in PAPER_TABLE1.items() for q, v in cells.items()} == {
         k: (v[0], v[1], v[2], v[3], v[5]) for k, v in TABLE1.items()}

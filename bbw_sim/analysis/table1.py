@@ -124,3 +124,15 @@ CSV_COLUMNS = ("group", "model", "quantity", "dry_mean", "dry_ci95", "dry_n", "w
 def csv_rows(cells: Sequence[Cell]) -> list[list]:
     return [[c.group, c.model, c.quantity, c.dry_mean, c.dry_ci, c.dry_n, c.wet_mean, c.wet_ci, c.wet_n, c.p]
             for c in cells]
+
+
+#: Table 1 of the paper (Park 2005; normalised units it does not state): model -> quantity -> (dry mean, dry CI,
+#: wet mean, wet CI, p)
+PAPER_TABLE1 = {
+    2: {"area": (3.430, 0.862, 3.123, 0.589, 0.5332), "peak depression": (0.984, 0.071, 1.002, 0.089, 0.7376),
+        "peak depression speed": (5.392, 1.170, 5.259, 0.988, 0.8702)},
+    3: {"area": (3.849, 0.463, 3.591, 0.320, 0.3418), "peak depression": (1.142, 0.055, 1.203, 0.015, 0.03123),
+        "peak depression speed": (3.085, 0.504, 4.316, 0.269, 0.00006111)},
+    4: {"area": (4.135, 0.759, 6.072, 0.877, 0.001208), "peak depression": (1.103, 0.068, 1.189, 0.020, 0.00004163),
+        "peak depression speed": (6.588, 1.241, 7.570, 1.095, 0.2211)},
+}

@@ -250,11 +250,13 @@ class ModelsConfig(_Strict):
 # --------------------------------------------------------------------------- driver (leg + decisions)
 class Spread(_Strict):
     """A quantity that differs between drivers: normal with ``mean`` and ``sd``, clipped to
-    [``min``, ``max``] (a draw outside the physiological range is not a driver)."""
+    [``min``, ``max``] (a draw outside the physiological range is not a driver).  Every such quantity
+    is positive (a mass, a stiffness, a damping ratio, a force, a length, a time, a deceleration), so
+    ``min`` must be above 0: a negative stiffness or reaction time is refused, never drawn."""
 
     mean: Finite
     sd: NonNeg
-    min: Finite
+    min: Pos
     max: Finite
 
     @model_validator(mode="after")

@@ -20,20 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..analysis.phaseplane import trial_phase_plane
-from ..analysis.table1 import markdown, table1
+from ..analysis.table1 import PAPER_TABLE1, markdown, table1
 
 MODELS = (2, 3, 4)
 ROADS = ("dry", "wet")
-#: Table 1 of the paper (normalised units it does not state): model -> quantity -> (dry mean, dry CI,
-#: wet mean, wet CI, p)
-PAPER_TABLE1 = {
-    2: {"area": (3.430, 0.862, 3.123, 0.589, 0.5332), "peak depression": (0.984, 0.071, 1.002, 0.089, 0.7376),
-        "peak depression speed": (5.392, 1.170, 5.259, 0.988, 0.8702)},
-    3: {"area": (3.849, 0.463, 3.591, 0.320, 0.3418), "peak depression": (1.142, 0.055, 1.203, 0.015, 0.03123),
-        "peak depression speed": (3.085, 0.504, 4.316, 0.269, 0.00006111)},
-    4: {"area": (4.135, 0.759, 6.072, 0.877, 0.001208), "peak depression": (1.103, 0.068, 1.189, 0.020, 0.00004163),
-        "peak depression speed": (6.588, 1.241, 7.570, 1.095, 0.2211)},
-}
 #: the figure plots every this many rows (5 ms at 1 kHz)
 FIGURE_DECIMATE = 5
 #: the figure shows the first trial of this many drivers per model and road

@@ -1,0 +1,289 @@
+"""``bbw-sim study`` (issue 12): a virtual replication end to end, one core with ``bbw-sim trial``,
+Dask against in-process, kill -9 and resume, a lost worker, bad input.
+
+Nothing here is timed: the machine that runs the tests is busy; ``make bench-study`` measures."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT
+from bbw_sim.analysis.study import AGREES, DIFFERS, NA, PAPER_CLAIMS, PAPER_TABLE1, SAME_DIRECTION
+from bbw_sim.io.triallog import check_complete, read_rows
+from bbw_sim.run.study import drivers_of
+
+#: 1 practice trial, then Models 2 and 4 in both emergencies with the road question: 5 trials a driver.
+SHORT = textwrap.dedent("""\
+    name: short
+    description: a short protocol for the study tests
+    break_s: 300
+    estimate: {rating_prompt_s: 4.0, trial_setup_s: 1.0}
+    practice:
+      models: [2]
+      situations: [emergency-dry]
+      simulated_trials: 1
+      ask_road: false
+    experiments:
+      - name: phase-plane
+        description: emergencies on both roads, the road question after each
+        models: [2, 4]
+        situations: [emergency-dry, emergency-wet]
+        repeats: 1
+        ask_road: true
+        target_minutes: 1
+""")
+SHORT_TRIALS = 5
+SEED = "5"
+RUN_TIMEOUT_S = 900  # s, a generous bound on one study command (the machine is busy); never an assertion
+POLL_S = 0.02  # s, how often a test looks at the study's folders while it runs
+VERDICTS = {AGREES, SAME_DIRECTION, DIFFERS, NA}
+REL_TOL = 1e-9  # issue 12: a study's trial equals the trial run alone to this, relative
+
+
+def bbw(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "bbw_sim.cli", *args], capture_output=True, text=True,
+                          timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT)
+
+
+def study_args(out: Path, protocol: Path, drivers: int, *extra: str) -> list[str]:
+    return ["study", "--drivers", str(drivers), "--seed", SEED, "--out", str(out), "--protocol", str(protocol),
+            "--quiet", *extra]
+
+
+def sessions(out: Path) -> Path:
+    return out / "sessions"
+
+
+def ses(out: Path, label: str) -> Path:
+    return sessions(out) / f"sub-{label}" / "ses-01"
+
+
+def summary_rows(folder: Path) -> list[dict[str, str]]:
+    with open(folder / "summary.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory) -> Path:
+    p = tmp_path_factory.mktemp("protocol") / "short.yaml"
+    p.write_text(SHORT)
+    return p
+
+
+@pytest.fixture(scope="module")
+def inproc(tmp_path_factory, short) -> Path:
+    """The reference: 2 drivers, in this process (--workers 1)."""
+    out = tmp_path_factory.mktemp("inproc") / "study"
+    p = bbw(*study_args(out, short, 2, "--workers", "1"))
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def on_dask(tmp_path_factory, short) -> Path:
+    """3 drivers on a dask.distributed LocalCluster of two workers, one driver per chunk."""
+    out = tmp_path_factory.mktemp("dask") / "study"
+    p = bbw(*study_args(out, short, 3, "--dask", "local", "--workers", "2", "--chunk-size", "1"))
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_the_drivers_seeds_come_from_the_study_seed_alone():
+    two, three = drivers_of(5, 2), drivers_of(5, 3)
+    assert three[:2] == two  # driver k does not depend on how many drivers the study has
+    assert len({d.index for d in three}) == 3 and all(d.index >= 1 for d in three)  # drawn, never the mean driver
+    assert all(0 <= d.seed < 2**63 for d in three) and drivers_of(6, 2) != two
+
+
+def test_a_study_of_two_drivers_writes_sessions_logs_the_analysis_and_the_comparison(inproc, tmp_path):
+    info = json.loads((inproc / "study.json").read_text())
+    assert info["status"] == "complete" and info["drivers"] == 2 and info["seed"] == int(SEED)
+    subjects = {s["subject"]: s for s in info["subjects"]}
+    assert set(subjects) == {"001", "002"}
+    for label, s in subjects.items():
+        folder = ses(inproc, label)
+        si = json.loads((folder / "session.json").read_text())
+        assert si["status"] == "complete" and si["simulated_driver"] == s["simulated_driver"]
+        assert si["seed"] == s["session_seed"]
+        rows = summary_rows(folder)
+        assert [int(r["trial"]) for r in rows] == list(range(SHORT_TRIALS))
+        assert {int(r["driver"]) for r in rows} == {s["simulated_driver"]}
+        for r in rows:
+            assert check_complete(folder / r["folder"]) is None, r["folder"]
+    with open(sessions(inproc) / "participants.tsv", newline="") as f:
+        parts = list(csv.DictReader(f, delimiter="\t"))
+    assert [p["participant_id"] for p in parts] == ["sub-001", "sub-002"]
+    assert all(float(p["leg_stiffness_n_per_m"]) > 0 and p["simulated_driver"] for p in parts)
+    assert not (inproc / ".staging").exists()
+    an = inproc / "analysis"
+    for name in ("table1.csv", "table1.md", "fig12_phase_planes.png", "fig13_road_awareness.png",
+                 "fig14_situation_adaptation.png", "report.html", "comparison.csv", "comparison.md"):
+        assert (an / name).is_file() and (an / name).stat().st_size > 0, name
+    assert "Against the paper" in (an / "report.html").read_text()
+    with open(an / "comparison.csv", newline="") as f:
+        effects = list(csv.DictReader(f))
+    assert len(effects) == len(PAPER_TABLE1) + 4 + len(PAPER_CLAIMS)
+    assert {e["verdict"] for e in effects} <= VERDICTS and all(e["source"].startswith("Park (2005)") for e in effects)
+    # any one of the sessions is an ordinary session: analyze and replay --check work on it
+    p = bbw("analyze", str(ses(inproc, "002")), "--out", str(tmp_path / "one"))
+    assert p.returncode == 0, p.stderr
+    p = bbw("replay", str(ses(inproc, "002")), "--trial", "3", "--check", "--quiet")
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_a_trial_picked_from_the_study_is_the_trial_run_alone(inproc, tmp_path):
+    row = summary_rows(ses(inproc, "002"))[3]
+    alone = tmp_path / "alone"
+    p = bbw("trial", "--model", row["model"], "--situation", row["situation"], "--seed", row["seed"], "--driver",
+            row["driver"], "--out", str(alone), "--quiet")
+    assert p.returncode == 0, p.stderr
+    ours, theirs = read_rows(ses(inproc, "002") / row["folder"] / "trial.csv"), read_rows(alone / "trial.csv")
+    assert list(ours) == list(theirs)
+    for c in ours:
+        a, b = np.asarray(ours[c], float), np.asarray(theirs[c], float)
+        assert a.shape == b.shape, c
+        assert np.allclose(a, b, rtol=REL_TOL, atol=0.0, equal_nan=True), c
+
+
+def test_the_dask_local_cluster_gives_the_in_process_study(inproc, on_dask):
+    for label in ("001", "002"):
+        assert (ses(on_dask, label) / "summary.csv").read_bytes() == (ses(inproc, label) / "summary.csv").read_bytes()
+    ref = json.loads((inproc / "study.json").read_text())["subjects"]
+    assert json.loads((on_dask / "study.json").read_text())["subjects"][:2] == ref
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    try:
+        for task in os.listdir(f"/proc/{pid}/task"):
+            out += [int(c) for c in open(f"/proc/{pid}/task/{task}/children").read().split()]
+    except OSError:
+        pass
+    return out
+
+
+def _is_pool_worker(pid: int) -> bool:
+    try:
+        return b"spawn_main" in open(f"/proc/{pid}/cmdline", "rb").read()
+    except OSError:
+        return False
+
+
+def _stamp(path: Path) -> tuple[int, int]:
+    st = path.stat()
+    return st.st_ino, st.st_mtime_ns
+
+
+def test_kill_9_mid_study_then_the_same_command_resumes_without_redoing_finished_drivers(on_dask, short, tmp_path):
+    out = tmp_path / "study"
+    args = study_args(out, short, 3, "--workers", "2")
+    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", *args], cwd=REPO_ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    labels = ("001", "002", "003")
+    try:
+        end = time.monotonic() + RUN_TIMEOUT_S
+        while time.monotonic() < end and proc.poll() is None:
+            done = [lb for lb in labels if (ses(out, lb) / "session.json").exists()]
+            if done and len(done) < len(labels):
+                break
+            time.sleep(POLL_S)
+        assert proc.poll() is None, "the study ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    finished = {lb: {n: _stamp(ses(out, lb) / n) for n in ("session.json", "summary.csv")}
+                for lb in labels if (ses(out, lb) / "session.json").exists()}
+    assert 0 < len(finished) < len(labels)
+    p = bbw(*args)  # the same command again: the study goes on
+    assert p.returncode == 0, p.stderr
+    assert f"{len(finished)} finished before" in p.stdout
+    for lb, stamps in finished.items():  # the finished drivers were not touched
+        assert {n: _stamp(ses(out, lb) / n) for n in stamps} == stamps, lb
+    events = [json.loads(line) for line in (out / "study.jsonl").read_text().splitlines()]
+    resumed = max(i for i, e in enumerate(events) if e["event"] == "resume")
+    after = {e["subject"]: e["status"] for e in events[resumed:] if e["event"] == "driver"}
+    assert after == {lb: "skipped" if lb in finished else "done" for lb in labels}
+    for lb in labels:  # and the study is the one that ran unbroken, on Dask
+        assert (ses(out, lb) / "summary.csv").read_bytes() == (ses(on_dask, lb) / "summary.csv").read_bytes(), lb
+
+
+def test_a_worker_process_that_dies_has_its_chunk_run_again(inproc, short, tmp_path):
+    out = tmp_path / "study"
+    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", *study_args(out, short, 2, "--workers", "2")],
+                            cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    killed = None
+    try:
+        end = time.monotonic() + RUN_TIMEOUT_S
+        while time.monotonic() < end and proc.poll() is None and killed is None:
+            if any((out / ".staging").glob("*/sub-*/ses-01/trial-*/trial.complete.json")):
+                workers = [c for c in _children(proc.pid) if _is_pool_worker(c)]
+                if workers:
+                    killed = workers[0]
+                    os.kill(killed, signal.SIGKILL)
+            time.sleep(POLL_S)
+        stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert killed is not None, "no worker process to kill"
+    assert proc.returncode == 0, stderr
+    assert "a worker process died" in stderr
+    for label in ("001", "002"):
+        assert (ses(out, label) / "summary.csv").read_bytes() == (ses(inproc, label) / "summary.csv").read_bytes()
+
+
+#: case -> (drivers, the --vary YAML or None, other options, what the one line says)
+BAD_INPUT = {
+    "no-drivers": (0, None, [], "at least 1 driver"),
+    "negative-drivers": (-2, None, [], "at least 1 driver"),
+    "too-many": (10**7, None, [], "at most"),
+    # the park2005 protocol's logs for 100 000 drivers: some 30 TB (x2 margin), more than a disk here
+    "disk": (100_000, None, ["--protocol", "park2005"], "of logs"),
+    "unknown-key": (1, "driver:\n  leg:\n    stifness_n_per_m: {mean: 1500}\n", [],
+                    "unknown key 'driver.leg.stifness_n_per_m'"),
+    "unknown-part": (1, "drivers: {}\n", [], "unknown key 'drivers'"),
+    "negative-leg-stiffness": (1, "driver:\n  leg:\n    stiffness_n_per_m: {mean: -1000, min: -2000}\n", [],
+                               "driver.leg.stiffness_n_per_m"),
+    "negative-contact-stiffness": (1, "driver:\n  contact:\n    stiffness_n_per_m: -30000\n", [],
+                                   "driver.contact.stiffness_n_per_m"),
+    "bad-dask": (1, None, ["--dask", "my-cluster"], "--dask"),
+    "unreachable-dask": (1, None, ["--dask", "tcp://127.0.0.1:1"], "no Dask scheduler answers"),  # port 1: nobody
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_INPUT))
+def test_bad_input_is_one_line_and_exit_2(case, short, tmp_path):
+    drivers, vary, extra, want = BAD_INPUT[case]
+    out = tmp_path / "study"
+    if vary is not None:
+        (tmp_path / "vary.yaml").write_text(vary)
+        extra = ["--vary", str(tmp_path / "vary.yaml")]
+    p = bbw(*study_args(out, short, drivers), *extra)  # a later --protocol wins
+    assert p.returncode == 2, p.stdout + p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("bbw-sim: error:") and want in lines[0], p.stderr
+    assert not out.exists()  # refused before anything was written
+
+
+def test_a_study_too_large_for_its_disk_is_refused_before_it_starts(short, small_disk):
+    out = small_disk / "study"
+    p = bbw(*study_args(out, short, 2))
+    assert p.returncode == 2 and "of logs" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert not out.exists()
+
+
+def test_another_study_in_the_same_folder_is_refused(inproc, short):
+    p = bbw(*study_args(inproc, short, 2, "--workers", "1", "--seed", "6"))
+    assert p.returncode == 2 and "holds another study" in p.stderr, p.stderr
