@@ -21,8 +21,10 @@ DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 demo: $(STAMP)
 	$(VENV)/bin/bbw-sim session --subject 01 --out $(DEMO_OUT) --plot
 
+# both cores: the timing-sensitive tests (the CI bus, schedulers, heartbeats) run one after the other on
+# one worker (tests/conftest.py TIMING_MODULES), the rest of the suite on the other
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 bench: $(STAMP)
 	tools/ci-bus run -- sh -c '$(VENV)/bin/bbw-sim bench --rig "$$BBW_CI_RIG_CONFIG" --with-plant --seconds 10'

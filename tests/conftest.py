@@ -82,3 +82,22 @@ def bus(tmp_path_factory):
     path = tmp_path_factory.mktemp("rig") / "rig-test.yaml"
     path.write_text(yaml.safe_dump(rig))
     return which, path
+
+
+# --------------------------------------------------------------------------- running the suite on both cores
+#: Modules whose tests measure or depend on timing (a real-time loop, a scheduler, heartbeats, a display
+#: process): with ``-n 2`` (pytest-xdist, ``--dist loadgroup``) they all run on one worker, one after the
+#: other, as in a serial run; the rest of the suite shares the other core.  Every test using the CI bus
+#: is in that group too.
+TIMING_MODULES = frozenset({
+    "test_rt_scheduler", "test_rt_clock", "test_rt_stats", "test_log_integrity", "test_display_runner",
+    "test_display_estop_loop", "test_monitor", "test_rig_rearm", "test_rig_fuzz_loop", "test_rig_cli_errors",
+    "test_rig_bus", "test_microbench", "test_ring",
+})
+TIMING_GROUP = "timing"
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "bus" in getattr(item, "fixturenames", ()) or item.module.__name__ in TIMING_MODULES:
+            item.add_marker(pytest.mark.xdist_group(TIMING_GROUP))

@@ -350,3 +350,28 @@ def test_a_rig_fault_stops_the_session_or_it_goes_on_as_the_protocol_says(tmp_pa
         assert len(rows) == SMALL_TRIALS
         bad = rows[3]
         assert bad["outcome"] == "aborted" and bad["adaptation_score"] == bad["road_score"] == ""
+
+
+@pytest.mark.parametrize("left", ["none", "half"])
+def test_a_session_killed_before_its_summary_header_resumes_with_one(tmp_path, small, left):
+    """kill -9 between session.json and summary.csv's header (a study's worker saw it): --resume
+    writes the header (replacing half of one) and ends with the unbroken session's summary."""
+    import shutil
+
+    ref_out = tmp_path / "ref"
+    p = bbw("session", "--subject", "h1", "--protocol", str(small), "--out", str(ref_out), "--seed", "5", "--quiet")
+    assert p.returncode == 0, p.stderr
+    ref = _ses(ref_out, "h1")
+    out = tmp_path / "cut"
+    cut = _ses(out, "h1")
+    cut.mkdir(parents=True)
+    shutil.copy(ref / "session.json", cut / "session.json")  # as written before the first trial
+    info = json.loads((cut / "session.json").read_text())
+    info.update(status="running", ended=None)
+    (cut / "session.json").write_text(json.dumps(info))
+    if left == "half":
+        (cut / "summary.csv").write_text("trial,block,exper")
+    p = bbw("session", "--subject", "h1", "--protocol", str(small), "--out", str(out), "--resume", "--quiet")
+    assert p.returncode == 0, p.stderr
+    assert (cut / "summary.csv").read_bytes() == (ref / "summary.csv").read_bytes()
+    assert (cut / "columns.json").is_file()

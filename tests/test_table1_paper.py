@@ -41,6 +41,7 @@ from conftest import REPO_ROOT  # noqa: E402
 from bbw_sim.analysis.table1 import compare, mean_ci, p_from_summary  # noqa: E402
 
 SEED_TEXT = REPO_ROOT.parent / "shared" / "seed" / "000_ddef34382b8e7a22.txt"
+EXCERPT = REPO_ROOT / "tests" / "data" / "park2005_table1.txt"  # Table 1 and its quoted p values, verbatim
 N_PER_ROAD = 16  # four drivers x four plots, "unless otherwise noted in the table"
 INPUT_HALF_UNIT = 0.0005  # means and CIs are printed to 3 decimals
 P_DIGITS = 4  # p is printed to 4 significant digits
@@ -139,10 +140,14 @@ def test_the_cells_are_transcribed_from_the_paper_as_the_project_quotes_them():
 
     assert {(m, q): v for m, cells in PAPER_TABLE1.items() for q, v in cells.items()} == {
         k: (v[0], v[1], v[2], v[3], v[5]) for k, v in TABLE1.items()}
-    if not SEED_TEXT.is_file():
-        pytest.skip(f"the seed text is not at {SEED_TEXT}")
-    text = SEED_TEXT.read_text(encoding="utf-8")
-    table = text[text.index("Table 1. Characteristic"):text.index("Figure 12. Normalized")]
+    excerpt = EXCERPT.read_text(encoding="utf-8")
+    table = excerpt[excerpt.index("=== table\n") + len("=== table\n"):excerpt.index("=== quotes\n")]
+    quotes = excerpt[excerpt.index("=== quotes\n"):]
+    if SEED_TEXT.is_file():  # the excerpt is the paper's text, verbatim (the seed is beside the repo here)
+        text = SEED_TEXT.read_text(encoding="utf-8")
+        assert table.rstrip() in text
+        for q in quotes.splitlines()[1:]:
+            assert q in text.replace("p= ", "p="), q
     rows = re.findall(r"Model (\d)\s+((?:[\d.]+±[\d.]+\s+){6})\s*Mean difference.*?\n\s*((?:[\d.]+\s+){5}[\d.]+)",
                       table, re.S)
     assert len(rows) == 3
@@ -153,7 +158,7 @@ def test_the_cells_are_transcribed_from_the_paper_as_the_project_quotes_them():
             (dm, dc), (wm, wc) = pairs[2 * i], pairs[2 * i + 1]
             assert TABLE1[int(model), q] == (dm, dc, wm, wc, diffs[2 * i], diffs[2 * i + 1])
     for p in ("0.03123", "0.00006111", "0.001208", "0.00004163"):  # the p-values the text quotes again
-        assert f"p={p}" in text.replace("p= ", "p=")
+        assert f"p={p}" in quotes
 
 
 def test_the_printed_mean_differences_are_the_differences_of_the_printed_means():

@@ -168,9 +168,15 @@ class SessionFolder:
         _append_synced(self.path / SESSION_EVENTS, json.dumps({"event": name, **fields}) + "\n")
 
     def start_summary(self, columns: Sequence[str]) -> None:
+        """The header row, unless summary.csv already has a whole one: also on --resume, since a session
+        killed between session.json and its header has none (or half of one, which is replaced)."""
         p = self.path / SUMMARY_CSV
-        if not p.exists():
-            _append_synced(p, ",".join(columns) + "\r\n")
+        try:
+            has_header = "\n" in p.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            has_header = False
+        if not has_header:
+            _write_atomic(p, ",".join(columns) + "\r\n")
 
     def append_summary(self, columns: Sequence[str], row: dict[str, Any]) -> None:
         buf = io.StringIO()

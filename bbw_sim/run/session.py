@@ -256,6 +256,8 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         info["status"] = STATUS_RUNNING
         info.setdefault("resumed", []).append(_now())
         s.write_session(info)
+        s.write_columns(_columns_doc())  # a session killed right after session.json lacks these two
+        s.start_summary(SUMMARY_COLUMNS)
         s.event("resume", at=_now())
     else:
         s = SessionFolder.new(out, subject)
