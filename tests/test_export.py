@@ -23,8 +23,8 @@ from test_session import bbw
 from bbw_sim.cli import main
 from bbw_sim.trial import UNITS
 
-asammdf = pytest.importorskip("asammdf")
-pq = pytest.importorskip("pyarrow.parquet")
+import asammdf  # noqa: E402 - required dependencies (pyproject.toml): a missing install fails, never skips
+import pyarrow.parquet as pq  # noqa: E402
 
 TINY = textwrap.dedent("""\
     name: tiny

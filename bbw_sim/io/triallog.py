@@ -519,6 +519,22 @@ def read_events(path: str | Path, notes: list[str] | None = None) -> Events:
     return out
 
 
+def read_trial_events(folder: str | Path, notes: list[str] | None = None, stem: str = "trial") -> Events:
+    """The events of the trial log in ``folder``, checked to be one: ``<stem>.csv`` and ``<stem>.jsonl``
+    both there, line 1 the ``trial`` event, of a format this version reads (:func:`log_format`).  A
+    LogError naming the file otherwise.  The readers of a whole trial (replay, its display) start here."""
+    folder = Path(folder)
+    csv_path, jsonl = folder / f"{stem}.csv", folder / f"{stem}.jsonl"
+    for f in (csv_path, jsonl):
+        if not f.is_file():
+            raise LogError(f"{f}: missing; a trial folder holds {csv_path.name} and {jsonl.name}")
+    events = read_events(jsonl, notes)
+    if not events or events[0].get("event") != "trial":
+        raise LogError(f"{jsonl} line 1: not a trial log (its first event is not 'trial')")
+    log_format(events[0], jsonl)
+    return events
+
+
 def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
     """Read a trial CSV into a dict of numpy arrays, one per column.
 

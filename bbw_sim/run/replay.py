@@ -36,16 +36,14 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from ..errors import LogError, UserError
-from ..io.triallog import LOG_FORMAT, log_format
+from ..errors import UserError
+from ..io.triallog import EXACT_FORMAT, LOG_FORMAT, VALUE_FORMAT, log_format
 from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, SimConfig, SimCore, TrialSpec
 
 TRIAL_CSV = "trial.csv"
 TRIAL_JSONL = "trial.jsonl"
 SESSION_JSON = "session.json"
 TRIAL_FOLDER = re.compile(r"trial-(?P<index>[0-9]{3,})-.+")  # a session's trial folder (io/session.py)
-VALUE_DIGITS = "%.9g"  # the precision the log writes a column with (io/triallog.py VALUE_FORMAT) ...
-EXACT_DIGITS = "%.17g"  # ... and its EXACT_COLUMNS (io/triallog.py EXACT_FORMAT)
 SIMULATED_MODE = "simulated-time"  # the trial event's mode of a simulated-time trial (run/simulated.py)
 #: the inputs SimCore.tick consumes besides t and the stroke: logged values passed through unchanged
 PASSED_THROUGH = ("pad_force_n", "cns_command_m", "pedal_state_age_s", "torque_applied_nm", "wall_s")
@@ -139,25 +137,13 @@ class LoggedTrial:
 
 def load_trial(folder: Path) -> LoggedTrial:
     """A trial's log, its config and spec, checked to be a log this version can replay (one line if not)."""
-    from ..io.triallog import read_events, read_rows
+    from ..io.triallog import read_rows, read_trial_events
     from ..trial.settings import from_resolved
 
     jsonl, csv_path = folder / TRIAL_JSONL, folder / TRIAL_CSV
-    for f in (jsonl, csv_path):
-        if not f.is_file():
-            raise UserError(f"{f}: missing; a trial folder holds trial.csv and trial.jsonl")
     notes: list[str] = []
-    try:
-        events = read_events(jsonl, notes)
-    except LogError as exc:
-        raise UserError(str(exc)) from None
-    ev = events[0] if events else {}
-    if ev.get("event") != "trial":
-        raise UserError(f"{jsonl} line 1: not a trial log (its first event is not 'trial')")
-    try:
-        fmt = log_format(ev, jsonl)
-    except LogError as exc:
-        raise UserError(str(exc)) from None
+    ev = read_trial_events(folder, notes)[0]  # a LogError (one line, exit 2) if it is not a trial log
+    fmt = log_format(ev, jsonl)
     if fmt < LOG_FORMAT or "config_resolved" not in ev:
         raise UserError(f"{jsonl} line 1: log format {fmt} (bbw-sim {ev.get('bbw_sim_version', '?')}) does not "
                         f"hold the resolved config and the enabled column a replay needs (format {LOG_FORMAT}, "
@@ -168,10 +154,7 @@ def load_trial(folder: Path) -> LoggedTrial:
         spec.validate(cfg)
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{jsonl} line 1: the trial event lacks a valid {exc}") from None
-    try:
-        rows = read_rows(csv_path, notes)
-    except LogError as exc:
-        raise UserError(str(exc)) from None
+    rows = read_rows(csv_path, notes)
     lacking = [c for c in COLUMNS if c not in rows]
     if lacking:
         raise UserError(f"{csv_path} line 1: no column {lacking[0]} (not a trial log of format {LOG_FORMAT})")
@@ -183,7 +166,7 @@ def load_trial(folder: Path) -> LoggedTrial:
 # --------------------------------------------------------------------------- the check
 def _as_logged(values: np.ndarray, column: str) -> np.ndarray:
     """Values as the log would hold them: printed at the column's precision and read back."""
-    fmt = EXACT_DIGITS if column in EXACT_COLUMNS else VALUE_DIGITS
+    fmt = EXACT_FORMAT if column in EXACT_COLUMNS else VALUE_FORMAT
     return np.array([float(fmt % v) for v in values.tolist()], dtype=float)
 
 
@@ -342,12 +325,11 @@ def describe_difference(res: CheckResult) -> str | None:
 
 
 # --------------------------------------------------------------------------- the verb
-def run_check(path: str | Path, trial: int | None = None, quiet: bool = False) -> int:
-    """``bbw-sim replay PATH --check``: 0 when every trial replays exactly, 1 (naming the column, the
-    first row and both values) when one does not."""
+def run_check(folders: list[Path], quiet: bool = False) -> int:
+    """``bbw-sim replay PATH --check`` on PATH's trial folders (:func:`trial_folders`): 0 when every trial
+    replays exactly, 1 (naming the column, the first row and both values) when one does not."""
     from .. import console
 
-    folders = trial_folders(path, trial)
     bad: list[str] = []
     worst: dict[str, dict[str, float]] = {}
     rows = 0
@@ -394,7 +376,7 @@ def replay(path: str | Path, trial: int | None = None, *, check: bool = False, d
 
         refuse_frames_folder(record_frames)
     if check:
-        rc = run_check(path, trial, quiet)
+        rc = run_check(folders, quiet)
         if rc != 0:
             return rc
     if display not in (None, "off") or record_frames is not None:

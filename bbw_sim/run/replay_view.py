@@ -139,18 +139,13 @@ def load_frames(folder: Path, cfg: Any = None) -> ReplayFrames:
     with a note.  Anything missing or malformed is one :class:`~bbw_sim.errors.UserError` line naming
     the file."""
     from ..display.snapshot import Phase, Snapshot
-    from ..io.triallog import read_events, read_rows
+    from ..io.triallog import read_rows, read_trial_events
 
     folder = Path(folder)
     csv_path, jsonl = folder / TRIAL_CSV, folder / TRIAL_JSONL
-    for f in (csv_path, jsonl):
-        if not f.is_file():
-            raise UserError(f"{f}: missing; a trial folder holds {TRIAL_CSV} and {TRIAL_JSONL}")
     notes: list[str] = []
-    events = read_events(jsonl, notes)
-    ev = events[0] if events else {}
-    if ev.get("event") != "trial":
-        raise LogError(f"{jsonl} line 1: not a trial log (its first event is not 'trial')")
+    events = read_trial_events(folder, notes)
+    ev = events[0]
     dt = _positive(ev.get("dt_s"))
     if dt is None:
         raise LogError(f"{jsonl} line 1: the trial event has no valid dt_s (a positive number of seconds)")
