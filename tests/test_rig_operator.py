@@ -26,14 +26,31 @@ LATCHER = textwrap.dedent("""
     from bbw_sim.config import RigConfig
     from bbw_sim.rig.bus import open_bus
     from bbw_sim.rig.protocol import RigProtocol
+    from bbw_sim.rig.protocol.frames import Fault, FaultCode, PedalState
     rig = RigConfig.model_validate(yaml.safe_load(open(sys.argv[1])))
     bus = open_bus(rig)
     a, b = RigProtocol.from_dbc(rig.dbc), RigProtocol.from_dbc(rig.dbc)
     a.session, b.session = 0x1111, 0x2222
+    rx = a.receiver()
+
+    def seen(pred, timeout_s):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            msg = bus.recv(0.1)
+            frame = rx.decode(msg) if msg is not None else None
+            if frame is not None and pred(frame):
+                return True
+        return False
+
+    # the plant must be up before it can be latched (a loaded machine can take seconds to start it)
+    if not seen(lambda f: isinstance(f, PedalState), 30.0):
+        sys.exit("the plant sent no PedalState within 30 s")
     for _ in range(200):                 # 0.2 s of disable frames: the rig locks to session a
         bus.send(a.disable_frame()); time.sleep(0.001)
     bus.send(b.disable_frame())          # a second sender: second_sender, latched
-    time.sleep(0.05)
+    # the latch is read from the plant's own RigFault frames (repeated every 100 ms while latched)
+    if not seen(lambda f: isinstance(f, Fault) and f.code == FaultCode.SECOND_SENDER and f.active, 5.0):
+        sys.exit("the plant did not report second_sender within 5 s")
     bus.shutdown()                       # silence: the rig's watchdog fires on top of the latch
     print("latched", flush=True)
 """)
@@ -58,7 +75,6 @@ def test_a_latched_rig_waits_for_the_operators_enter(bus, tmp_path):
     out = tmp_path / "t"
     trial = None
     try:
-        time.sleep(1.0)
         _latch_the_plant(rig)
         trial = _trial(rig, out, subprocess.PIPE)
         wait_for_event(out / "trial.jsonl", "operator_wait", 30)
@@ -90,7 +106,6 @@ def test_with_no_terminal_a_latched_rig_stops_the_run(bus, tmp_path):
     plant = _start_plant(rig)
     out = tmp_path / "t"
     try:
-        time.sleep(1.0)
         _latch_the_plant(rig)
         trial = _trial(rig, out, subprocess.DEVNULL)
         _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
