@@ -19,7 +19,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "bbw_sim"
 ROOT = "bbw_sim"
 
 #: What each part may import from the package (besides itself and the leaf modules below).
-LEAVES = {"bbw_sim", "bbw_sim.errors", "bbw_sim.phases"}
+#: (bbw_sim.kernel marks model functions for numba; it imports nothing of the package.)
+LEAVES = {"bbw_sim", "bbw_sim.errors", "bbw_sim.phases", "bbw_sim.kernel"}
 ALLOWED = {
     "config": {"config"},
     "models": {"config", "models"},
@@ -32,6 +33,7 @@ ALLOWED = {
     "session": {"session", "config", "trial", "models"},
     "run": {"run", "session", "trial", "models", "config", "rig", "rt", "io", "display", "console", "analysis"},
     "console": set(),
+    "kernel": set(),
     "cli": {"config", "trial", "run", "session", "rig", "analysis", "console"},
     "__main__": {"cli"},
 }

@@ -206,13 +206,13 @@ def test_lead_car_deceleration_limited_by_road(cfg):
         limit = cfg.vehicle.lead_car.road_use_fraction * w.tyre.mu_peak * cfg.vehicle.gravity_m_s2
         assert w.lead.decel_m_s2 == pytest.approx(min(cfg.scenario.behaviours["emergency"].decel_m_s2, limit))
         # drive the lead to its stop and check its stopping distance v^2/(2a)
-        l0 = w.l
+        l0 = lead = w.l
         t = 0.0
-        while w.l.v_m_s > 0:
-            w.l = w.lead.step(w.l, t, cfg.dt)
+        while lead.v_m_s > 0:
+            lead = w.lead.step(lead, t, cfg.dt)
             t += cfg.dt
         cruise_dist = l0.v_m_s * w.lead.brake_time_s
-        assert w.l.x_m - l0.x_m == pytest.approx(cruise_dist + l0.v_m_s**2 / (2 * w.lead.decel_m_s2), rel=1e-6)
+        assert lead.x_m - l0.x_m == pytest.approx(cruise_dist + l0.v_m_s**2 / (2 * w.lead.decel_m_s2), rel=1e-6)
 
 
 def test_a_dump_that_ends_above_the_rebuild_target_ramps_on_never_down(cfg):

@@ -206,6 +206,21 @@ class RowFile:
         except OSError as exc:
             self._fail(exc)
 
+    def block(self, rows: Any) -> None:
+        """Many rows at once (an array, rows x columns, or a sequence of rows), written and flushed
+        ``FLUSH_PERIOD_ROWS`` at a time, as :meth:`row` would write them one by one."""
+        values = rows.tolist() if hasattr(rows, "tolist") else [tuple(r) for r in rows]
+        line = self._line
+        for i in range(0, len(values), FLUSH_PERIOD_ROWS):
+            chunk = values[i:i + FLUSH_PERIOD_ROWS]
+            try:
+                self._f.write("".join([line % tuple(r) for r in chunk]))
+                self._f.flush()
+            except OSError as exc:
+                self._fail(exc)
+            self.rows += len(chunk)
+        self._pending = 0
+
     def flush(self) -> None:
         try:
             self._f.flush()
@@ -279,6 +294,7 @@ class TrialLogWriter:
         self.events_path = self._events.path
         self.marker_path = self.folder / marker_name(stem)
         self.row = self._rows.row
+        self.row_block = self._rows.block
         self.event = self._events.event
         self.flush = self._rows.flush
         self.completed = False

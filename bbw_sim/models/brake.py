@@ -33,14 +33,13 @@ the pedal (P* below ``release_pressure_pa``) or the car is slower than
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 from ..config import BrakeConfig
+from ..kernel import kernel
 
 
-@dataclass(frozen=True, slots=True)
-class FirstOrderLag:
+class FirstOrderLag(NamedTuple):
     """y' = (K u - y) / tau, exact for u held over dt."""
 
     gain: float
@@ -51,7 +50,12 @@ class FirstOrderLag:
         return cls(gain, 1.0 - math.exp(-dt / tau_s))
 
     def step(self, y: float, u: float) -> float:
-        return y + (self.gain * u - y) * self.alpha
+        return lag_step(self, y, u)
+
+
+@kernel
+def lag_step(lag: FirstOrderLag, y: float, u: float) -> float:
+    return y + (lag.gain * u - y) * lag.alpha
 
 
 class BrakeState(NamedTuple):
@@ -69,8 +73,7 @@ class BrakeState(NamedTuple):
 ABS_OFF, ABS_DUMP, ABS_REBUILD, ABS_RAMP = range(4)
 
 
-@dataclass(frozen=True, slots=True)
-class BrakeChain:
+class BrakeChain(NamedTuple):
     booster: FirstOrderLag
     hydraulics: FirstOrderLag
     dump_alpha: float
@@ -105,36 +108,41 @@ class BrakeChain:
         )
 
     def step(self, s: BrakeState, stroke_m: float, slip: float, speed_m_s: float) -> BrakeState:
-        """One tick: stroke -> booster (eq. 14) -> P* -> ABS valve -> P (eq. 15) -> T (eq. 16)."""
-        fb = self.booster.step(s.booster_force_n, stroke_m if stroke_m > 0.0 else 0.0)
-        pstar = fb / self.area_m2
-        phase, cycles, p_lock = s.abs_phase, s.abs_cycles, s.lock_pressure_pa
-        p = s.wheel_pressure_pa
-        supplied = self.hydraulics.step(p, pstar)  # what the master cylinder delivers (eq. 15)
-        if not self.abs_enabled or speed_m_s < self.abs_min_speed_m_s or pstar < self.release_pressure_pa:
-            phase = ABS_OFF
-        elif slip > self.slip_release and phase != ABS_DUMP:
-            phase = ABS_DUMP
-            p_lock = p
-            cycles += 1
-        elif phase == ABS_DUMP and slip < self.slip_reapply:
-            phase = ABS_REBUILD
-        if phase == ABS_OFF:
-            p = supplied
-        elif phase == ABS_DUMP:
-            p -= p * self.dump_alpha
-        else:
-            # the inlet valve meters the rise from P_lock, never from the pedal; only what the master
-            # cylinder supplies caps it (a light pedal)
-            target = self.rebuild_fraction * p_lock
-            if phase == ABS_REBUILD and p < target:
-                rise = p + self.rebuild_step * p_lock
-                if rise >= target:
-                    rise = target
-                    phase = ABS_RAMP
-            else:  # ABS_RAMP (or a dump that ended above the rebuild target: ramp on from there, never down)
+        return brake_step(self, s, stroke_m, slip, speed_m_s)
+
+
+@kernel
+def brake_step(c: BrakeChain, s: BrakeState, stroke_m: float, slip: float, speed_m_s: float) -> BrakeState:
+    """One tick: stroke -> booster (eq. 14) -> P* -> ABS valve -> P (eq. 15) -> T (eq. 16)."""
+    fb = lag_step(c.booster, s.booster_force_n, stroke_m if stroke_m > 0.0 else 0.0)
+    pstar = fb / c.area_m2
+    phase, cycles, p_lock = s.abs_phase, s.abs_cycles, s.lock_pressure_pa
+    p = s.wheel_pressure_pa
+    supplied = lag_step(c.hydraulics, p, pstar)  # what the master cylinder delivers (eq. 15)
+    if not c.abs_enabled or speed_m_s < c.abs_min_speed_m_s or pstar < c.release_pressure_pa:
+        phase = ABS_OFF
+    elif slip > c.slip_release and phase != ABS_DUMP:
+        phase = ABS_DUMP
+        p_lock = p
+        cycles += 1
+    elif phase == ABS_DUMP and slip < c.slip_reapply:
+        phase = ABS_REBUILD
+    if phase == ABS_OFF:
+        p = supplied
+    elif phase == ABS_DUMP:
+        p -= p * c.dump_alpha
+    else:
+        # the inlet valve meters the rise from P_lock, never from the pedal; only what the master
+        # cylinder supplies caps it (a light pedal)
+        target = c.rebuild_fraction * p_lock
+        if phase == ABS_REBUILD and p < target:
+            rise = p + c.rebuild_step * p_lock
+            if rise >= target:
+                rise = target
                 phase = ABS_RAMP
-                rise = p + self.ramp_step * p_lock
-            p = rise if rise < supplied else supplied
-        return BrakeState(fb, pstar, p, self.brake_gain * p, phase == ABS_DUMP, phase != ABS_OFF, cycles, phase,
-                          p_lock)
+        else:  # ABS_RAMP (or a dump that ended above the rebuild target: ramp on from there, never down)
+            phase = ABS_RAMP
+            rise = p + c.ramp_step * p_lock
+        p = rise if rise < supplied else supplied
+    return BrakeState(fb, pstar, p, c.brake_gain * p, phase == ABS_DUMP, phase != ABS_OFF, cycles, phase,
+                      p_lock)

@@ -43,14 +43,15 @@ from __future__ import annotations
 
 import enum
 import math
-from collections import deque
-from dataclasses import dataclass
+from typing import NamedTuple
 
+import numpy as np
 
 from ..config import DriverConfig
+from ..kernel import kernel
 from .lead_car import gap_from_visual_angle
-from .leg import CNSCommand
-from .pedal_feel import Surface
+from .leg import CNSCommand, LegParams, Submovement, cns_at, cns_final, cns_toward, command_for_stroke
+from .pedal_feel import Surface, SurfaceParams, surface_force
 from .population import DriverTraits, TrialNoise
 
 # Below this own speed (m/s) the driver reads the speedometer as zero.
@@ -59,6 +60,9 @@ _STOPPED_READING_M_S = 0.15
 _LEAD_STOPPING_DECEL_M_S2 = 0.3
 # A correction smaller than this (m of CNS command) is not made.
 _MIN_CORRECTION_M = 0.0005
+# Room for live submovements: one is started at most at every look, and the longest lasts
+# max(movement time, reach time); this many looks' worth more is kept spare.
+_SPARE_SUBMOVEMENTS = 2
 
 
 class Mode(enum.IntEnum):
@@ -69,15 +73,180 @@ class Mode(enum.IntEnum):
     STOPPED = 4
 
 
-@dataclass
-class Percept:
-    t_s: float
-    gap_m: float
-    speed_m_s: float
+MODE_FOLLOW, MODE_REACT, MODE_NORMAL, MODE_EMERGENCY, MODE_STOPPED = (int(m) for m in Mode)
+#: columns of the percept history and of the lead-speed history
+PERCEPT_T, PERCEPT_GAP, PERCEPT_SPEED = range(3)
+LEAD_T, LEAD_V = range(2)
+
+
+class DriverParams(NamedTuple):
+    """One driver in one trial, as numbers (config, traits and this trial's noise)."""
+
+    leg: LegParams
+    pedal: SurfaceParams  # the driver's internal model of the pedal: the nominal feel
+    width_m: float
+    max_stroke_m: float
+    looming_threshold_1_s: float
+    perception_period_s: float
+    release_when_stopped: bool
+    target_stop_gap_m: float
+    min_planning_gap_m: float
+    movement_time_s: float
+    decel_gain_m_per_m_s2_s: float
+    decel_per_stroke_m_s2_per_m: float
+    hold_below_speed_m_s: float
+    hold_stroke_m: float
+    max_command_m: float
+    emergency_decel_m_s2: float
+    reaction_time_s: float
+    reach_command_m: float
+    reach_time_s: float
+
+
+#: the driver's scalar state: one float64 array, these its slots (the histories and the
+#: submovements are arrays beside it; NaN: not yet)
+(S_MODE, S_T_DETECT, S_T_ACT, S_T_EMERGENCY, S_INTEGRAL, S_REQUIRED_DECEL, S_CLOSING, S_LEAD_DECEL, S_OWN_DECEL,
+ S_LAST_SPEED, S_HIST_HEAD, S_HIST_LEN, S_LEAD_HEAD, S_LEAD_LEN, S_CNS_BASE, S_N_SUBS) = range(16)
+N_STATE = 16
+
+
+@kernel
+def _ring_put(s: np.ndarray, head_slot: int, len_slot: int, capacity: int) -> int:
+    """Where the next entry of a ring buffer goes (the oldest is dropped when full, as a deque with
+    maxlen); updates its head and length in ``s``."""
+    head, length = int(s[head_slot]), int(s[len_slot])
+    if length < capacity:
+        s[len_slot] = length + 1
+        return (head + length) % capacity
+    s[head_slot] = (head + 1) % capacity
+    return head
+
+
+@kernel
+def driver_required_decel(p: DriverParams, s: np.ndarray, gap_m: float, speed_m_s: float) -> float:
+    """Deceleration that stops ``target_stop_gap_m`` behind the lead car's stopping point,
+    and at least that which keeps a constant-speed lead car from being closed in on."""
+    closing, lead_decel = s[S_CLOSING], s[S_LEAD_DECEL]
+    lead_v = max(0.0, speed_m_s - closing)
+    room = gap_m - p.target_stop_gap_m
+    need = 0.0
+    if lead_decel > _LEAD_STOPPING_DECEL_M_S2 or lead_v < _STOPPED_READING_M_S:
+        lead_stop = lead_v * lead_v / (2.0 * lead_decel) if lead_v >= _STOPPED_READING_M_S else 0.0
+        need = speed_m_s * speed_m_s / (2.0 * max(room + lead_stop, p.min_planning_gap_m))
+    if closing > 0.0:
+        need = max(need, closing ** 2 / (2.0 * max(room, p.min_planning_gap_m)))
+    return need
+
+
+@kernel
+def driver_estimate(s: np.ndarray, hist: np.ndarray, lead: np.ndarray, t: float, gap: float, speed: float) -> None:
+    """Add a percept to the window; re-estimate closing speed, own and lead deceleration."""
+    slot = _ring_put(s, S_HIST_HEAD, S_HIST_LEN, hist.shape[0])
+    hist[slot, PERCEPT_T] = t
+    hist[slot, PERCEPT_GAP] = gap
+    hist[slot, PERCEPT_SPEED] = speed
+    head = int(s[S_HIST_HEAD])
+    old_t, old_gap, old_speed = hist[head, PERCEPT_T], hist[head, PERCEPT_GAP], hist[head, PERCEPT_SPEED]
+    dt = t - old_t
+    if dt <= 0.0 or not (math.isfinite(gap) and math.isfinite(old_gap)):
+        return
+    closing = (old_gap - gap) / dt
+    s[S_CLOSING] = closing
+    s[S_OWN_DECEL] = (old_speed - speed) / dt
+    # the closing speed is the window's mean: take the lead car's speed against the window's mean own
+    # speed too (both belong to the window's middle), or every change of own braking would look like
+    # the lead car braking harder
+    lslot = _ring_put(s, S_LEAD_HEAD, S_LEAD_LEN, lead.shape[0])
+    lead[lslot, LEAD_T] = t
+    lead[lslot, LEAD_V] = 0.5 * (speed + old_speed) - closing
+    lhead = int(s[S_LEAD_HEAD])
+    t0, v0 = lead[lhead, LEAD_T], lead[lhead, LEAD_V]
+    if t > t0:
+        s[S_LEAD_DECEL] = (v0 - lead[lslot, LEAD_V]) / (t - t0)
+
+
+@kernel
+def driver_toward(s: np.ndarray, subs: np.ndarray, t: float, target_m: float, duration_s: float) -> None:
+    base, n = cns_toward(s[S_CNS_BASE], subs, int(s[S_N_SUBS]), t, target_m, duration_s)
+    s[S_CNS_BASE] = base
+    s[S_N_SUBS] = n
+
+
+@kernel
+def driver_modulate(p: DriverParams, s: np.ndarray, subs: np.ndarray, t: float) -> None:
+    """Normal braking: correct the command toward the stroke that gives the needed deceleration."""
+    a_des = s[S_REQUIRED_DECEL]
+    integral = s[S_INTEGRAL]
+    if not math.isnan(s[S_T_ACT]) and t > s[S_T_ACT]:
+        integral += p.decel_gain_m_per_m_s2_s * (a_des - s[S_OWN_DECEL]) * p.perception_period_s
+        lim = 0.5 * p.max_stroke_m
+        integral = min(max(integral, -lim), lim)
+        s[S_INTEGRAL] = integral
+    stroke = a_des / p.decel_per_stroke_m_s2_per_m + integral
+    if s[S_LAST_SPEED] < p.hold_below_speed_m_s:
+        stroke = max(stroke, p.hold_stroke_m)  # covering the stop: never let the car creep
+    stroke = min(max(stroke, 0.0), p.max_stroke_m)
+    if stroke <= 0.0:
+        target = 0.0  # foot resting on the pad
+    else:
+        target = command_for_stroke(p.leg, stroke, surface_force(p.pedal, stroke, 0.0))
+    target = min(target, p.max_command_m)
+    if abs(target - cns_final(s[S_CNS_BASE], subs, int(s[S_N_SUBS]))) > _MIN_CORRECTION_M:
+        driver_toward(s, subs, t, target, p.movement_time_s)
+
+
+@kernel
+def driver_perceive(p: DriverParams, s: np.ndarray, hist: np.ndarray, lead: np.ndarray, subs: np.ndarray,
+                    t: float, theta_rad: float, speed_m_s: float) -> None:
+    """One look at the display (the VisualCue): update estimates, decide, correct the command."""
+    gap = gap_from_visual_angle(p.width_m, theta_rad)
+    driver_estimate(s, hist, lead, t, gap, speed_m_s)
+    mode = int(s[S_MODE])
+    if mode == MODE_FOLLOW:
+        looming = s[S_CLOSING] / gap if math.isfinite(gap) and gap > 0.0 else 0.0
+        if looming > p.looming_threshold_1_s:
+            s[S_MODE] = MODE_REACT
+            s[S_T_DETECT] = t
+        return
+    if mode == MODE_REACT:
+        if t < s[S_T_DETECT] + p.reaction_time_s:
+            return
+        s[S_T_ACT] = t
+        mode = MODE_NORMAL
+        s[S_MODE] = mode
+    s[S_LAST_SPEED] = speed_m_s
+    if speed_m_s < _STOPPED_READING_M_S and (mode == MODE_NORMAL or mode == MODE_EMERGENCY):
+        s[S_MODE] = MODE_STOPPED
+        if p.release_when_stopped:
+            driver_toward(s, subs, t, p.leg.rest_position_m, p.movement_time_s)
+        return
+    if mode == MODE_STOPPED:
+        return
+    s[S_REQUIRED_DECEL] = driver_required_decel(p, s, gap, speed_m_s)
+    if mode == MODE_NORMAL and s[S_REQUIRED_DECEL] > p.emergency_decel_m_s2:
+        s[S_MODE] = MODE_EMERGENCY
+        s[S_T_EMERGENCY] = t
+        driver_toward(s, subs, t, p.reach_command_m, p.reach_time_s)
+        return
+    if mode == MODE_NORMAL:
+        driver_modulate(p, s, subs, t)
+
+
+@kernel
+def driver_command(s: np.ndarray, subs: np.ndarray, t: float) -> tuple[float, float]:
+    """The CNS command (x0, dx0/dt) at time t (Python floats when run uncompiled: the arrays give numpy
+    scalars, which would slow every later step of the plant)."""
+    x0, xd0 = cns_at(s[S_CNS_BASE], subs, int(s[S_N_SUBS]), t)
+    return float(x0), float(xd0)
+
+
+def _none_if_nan(x: float) -> float | None:
+    return None if math.isnan(x) else float(x)
 
 
 class SimulatedDriver:
-    """Deterministic for a given seed; no clock, no I/O: times are passed in."""
+    """Deterministic for a given seed; no clock, no I/O: times are passed in.  The state is four
+    arrays (the scalars ``s``, percepts, lead speeds, submovements); the kernels above step them."""
 
     def __init__(self, cfg: DriverConfig, traits: DriverTraits, noise: TrialNoise, nominal_pedal: Surface,
                  lead_width_m: float, max_stroke_m: float) -> None:
@@ -88,108 +257,51 @@ class SimulatedDriver:
         self.pedal = nominal_pedal
         self.width_m = lead_width_m
         self.max_stroke_m = max_stroke_m
-        d = cfg.decision
+        d, n = cfg.decision, cfg.normal
         self.reaction_time_s = noise.reaction_time_s
-        n = max(2, int(round(d.estimation_window_s / d.perception_period_s)) + 1)
-        self._hist: deque[Percept] = deque(maxlen=n)
-        self._lead_speed: deque[tuple[float, float]] = deque(maxlen=n)
-        self.mode = Mode.FOLLOW
-        self.cns = CNSCommand(leg.rest_position_m)
-        self.t_detect_s: float | None = None
-        self.t_act_s: float | None = None
-        self._integral_m = 0.0
-        self.required_decel_m_s2 = 0.0
-        self.closing_m_s = 0.0
-        self.lead_decel_m_s2 = 0.0
-        self.own_decel_m_s2 = 0.0
-        self.t_emergency_s: float | None = None  # when the emergency reach started (None: braked normally)
-        self._last_speed_m_s = math.inf
+        self.p = DriverParams(
+            leg, SurfaceParams.of(nominal_pedal), float(lead_width_m), float(max_stroke_m),
+            float(d.looming_threshold_1_s), float(d.perception_period_s), bool(d.release_when_stopped),
+            float(n.target_stop_gap_m), float(n.min_planning_gap_m), float(n.movement_time_s),
+            float(n.decel_gain_m_per_m_s2_s), float(n.decel_per_stroke_m_s2_per_m), float(n.hold_below_speed_m_s),
+            float(n.hold_stroke_m), float(n.max_command_m), float(traits.emergency_decel_m_s2),
+            float(noise.reaction_time_s), float(noise.reach_command_m), float(noise.reach_time_s))
+        window = max(2, int(round(d.estimation_window_s / d.perception_period_s)) + 1)
+        longest = max(n.movement_time_s, noise.reach_time_s)
+        self.hist = np.zeros((window, 3))
+        self.lead = np.zeros((window, 2))
+        self.subs = np.zeros((int(math.ceil(longest / d.perception_period_s)) + _SPARE_SUBMOVEMENTS, 3))
+        self.s = np.zeros(N_STATE)
+        self.s[[S_T_DETECT, S_T_ACT, S_T_EMERGENCY]] = math.nan
+        self.s[S_MODE] = MODE_FOLLOW
+        self.s[S_LAST_SPEED] = math.inf
+        self.s[S_CNS_BASE] = leg.rest_position_m
 
     # ----------------------------------------------------------------- perception
-    def _estimate(self, p: Percept) -> None:
-        self._hist.append(p)
-        old = self._hist[0]
-        dt = p.t_s - old.t_s
-        if dt <= 0.0 or not (math.isfinite(p.gap_m) and math.isfinite(old.gap_m)):
-            return
-        self.closing_m_s = (old.gap_m - p.gap_m) / dt
-        self.own_decel_m_s2 = (old.speed_m_s - p.speed_m_s) / dt
-        # the closing speed is the window's mean: take the lead car's speed against the window's mean own
-        # speed too (both belong to the window's middle), or every change of own braking would look like
-        # the lead car braking harder
-        self._lead_speed.append((p.t_s, 0.5 * (p.speed_m_s + old.speed_m_s) - self.closing_m_s))
-        t0, v0 = self._lead_speed[0]
-        if p.t_s > t0:
-            self.lead_decel_m_s2 = (v0 - self._lead_speed[-1][1]) / (p.t_s - t0)
-
-    def required_decel(self, gap_m: float, speed_m_s: float) -> float:
-        """Deceleration that stops ``target_stop_gap_m`` behind the lead car's stopping point,
-        and at least that which keeps a constant-speed lead car from being closed in on."""
-        n = self.cfg.normal
-        lead_v = max(0.0, speed_m_s - self.closing_m_s)
-        room = gap_m - n.target_stop_gap_m
-        need = 0.0
-        if self.lead_decel_m_s2 > _LEAD_STOPPING_DECEL_M_S2 or lead_v < _STOPPED_READING_M_S:
-            lead_stop = lead_v * lead_v / (2.0 * self.lead_decel_m_s2) if lead_v >= _STOPPED_READING_M_S else 0.0
-            need = speed_m_s * speed_m_s / (2.0 * max(room + lead_stop, n.min_planning_gap_m))
-        if self.closing_m_s > 0.0:
-            need = max(need, self.closing_m_s ** 2 / (2.0 * max(room, n.min_planning_gap_m)))
-        return need
-
     def perceive(self, t: float, theta_rad: float, speed_m_s: float) -> None:
         """One look at the display (the VisualCue): update estimates, decide, correct the command."""
-        d = self.cfg.decision
-        gap = gap_from_visual_angle(self.width_m, theta_rad)
-        self._estimate(Percept(t, gap, speed_m_s))
-        if self.mode is Mode.FOLLOW:
-            looming = self.closing_m_s / gap if math.isfinite(gap) and gap > 0.0 else 0.0
-            if looming > d.looming_threshold_1_s:
-                self.mode = Mode.REACT
-                self.t_detect_s = t
-            return
-        if self.mode is Mode.REACT:
-            if t < (self.t_detect_s or 0.0) + self.reaction_time_s:
-                return
-            self.t_act_s = t
-            self.mode = Mode.NORMAL
-        self._last_speed_m_s = speed_m_s
-        if speed_m_s < _STOPPED_READING_M_S and self.mode in (Mode.NORMAL, Mode.EMERGENCY):
-            self.mode = Mode.STOPPED
-            if d.release_when_stopped:
-                self.cns = self.cns.toward(t, self.leg.rest_position_m, self.cfg.normal.movement_time_s)
-            return
-        if self.mode is Mode.STOPPED:
-            return
-        self.required_decel_m_s2 = self.required_decel(gap, speed_m_s)
-        if self.mode is Mode.NORMAL and self.required_decel_m_s2 > self.traits.emergency_decel_m_s2:
-            self.mode = Mode.EMERGENCY
-            self.t_emergency_s = t
-            self.cns = self.cns.toward(t, self.noise.reach_command_m, self.noise.reach_time_s)
-            return
-        if self.mode is Mode.NORMAL:
-            self._modulate(t)
+        driver_perceive(self.p, self.s, self.hist, self.lead, self.subs, t, theta_rad, speed_m_s)
 
-    def _modulate(self, t: float) -> None:
-        n = self.cfg.normal
-        period = self.cfg.decision.perception_period_s
-        a_des = self.required_decel_m_s2
-        if self.t_act_s is not None and t > self.t_act_s:
-            self._integral_m += n.decel_gain_m_per_m_s2_s * (a_des - self.own_decel_m_s2) * period
-            lim = 0.5 * self.max_stroke_m
-            self._integral_m = min(max(self._integral_m, -lim), lim)
-        stroke = a_des / n.decel_per_stroke_m_s2_per_m + self._integral_m
-        if self._last_speed_m_s < n.hold_below_speed_m_s:
-            stroke = max(stroke, n.hold_stroke_m)  # covering the stop: never let the car creep
-        stroke = min(max(stroke, 0.0), self.max_stroke_m)
-        if stroke <= 0.0:
-            target = 0.0  # foot resting on the pad
-        else:
-            target = self.leg.command_for_stroke(stroke, self.pedal.force(stroke, 0.0))
-        target = min(target, n.max_command_m)
-        if abs(target - self.cns.final_m) > _MIN_CORRECTION_M:
-            self.cns = self.cns.toward(t, target, n.movement_time_s)
+    def required_decel(self, gap_m: float, speed_m_s: float) -> float:
+        return driver_required_decel(self.p, self.s, gap_m, speed_m_s)
 
     # ----------------------------------------------------------------- action
     def command(self, t: float) -> tuple[float, float]:
         """The CNS command (x0, dx0/dt) at time t."""
-        return self.cns.at(t)
+        x0, xd0 = driver_command(self.s, self.subs, t)
+        return float(x0), float(xd0)
+
+    # ----------------------------------------------------------------- what it is doing
+    mode = property(lambda self: Mode(int(self.s[S_MODE])))
+    t_detect_s = property(lambda self: _none_if_nan(self.s[S_T_DETECT]))
+    t_act_s = property(lambda self: _none_if_nan(self.s[S_T_ACT]))
+    t_emergency_s = property(lambda self: _none_if_nan(self.s[S_T_EMERGENCY]))
+    required_decel_m_s2 = property(lambda self: float(self.s[S_REQUIRED_DECEL]))
+    closing_m_s = property(lambda self: float(self.s[S_CLOSING]))
+    lead_decel_m_s2 = property(lambda self: float(self.s[S_LEAD_DECEL]))
+    own_decel_m_s2 = property(lambda self: float(self.s[S_OWN_DECEL]))
+
+    @property
+    def cns(self) -> CNSCommand:
+        return CNSCommand(float(self.s[S_CNS_BASE]),
+                          tuple(Submovement(*map(float, row)) for row in self.subs[:int(self.s[S_N_SUBS])]))

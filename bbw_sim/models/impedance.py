@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from ..config import ControllerConfig
-from .systems import BrakeSystem
+from ..kernel import kernel
+from .pedal_feel import FeelParams, feel_impedance, vibration_out, vibration_source
+from .systems import BrakeSystem, SoftenParams, stiffness_scale
 
 
 class ControllerState(NamedTuple):
@@ -48,9 +50,11 @@ class ControllerOutput(NamedTuple):
     vibration_n: float
 
 
-@dataclass(frozen=True, slots=True)
-class ImpedanceController:
-    system: BrakeSystem
+class ControllerParams(NamedTuple):
+    """The control law's constants as numbers (what the kernel takes)."""
+
+    feel: FeelParams
+    soften: SoftenParams
     lever_arm_m: float
     max_torque_nm: float  # N*m, push limit (positive torque: pedal back toward rest)
     max_pull_nm: float  # N*m, pull limit, a magnitude: torque never goes below -max_pull_nm
@@ -58,50 +62,67 @@ class ImpedanceController:
     vel_alpha: float
     dt: float
 
+
+@dataclass(frozen=True, slots=True)
+class ImpedanceController:
+    """The control law for one brake system: its constants as :class:`ControllerParams`."""
+
+    system: BrakeSystem
+    params: ControllerParams
+
     @classmethod
     def from_config(cls, system: BrakeSystem, c: ControllerConfig, dt: float) -> "ImpedanceController":
-        return cls(
-            system=system,
-            lever_arm_m=c.lever_arm_m,
-            max_torque_nm=c.max_torque_nm,
-            max_pull_nm=c.max_pull_torque_nm,
-            max_step_nm=c.max_slew_nm_per_s * dt,
+        return cls(system, ControllerParams(
+            feel=system.feel.params,
+            soften=system.soften,
+            lever_arm_m=float(c.lever_arm_m),
+            max_torque_nm=float(c.max_torque_nm),
+            max_pull_nm=float(c.max_pull_torque_nm),
+            max_step_nm=float(c.max_slew_nm_per_s * dt),
             vel_alpha=1.0 - math.exp(-2.0 * math.pi * c.velocity_filter_cutoff_hz * dt),
-            dt=dt,
-        )
+            dt=float(dt),
+        ))
 
     def step(self, s: ControllerState, stroke_m: float, t: float, abs_active: bool, road_wet_icy: bool,
              enabled: bool = True, wheel_pressure_pa: float = 0.0,
              lock_pressure_pa: float = 0.0) -> tuple[ControllerState, ControllerOutput]:
-        """One tick.  ``abs_active``, ``wheel_pressure_pa`` (P) and ``lock_pressure_pa`` (P_lock) are
-        the :class:`~bbw_sim.models.brake.BrakeState` of the last world step; the pulsation needs the
-        pressures (left at 0, a caller without a brake chain gets no pulsation).  ``t`` is the tick
-        time; no part of the law reads a clock."""
-        if s.primed:
-            raw = (stroke_m - s.stroke_m) / self.dt
-            vel = s.velocity_m_s + (raw - s.velocity_m_s) * self.vel_alpha
-        else:
-            vel = 0.0
-        feel = self.system.feel
-        scale = self.system.stiffness_scale(abs_active, road_wet_icy, s.soft, stroke_m)
-        force = feel.impedance(stroke_m, vel, scale)
-        last_p = s.wheel_pressure_pa if s.primed else wheel_pressure_pa  # no dP/dt before a first tick
-        src = feel.vibration_source(abs_active, wheel_pressure_pa, last_p, lock_pressure_pa)
-        vib, (z1, z2) = feel.vibration_out((s.z1, s.z2), src)
-        force += vib
-        if not enabled:
-            torque = 0.0
-        else:
-            target = force * self.lever_arm_m
-            lim, pull = self.max_torque_nm, self.max_pull_nm
-            target = lim if target > lim else (-pull if target < -pull else target)
-            step = target - s.torque_nm
-            if step > self.max_step_nm:
-                target = s.torque_nm + self.max_step_nm
-            elif step < -self.max_step_nm:
-                target = s.torque_nm - self.max_step_nm
-            torque = target
-        return (
-            ControllerState(stroke_m, vel, torque, wheel_pressure_pa, z1, z2, True, scale != 1.0),
-            ControllerOutput(force, torque, vel, scale, vib),
-        )
+        """One tick (:func:`controller_step`)."""
+        return controller_step(self.params, s, stroke_m, t, abs_active, road_wet_icy, enabled, wheel_pressure_pa,
+                               lock_pressure_pa)
+
+
+@kernel
+def controller_step(c: ControllerParams, s: ControllerState, stroke_m: float, t: float, abs_active: bool,
+                    road_wet_icy: bool, enabled: bool, wheel_pressure_pa: float,
+                    lock_pressure_pa: float) -> tuple[ControllerState, ControllerOutput]:
+    """One tick.  ``abs_active``, ``wheel_pressure_pa`` (P) and ``lock_pressure_pa`` (P_lock) are
+    the :class:`~bbw_sim.models.brake.BrakeState` of the last world step; the pulsation needs the
+    pressures (left at 0, a caller without a brake chain gets no pulsation).  ``t`` is the tick
+    time; no part of the law reads a clock."""
+    if s.primed:
+        raw = (stroke_m - s.stroke_m) / c.dt
+        vel = s.velocity_m_s + (raw - s.velocity_m_s) * c.vel_alpha
+    else:
+        vel = 0.0
+    scale = stiffness_scale(c.soften, abs_active, road_wet_icy, s.soft, stroke_m)
+    force = feel_impedance(c.feel, stroke_m, vel, scale)
+    last_p = s.wheel_pressure_pa if s.primed else wheel_pressure_pa  # no dP/dt before a first tick
+    src = vibration_source(c.feel, abs_active, wheel_pressure_pa, last_p, lock_pressure_pa)
+    vib, z1, z2 = vibration_out(c.feel, s.z1, s.z2, src)
+    force += vib
+    if not enabled:
+        torque = 0.0
+    else:
+        target = force * c.lever_arm_m
+        lim, pull = c.max_torque_nm, c.max_pull_nm
+        target = lim if target > lim else (-pull if target < -pull else target)
+        step = target - s.torque_nm
+        if step > c.max_step_nm:
+            target = s.torque_nm + c.max_step_nm
+        elif step < -c.max_step_nm:
+            target = s.torque_nm - c.max_step_nm
+        torque = target
+    return (
+        ControllerState(stroke_m, vel, torque, wheel_pressure_pa, z1, z2, True, scale != 1.0),
+        ControllerOutput(force, torque, vel, scale, vib),
+    )

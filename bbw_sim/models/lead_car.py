@@ -8,8 +8,9 @@ subject sees it only through its visual angle 2 atan(w / (2 d)) (sec. 4.1).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
+
+from ..kernel import kernel
 
 
 class LeadState(NamedTuple):
@@ -18,8 +19,7 @@ class LeadState(NamedTuple):
     braking: bool = False
 
 
-@dataclass(frozen=True, slots=True)
-class LeadCar:
+class LeadCar(NamedTuple):
     width_m: float
     brake_time_s: float
     decel_m_s2: float  # already limited by the road
@@ -31,18 +31,25 @@ class LeadCar:
 
     def step(self, s: LeadState, t: float, dt: float) -> LeadState:
         """Advance from time t to t + dt (exact for constant deceleration within the tick)."""
-        if t + dt <= self.brake_time_s or s.v_m_s <= 0.0:
-            return LeadState(s.x_m + s.v_m_s * dt, s.v_m_s, s.braking)
-        h0 = max(0.0, self.brake_time_s - t)  # cruising part of this tick
-        x = s.x_m + s.v_m_s * h0
-        h = dt - h0
-        v = s.v_m_s
-        t_stop = v / self.decel_m_s2
-        if h >= t_stop:
-            return LeadState(x + 0.5 * v * t_stop, 0.0, True)
-        return LeadState(x + v * h - 0.5 * self.decel_m_s2 * h * h, v - self.decel_m_s2 * h, True)
+        return lead_step(self, s, t, dt)
 
 
+@kernel
+def lead_step(c: LeadCar, s: LeadState, t: float, dt: float) -> LeadState:
+    """Advance from time t to t + dt (exact for constant deceleration within the tick)."""
+    if t + dt <= c.brake_time_s or s.v_m_s <= 0.0:
+        return LeadState(s.x_m + s.v_m_s * dt, s.v_m_s, s.braking)
+    h0 = max(0.0, c.brake_time_s - t)  # cruising part of this tick
+    x = s.x_m + s.v_m_s * h0
+    h = dt - h0
+    v = s.v_m_s
+    t_stop = v / c.decel_m_s2
+    if h >= t_stop:
+        return LeadState(x + 0.5 * v * t_stop, 0.0, True)
+    return LeadState(x + v * h - 0.5 * c.decel_m_s2 * h * h, v - c.decel_m_s2 * h, True)
+
+
+@kernel
 def visual_angle(width_m: float, gap_m: float) -> float:
     """The lead car's visual angle theta = 2 atan(w / (2 d)) (sec. 4.1: its size is the distance cue)."""
     if gap_m <= 0.0:
@@ -50,6 +57,7 @@ def visual_angle(width_m: float, gap_m: float) -> float:
     return 2.0 * math.atan(width_m / (2.0 * gap_m))
 
 
+@kernel
 def gap_from_visual_angle(width_m: float, theta_rad: float) -> float:
     """Inverse of :func:`visual_angle`: d = w / (2 tan(theta / 2))."""
     if theta_rad <= 0.0:

@@ -15,12 +15,14 @@ smooth however often the driver corrects it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
+
+from ..kernel import kernel
 
 
-
+@kernel
 def minimum_jerk(tau: float) -> tuple[float, float]:
     """Normalised minimum-jerk position and velocity (d/dtau) at tau in [0, 1]:
     s = 10 tau^3 - 15 tau^4 + 6 tau^5."""
@@ -38,38 +40,86 @@ class Submovement(NamedTuple):
     duration_s: float
 
 
+#: columns of a submovement array (one row a submovement, in the order they were started)
+SUB_T_START, SUB_AMPLITUDE, SUB_DURATION = range(3)
+
+
+@kernel
+def cns_at(base_m: float, subs: np.ndarray, n: int, t: float) -> tuple[float, float]:
+    """(x0, dx0/dt) at time t of base + the first ``n`` submovements of ``subs``."""
+    x = base_m
+    xd = 0.0
+    for k in range(n):
+        dur = subs[k, SUB_DURATION]
+        amp = subs[k, SUB_AMPLITUDE]
+        p, v = minimum_jerk((t - subs[k, SUB_T_START]) / dur)
+        x += amp * p
+        xd += amp * v / dur
+    return x, xd
+
+
+@kernel
+def cns_final(base_m: float, subs: np.ndarray, n: int) -> float:
+    """Where the command comes to rest once every submovement is done."""
+    total = 0.0
+    for k in range(n):
+        total += subs[k, SUB_AMPLITUDE]
+    return base_m + total
+
+
+@kernel
+def cns_toward(base_m: float, subs: np.ndarray, n: int, t: float, target_m: float,
+               duration_s: float) -> tuple[float, int]:
+    """Add a submovement starting at t that brings the final command to ``target_m``: the
+    submovements done by t are folded into the base, the live ones kept in order (``subs`` is
+    changed in place; it must have room for one more).  Returns (base, count)."""
+    done = 0.0
+    live = 0
+    for k in range(n):
+        if t >= subs[k, SUB_T_START] + subs[k, SUB_DURATION]:
+            done += subs[k, SUB_AMPLITUDE]
+        else:
+            subs[live, SUB_T_START] = subs[k, SUB_T_START]
+            subs[live, SUB_AMPLITUDE] = subs[k, SUB_AMPLITUDE]
+            subs[live, SUB_DURATION] = subs[k, SUB_DURATION]
+            live += 1
+    base = base_m + done
+    subs[live, SUB_T_START] = t
+    subs[live, SUB_AMPLITUDE] = target_m - cns_final(base, subs, live)
+    subs[live, SUB_DURATION] = duration_s
+    return base, live + 1
+
+
 class CNSCommand(NamedTuple):
-    """x0(t) = base + sum of minimum-jerk submovements (an immutable value)."""
+    """x0(t) = base + sum of minimum-jerk submovements (an immutable value; the kernels above
+    work on an array of submovements)."""
 
     base_m: float
     subs: tuple[Submovement, ...] = ()
 
+    def _array(self, room: int = 0) -> np.ndarray:
+        a = np.zeros((len(self.subs) + room, 3))
+        if self.subs:
+            a[:len(self.subs)] = self.subs
+        return a
+
     @property
     def final_m(self) -> float:
         """Where the command comes to rest once every submovement is done."""
-        return self.base_m + sum(s.amplitude_m for s in self.subs)
+        return cns_final(self.base_m, self._array(), len(self.subs))
 
     def at(self, t: float) -> tuple[float, float]:
         """(x0, dx0/dt) at time t."""
-        x = self.base_m
-        xd = 0.0
-        for s in self.subs:
-            p, v = minimum_jerk((t - s.t_start_s) / s.duration_s)
-            x += s.amplitude_m * p
-            xd += s.amplitude_m * v / s.duration_s
-        return x, xd
+        return cns_at(self.base_m, self._array(), len(self.subs), t)
 
     def toward(self, t: float, target_m: float, duration_s: float) -> "CNSCommand":
         """Add a submovement starting at t that brings the final command to ``target_m``."""
-        done = [s for s in self.subs if t >= s.t_start_s + s.duration_s]
-        live = tuple(s for s in self.subs if t < s.t_start_s + s.duration_s)
-        base = self.base_m + sum(s.amplitude_m for s in done)
-        cmd = CNSCommand(base, live)
-        return CNSCommand(base, live + (Submovement(t, target_m - cmd.final_m, duration_s),))
+        a = self._array(room=1)
+        base, n = cns_toward(self.base_m, a, len(self.subs), t, target_m, duration_s)
+        return CNSCommand(base, tuple(Submovement(*map(float, row)) for row in a[:n]))
 
 
-@dataclass(frozen=True, slots=True)
-class LegParams:
+class LegParams(NamedTuple):
     """One driver's leg (drawn by :func:`bbw_sim.models.population.draw_driver`) and its contact.
 
     The contact of the shoe sole and the plantar soft tissue with the pad is a
@@ -91,22 +141,41 @@ class LegParams:
 
     def force(self, x0: float, xd0: float, x: float, xd: float) -> float:
         """Equilibrium-point leg force on the foot (positive pushes the pedal)."""
-        f = self.stiffness_n_per_m * (x0 - x) + self.damping_n_s_per_m * (xd0 - xd)
-        if f > self.max_force_n:
-            return self.max_force_n
-        if f < -self.max_pull_n:
-            return -self.max_pull_n
-        return f
+        return leg_force(self, x0, xd0, x, xd)
 
     def contact_force(self, penetration_m: float, rate_m_s: float) -> float:
         """Hunt-Crossley contact force of the foot on the pad (0 without contact)."""
-        if penetration_m <= 0.0:
-            return 0.0
-        f = self.contact_stiffness_n_per_m * penetration_m * (1.0 + self.contact_damping_s_per_m * rate_m_s)
-        return f if f > 0.0 else 0.0
+        return contact_force(self, penetration_m, rate_m_s)
 
     def command_for_stroke(self, stroke_m: float, pedal_force_n: float) -> float:
-        """The CNS command that holds the pedal at ``stroke_m`` against ``pedal_force_n`` at rest:
-        leg spring and contact in series, K (x0 - x_f) = F and x_f = x + F / k_c, so
-        x0 = x + F (1/K + 1/k_c) (the driver's internal model of its own leg)."""
-        return stroke_m + pedal_force_n * (1.0 / self.stiffness_n_per_m + 1.0 / self.contact_stiffness_n_per_m)
+        """The CNS command that holds the pedal at ``stroke_m`` against ``pedal_force_n`` at rest
+        (:func:`command_for_stroke`)."""
+        return command_for_stroke(self, stroke_m, pedal_force_n)
+
+
+@kernel
+def leg_force(leg: LegParams, x0: float, xd0: float, x: float, xd: float) -> float:
+    """Equilibrium-point leg force on the foot (positive pushes the pedal)."""
+    f = leg.stiffness_n_per_m * (x0 - x) + leg.damping_n_s_per_m * (xd0 - xd)
+    if f > leg.max_force_n:
+        return leg.max_force_n
+    if f < -leg.max_pull_n:
+        return -leg.max_pull_n
+    return f
+
+
+@kernel
+def contact_force(leg: LegParams, penetration_m: float, rate_m_s: float) -> float:
+    """Hunt-Crossley contact force of the foot on the pad (0 without contact)."""
+    if penetration_m <= 0.0:
+        return 0.0
+    f = leg.contact_stiffness_n_per_m * penetration_m * (1.0 + leg.contact_damping_s_per_m * rate_m_s)
+    return f if f > 0.0 else 0.0
+
+
+@kernel
+def command_for_stroke(leg: LegParams, stroke_m: float, pedal_force_n: float) -> float:
+    """The CNS command that holds the pedal at ``stroke_m`` against ``pedal_force_n`` at rest:
+    leg spring and contact in series, K (x0 - x_f) = F and x_f = x + F / k_c, so
+    x0 = x + F (1/K + 1/k_c) (the driver's internal model of its own leg)."""
+    return stroke_m + pedal_force_n * (1.0 / leg.stiffness_n_per_m + 1.0 / leg.contact_stiffness_n_per_m)

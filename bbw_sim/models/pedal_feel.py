@@ -46,9 +46,8 @@ mechanical end stop acts, which is not part of the rendered force.
 
 from __future__ import annotations
 
-import bisect
-from dataclasses import dataclass
-from typing import Protocol, Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
 from scipy.signal import butter
@@ -57,12 +56,61 @@ from ..config import BoosterFeel as BoosterFeelCfg
 from ..config import LinearFeel as LinearFeelCfg
 from ..config import PedalConfig
 from ..config import TableFeel as TableFeelCfg
+from ..kernel import kernel
+
+#: SurfaceParams.kind
+SURFACE_LINEAR, SURFACE_BOOSTER, SURFACE_TABLE = range(3)
+#: FeelParams.vibration: RenderedFeel.vibration as a number
+VIBRATION_MODES = {"none": 0, "cue": 1, "filtered": 2}
+VIB_NONE, VIB_CUE, VIB_FILTERED = range(3)
 
 
 class Surface(Protocol):
     """An impedance surface F(x, dx/dt) in N."""
 
     def force(self, x: float, xd: float) -> float: ...
+
+
+@kernel
+def linear_force(c1: float, c2: float, x: float, xd: float) -> float:
+    """Eq. 10."""
+    return c1 * x + c2 * xd
+
+
+@kernel
+def booster_force(c: tuple[float, ...], x: float, xd: float) -> float:
+    """Eq. 8 (C9 odd in dx/dt), ``c`` = (C1, ..., C9)."""
+    c3x = c[2] * x
+    return -c[0] / (c[1] + c3x) + c[3] / (c[4] - c3x) + c[5] + c[6] * x + c[7] * xd + c[8] * xd * abs(xd)
+
+
+@kernel
+def grid_cell(axis: Sequence[float], q: float) -> tuple[int, float]:
+    """Index of the grid cell holding ``q`` and the fraction within it (clamped to the grid)."""
+    n = len(axis)
+    if q <= axis[0]:
+        return 0, 0.0
+    if q >= axis[n - 1]:
+        return n - 2, 1.0
+    lo, hi = 0, n - 1  # axis[lo] <= q < axis[hi]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if axis[mid] <= q:
+            lo = mid
+        else:
+            hi = mid
+    return lo, (q - axis[lo]) / (axis[lo + 1] - axis[lo])
+
+
+@kernel
+def table_force(xs: Sequence[float], vs: Sequence[float], f: np.ndarray, x: float, xd: float) -> float:
+    """Bilinear interpolation in ``f[stroke index][velocity index]``, clamped at the grid edges
+    (tuples or arrays)."""
+    i, tx = grid_cell(xs, x)
+    j, tv = grid_cell(vs, xd)
+    f0 = f[i][j] + (f[i][j + 1] - f[i][j]) * tv
+    f1 = f[i + 1][j] + (f[i + 1][j + 1] - f[i + 1][j]) * tv
+    return f0 + (f1 - f0) * tx
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +121,7 @@ class LinearFeel:
     c2: float  # N*s/m
 
     def force(self, x: float, xd: float) -> float:
-        return self.c1 * x + self.c2 * xd
+        return linear_force(self.c1, self.c2, x, xd)
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,24 +139,15 @@ class BoosterFeel:
     c9: float
 
     def force(self, x: float, xd: float) -> float:
-        c3x = self.c3 * x
-        return (
-            -self.c1 / (self.c2 + c3x)
-            + self.c4 / (self.c5 - c3x)
-            + self.c6
-            + self.c7 * x
-            + self.c8 * xd
-            + self.c9 * xd * abs(xd)
-        )
+        return booster_force(self.params(), x, xd)
 
     def params(self) -> tuple[float, ...]:
         return (self.c1, self.c2, self.c3, self.c4, self.c5, self.c6, self.c7, self.c8, self.c9)
 
 
 def booster_force_array(c: Sequence[float], x: np.ndarray, xd: np.ndarray) -> np.ndarray:
-    """Eq. 8 over arrays (for fitting and plotting)."""
-    c1, c2, c3, c4, c5, c6, c7, c8, c9 = c
-    return -c1 / (c2 + c3 * x) + c4 / (c5 - c3 * x) + c6 + c7 * x + c8 * xd + c9 * xd * np.abs(xd)
+    """Eq. 8 over arrays (for fitting and plotting); :func:`booster_force` is written for arrays too."""
+    return booster_force(tuple(c), np.asarray(x, dtype=float), np.asarray(xd, dtype=float))
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,26 +165,42 @@ class TableFeel:
         return cls(tuple(map(float, stroke_m)), tuple(map(float, velocity_m_s)), grid)
 
     def force(self, x: float, xd: float) -> float:
-        xs, vs, f = self.stroke_m, self.velocity_m_s, self.force_n
-        i, tx = _cell(xs, x)
-        j, tv = _cell(vs, xd)
-        f0 = f[i][j] + (f[i][j + 1] - f[i][j]) * tv
-        f1 = f[i + 1][j] + (f[i + 1][j + 1] - f[i + 1][j]) * tv
-        return f0 + (f1 - f0) * tx
+        return table_force(self.stroke_m, self.velocity_m_s, self.force_n, x, xd)
 
     def as_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.array(self.stroke_m), np.array(self.velocity_m_s), np.array(self.force_n)
 
 
-def _cell(axis: tuple[float, ...], q: float) -> tuple[int, float]:
-    """Index of the grid cell holding ``q`` and the fraction within it (clamped to the grid)."""
-    n = len(axis)
-    if q <= axis[0]:
-        return 0, 0.0
-    if q >= axis[-1]:
-        return n - 2, 1.0
-    i = bisect.bisect_right(axis, q) - 1
-    return i, (q - axis[i]) / (axis[i + 1] - axis[i])
+class SurfaceParams(NamedTuple):
+    """Any of the three surfaces as numbers (what a compiled tick can take)."""
+
+    kind: int  # SURFACE_LINEAR, SURFACE_BOOSTER, SURFACE_TABLE
+    c: tuple[float, float, float, float, float, float, float, float, float]  # eq. 10: (C1, C2, 0...); eq. 8: C1..C9
+    stroke_m: np.ndarray  # the table's axes and forces (empty for eqs. 8 and 10)
+    velocity_m_s: np.ndarray
+    force_n: np.ndarray
+
+    @classmethod
+    def of(cls, surface: Surface) -> "SurfaceParams":
+        empty = np.zeros(2)
+        if isinstance(surface, LinearFeel):
+            c = (float(surface.c1), float(surface.c2)) + (0.0,) * 7
+            return cls(SURFACE_LINEAR, c, empty, empty, np.zeros((2, 2)))
+        if isinstance(surface, BoosterFeel):
+            return cls(SURFACE_BOOSTER, tuple(map(float, surface.params())), empty, empty, np.zeros((2, 2)))
+        if isinstance(surface, TableFeel):
+            xs, vs, f = surface.as_arrays()
+            return cls(SURFACE_TABLE, (0.0,) * 9, xs, vs, f)
+        raise TypeError(f"no surface parameters for {type(surface).__name__}")
+
+
+@kernel
+def surface_force(s: SurfaceParams, x: float, xd: float) -> float:
+    if s.kind == SURFACE_LINEAR:
+        return linear_force(s.c[0], s.c[1], x, xd)
+    if s.kind == SURFACE_BOOSTER:
+        return booster_force(s.c, x, xd)
+    return table_force(s.stroke_m, s.velocity_m_s, s.force_n, x, xd)
 
 
 def surface_from_config(cfg: LinearFeelCfg | BoosterFeelCfg | TableFeelCfg) -> Surface:
@@ -156,8 +211,7 @@ def surface_from_config(cfg: LinearFeelCfg | BoosterFeelCfg | TableFeelCfg) -> S
     return TableFeel(tuple(cfg.stroke_m), tuple(cfg.velocity_m_s), tuple(tuple(r) for r in cfg.force_n))
 
 
-@dataclass(frozen=True, slots=True)
-class Biquad:
+class Biquad(NamedTuple):
     """A second-order IIR section (direct form II transposed), run one sample at a time.
 
     Coefficients come from :func:`scipy.signal.butter`; the state is two floats.
@@ -175,8 +229,31 @@ class Biquad:
         return cls(float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
 
     def step(self, z: tuple[float, float], u: float) -> tuple[float, tuple[float, float]]:
-        y = self.b0 * u + z[0]
-        return y, (self.b1 * u - self.a1 * y + z[1], self.b2 * u - self.a2 * y)
+        y, z1, z2 = biquad_step(self, z[0], z[1], u)
+        return y, (z1, z2)
+
+
+#: a Biquad that is never run (the feel has no filter)
+NO_FILTER = Biquad(1.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@kernel
+def biquad_step(q: Biquad, z1: float, z2: float, u: float) -> tuple[float, float, float]:
+    """One sample: (y, z1', z2')."""
+    y = q.b0 * u + z1
+    return y, q.b1 * u - q.a1 * y + z2, q.b2 * u - q.a2 * y
+
+
+class FeelParams(NamedTuple):
+    """:class:`RenderedFeel` as numbers (what a compiled tick can take)."""
+
+    surface: SurfaceParams
+    max_stroke_m: float
+    vibration: int  # VIB_NONE, VIB_CUE, VIB_FILTERED
+    vib_gain_n_s: float
+    control_rate_hz: float
+    filtered: bool
+    vib_filter: Biquad
 
 
 @dataclass(frozen=True, slots=True)
@@ -186,7 +263,8 @@ class RenderedFeel:
     ``vibration`` is ``"none"`` (no overlay), ``"cue"`` (Model 2: the pulsation as is)
     or ``"filtered"`` (Model 5: the pulsation through the Butterworth low-pass).
     ``vib_gain_n_s`` is G of the pulsation law (module docstring), ``control_rate_hz`` the
-    rate at which the wheel pressure is sampled (1 / the tick).
+    rate at which the wheel pressure is sampled (1 / the tick).  ``params`` is all of it as
+    numbers: the form every kernel below takes.
     """
 
     surface: Surface
@@ -195,6 +273,13 @@ class RenderedFeel:
     vib_gain_n_s: float
     control_rate_hz: float
     vib_filter: Biquad | None
+    params: FeelParams = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "params", FeelParams(
+            SurfaceParams.of(self.surface), float(self.max_stroke_m), VIBRATION_MODES[self.vibration],
+            float(self.vib_gain_n_s), float(self.control_rate_hz), self.vib_filter is not None,
+            self.vib_filter if self.vib_filter is not None else NO_FILTER))
 
     @classmethod
     def from_config(cls, pedal: PedalConfig, feel_name: str, vibration: str, control_rate_hz: float) -> "RenderedFeel":
@@ -207,27 +292,52 @@ class RenderedFeel:
         return cls(surface, pedal.max_stroke_m, vibration, pedal.vibration.gain_n_s, control_rate_hz, filt)
 
     def clamp(self, x: float) -> float:
-        return 0.0 if x < 0.0 else (self.max_stroke_m if x > self.max_stroke_m else x)
+        return clamp_stroke(self.params, x)
 
     def impedance(self, x: float, xd: float, stiffness_scale: float) -> float:
         """F(x, dx/dt) with the static part scaled: k F(x, 0) + [F(x, dx/dt) - F(x, 0)]."""
-        xc = self.clamp(x)
-        f = self.surface.force(xc, xd)
-        if stiffness_scale != 1.0:
-            f += (stiffness_scale - 1.0) * self.surface.force(xc, 0.0)
-        return f
+        return feel_impedance(self.params, x, xd, stiffness_scale)
 
     def vibration_source(self, abs_active: bool, wheel_pressure_pa: float, last_wheel_pressure_pa: float,
                          lock_pressure_pa: float) -> float:
-        """The ABS pulsation before any filter, N (positive pushes the pedal back):
-        G (-dP/dt) / P_lock while ABS is active, dP/dt over the last tick; 0 otherwise."""
-        if not abs_active or self.vibration == "none" or lock_pressure_pa <= 0.0:
-            return 0.0
-        dp_dt = (wheel_pressure_pa - last_wheel_pressure_pa) * self.control_rate_hz
-        return -self.vib_gain_n_s * dp_dt / lock_pressure_pa
+        """The ABS pulsation before any filter, N (positive pushes the pedal back)."""
+        return vibration_source(self.params, abs_active, wheel_pressure_pa, last_wheel_pressure_pa, lock_pressure_pa)
 
     def vibration_out(self, z: tuple[float, float], source_n: float) -> tuple[float, tuple[float, float]]:
         """The overlay the pedal renders: the source, or the source low-passed (Model 5)."""
-        if self.vib_filter is None:
-            return source_n, z
-        return self.vib_filter.step(z, source_n)
+        y, z1, z2 = vibration_out(self.params, z[0], z[1], source_n)
+        return y, (z1, z2)
+
+
+@kernel
+def clamp_stroke(p: FeelParams, x: float) -> float:
+    return 0.0 if x < 0.0 else (p.max_stroke_m if x > p.max_stroke_m else x)
+
+
+@kernel
+def feel_impedance(p: FeelParams, x: float, xd: float, stiffness_scale: float) -> float:
+    """F(x, dx/dt) with the static part scaled: k F(x, 0) + [F(x, dx/dt) - F(x, 0)]."""
+    xc = clamp_stroke(p, x)
+    f = surface_force(p.surface, xc, xd)
+    if stiffness_scale != 1.0:
+        f += (stiffness_scale - 1.0) * surface_force(p.surface, xc, 0.0)
+    return f
+
+
+@kernel
+def vibration_source(p: FeelParams, abs_active: bool, wheel_pressure_pa: float, last_wheel_pressure_pa: float,
+                     lock_pressure_pa: float) -> float:
+    """The ABS pulsation before any filter, N (positive pushes the pedal back):
+    G (-dP/dt) / P_lock while ABS is active, dP/dt over the last tick; 0 otherwise."""
+    if not abs_active or p.vibration == VIB_NONE or lock_pressure_pa <= 0.0:
+        return 0.0
+    dp_dt = (wheel_pressure_pa - last_wheel_pressure_pa) * p.control_rate_hz
+    return -p.vib_gain_n_s * dp_dt / lock_pressure_pa
+
+
+@kernel
+def vibration_out(p: FeelParams, z1: float, z2: float, source_n: float) -> tuple[float, float, float]:
+    """The overlay the pedal renders, (y, z1', z2'): the source, or the source low-passed (Model 5)."""
+    if not p.filtered:
+        return source_n, z1, z2
+    return biquad_step(p.vib_filter, z1, z2, source_n)

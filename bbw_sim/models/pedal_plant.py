@@ -18,11 +18,11 @@ Integrated with semi-implicit Euler in sub-steps (the end stops are stiff).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 from ..config import PlantConfig
-from .leg import LegParams
+from ..kernel import kernel
+from .leg import LegParams, contact_force, leg_force
 
 
 class PlantState(NamedTuple):
@@ -38,8 +38,7 @@ class PlantState(NamedTuple):
         return cls(0.0, 0.0, leg.rest_position_m, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
-class PedalPlant:
+class PedalPlant(NamedTuple):
     mass_kg: float  # pedal plus reflected rotor inertia
     lever_arm_m: float
     coulomb_n: float
@@ -68,22 +67,28 @@ class PedalPlant:
 
     def step(self, s: PlantState, motor_torque_nm: float, x0: float, xd0: float, dt: float) -> PlantState:
         """Advance by dt with the motor torque and CNS command held over the tick."""
-        h = dt / self.substeps
-        leg = self.leg
-        xp, vp, xf, vf = s.pedal_m, s.pedal_m_s, s.foot_m, s.foot_m_s
-        f_motor = -motor_torque_nm / self.lever_arm_m
-        fc = 0.0
-        fl = 0.0
-        for _ in range(self.substeps):
-            fl = leg.force(x0, xd0, xf, vf)
-            fc = leg.contact_force(xf - xp, vf - vp)
-            f = fc + f_motor - self.coulomb_n * math.tanh(vp / self.smoothing_m_s) - self.viscous_n_s_per_m * vp
-            if xp < 0.0:
-                f -= self.stop_k * xp + self.stop_b * vp
-            elif xp > self.max_stroke_m:
-                f -= self.stop_k * (xp - self.max_stroke_m) + self.stop_b * vp
-            vp += h * f / self.mass_kg
-            xp += h * vp
-            vf += h * (fl - fc) / leg.mass_kg
-            xf += h * vf
-        return PlantState(xp, vp, xf, vf, fc, fl)
+        return plant_step(self, s, motor_torque_nm, x0, xd0, dt)
+
+
+@kernel
+def plant_step(c: PedalPlant, s: PlantState, motor_torque_nm: float, x0: float, xd0: float, dt: float) -> PlantState:
+    """Advance by dt with the motor torque and CNS command held over the tick."""
+    h = dt / c.substeps
+    leg = c.leg
+    xp, vp, xf, vf = s.pedal_m, s.pedal_m_s, s.foot_m, s.foot_m_s
+    f_motor = -motor_torque_nm / c.lever_arm_m
+    fc = 0.0
+    fl = 0.0
+    for _ in range(c.substeps):
+        fl = leg_force(leg, x0, xd0, xf, vf)
+        fc = contact_force(leg, xf - xp, vf - vp)
+        f = fc + f_motor - c.coulomb_n * math.tanh(vp / c.smoothing_m_s) - c.viscous_n_s_per_m * vp
+        if xp < 0.0:
+            f -= c.stop_k * xp + c.stop_b * vp
+        elif xp > c.max_stroke_m:
+            f -= c.stop_k * (xp - c.max_stroke_m) + c.stop_b * vp
+        vp += h * f / c.mass_kg
+        xp += h * vp
+        vf += h * (fl - fc) / leg.mass_kg
+        xf += h * vf
+    return PlantState(xp, vp, xf, vf, fc, fl)

@@ -17,11 +17,27 @@ config/pedal.yaml ``vibration`` and ``vibration_filter``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from ..config import ModelsConfig, PedalConfig, SystemModel
 from ..errors import UserError
+from ..kernel import kernel
 from .pedal_feel import RenderedFeel
+
+#: SoftenParams.soften_on: BrakeSystem.soften_on as a number
+SOFTEN_NEVER, SOFTEN_ABS_ACTIVE, SOFTEN_WET_ICY_ROAD = range(3)
+SOFTEN_MODES = {"never": SOFTEN_NEVER, "abs_active": SOFTEN_ABS_ACTIVE, "wet_icy_road": SOFTEN_WET_ICY_ROAD}
+
+
+class SoftenParams(NamedTuple):
+    """When the pedal is softened (:meth:`BrakeSystem.softened`) as numbers, for the kernels."""
+
+    soften_on: int
+    softened_scale: float
+    until_release: bool  # soft_until_release_m is set
+    soft_until_release_m: float  # NaN when not set
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,24 +50,43 @@ class BrakeSystem:
     softened_scale: float
     soft_until_release_m: float | None = None  # m: once softened by ABS, soft until the stroke is below this
 
+    soften: SoftenParams = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        until = self.soft_until_release_m
+        object.__setattr__(self, "soften", SoftenParams(SOFTEN_MODES[self.soften_on], float(self.softened_scale),
+                                                        until is not None, math.nan if until is None else float(until)))
+
     def softened(self, was_soft: bool, abs_active: bool, road_wet_icy: bool, stroke_m: float) -> bool:
-        """Is the pedal softened in this tick?  With ``soft_until_release_m`` (Model 3) a pedal that
-        ABS has softened stays soft until the driver releases it, not only while ABS works: ABS
-        switches off below ``min_speed_m_s`` at the end of every stop, and a pedal that doubled its
-        stiffness under the foot then (127 -> 253 N at 3.6 km/h) is a cue the paper's design never
-        meant (our reading of sec. 3.2, "softened 50% upon activation of the ABS")."""
-        if self.soften_on == "abs_active":
-            if abs_active:
-                return True
-            return was_soft and self.soft_until_release_m is not None and stroke_m >= self.soft_until_release_m
-        if self.soften_on == "wet_icy_road":
-            return road_wet_icy
-        return False
+        """Is the pedal softened in this tick?  (:func:`softened`)"""
+        return softened(self.soften, was_soft, abs_active, road_wet_icy, stroke_m)
 
     def stiffness_scale(self, abs_active: bool, road_wet_icy: bool, was_soft: bool = False,
                         stroke_m: float = 0.0) -> float:
         """The factor on the static pedal stiffness in this tick (1 = nominal)."""
-        return self.softened_scale if self.softened(was_soft, abs_active, road_wet_icy, stroke_m) else 1.0
+        return stiffness_scale(self.soften, abs_active, road_wet_icy, was_soft, stroke_m)
+
+
+@kernel
+def softened(p: SoftenParams, was_soft: bool, abs_active: bool, road_wet_icy: bool, stroke_m: float) -> bool:
+    """Is the pedal softened in this tick?  With ``soft_until_release_m`` (Model 3) a pedal that
+    ABS has softened stays soft until the driver releases it, not only while ABS works: ABS
+    switches off below ``min_speed_m_s`` at the end of every stop, and a pedal that doubled its
+    stiffness under the foot then (127 -> 253 N at 3.6 km/h) is a cue the paper's design never
+    meant (our reading of sec. 3.2, "softened 50% upon activation of the ABS")."""
+    if p.soften_on == SOFTEN_ABS_ACTIVE:
+        if abs_active:
+            return True
+        return was_soft and p.until_release and stroke_m >= p.soft_until_release_m
+    if p.soften_on == SOFTEN_WET_ICY_ROAD:
+        return road_wet_icy
+    return False
+
+
+@kernel
+def stiffness_scale(p: SoftenParams, abs_active: bool, road_wet_icy: bool, was_soft: bool, stroke_m: float) -> float:
+    """The factor on the static pedal stiffness in this tick (1 = nominal)."""
+    return p.softened_scale if softened(p, was_soft, abs_active, road_wet_icy, stroke_m) else 1.0
 
 
 def brake_system(models: ModelsConfig, pedal: PedalConfig, number: int, control_rate_hz: float) -> BrakeSystem:

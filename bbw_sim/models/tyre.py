@@ -9,13 +9,13 @@ extended as an odd function to driving slip (s < 0).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from ..config import Surface
+from ..kernel import kernel
 
 
-@dataclass(frozen=True, slots=True)
-class Burckhardt:
+class Burckhardt(NamedTuple):
     c1: float
     c2: float
     c3: float
@@ -26,16 +26,11 @@ class Burckhardt:
 
     def mu(self, slip: float) -> float:
         """Friction coefficient at ``slip`` (signed; the sign of the result follows it)."""
-        a = slip if slip >= 0.0 else -slip
-        if a > 1.0:
-            a = 1.0
-        m = self.c1 * (1.0 - math.exp(-self.c2 * a)) - self.c3 * a
-        return m if slip >= 0.0 else -m
+        return tyre_mu(self, slip)
 
     def dmu_dslip(self, slip: float) -> float:
         """d mu / d slip (even in slip)."""
-        a = min(abs(slip), 1.0)
-        return self.c1 * self.c2 * math.exp(-self.c2 * a) - self.c3
+        return tyre_dmu_dslip(self, slip)
 
     @property
     def peak_slip(self) -> float:
@@ -53,3 +48,20 @@ class Burckhardt:
     def mu_locked(self) -> float:
         """Friction of a locked wheel, mu(1)."""
         return self.mu(1.0)
+
+
+@kernel
+def tyre_mu(c: Burckhardt, slip: float) -> float:
+    """Burckhardt's mu(slip), odd in slip."""
+    a = slip if slip >= 0.0 else -slip
+    if a > 1.0:
+        a = 1.0
+    m = c.c1 * (1.0 - math.exp(-c.c2 * a)) - c.c3 * a
+    return m if slip >= 0.0 else -m
+
+
+@kernel
+def tyre_dmu_dslip(c: Burckhardt, slip: float) -> float:
+    """d mu / d slip (even in slip)."""
+    a = min(abs(slip), 1.0)
+    return c.c1 * c.c2 * math.exp(-c.c2 * a) - c.c3

@@ -20,11 +20,11 @@ Two numerical details make this well-behaved down to standstill:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 from ..config import VehicleConfig
-from .tyre import Burckhardt
+from ..kernel import kernel
+from .tyre import Burckhardt, tyre_dmu_dslip, tyre_mu
 
 
 class WheelState(NamedTuple):
@@ -39,8 +39,7 @@ class WheelState(NamedTuple):
         return cls(v_m_s, v_m_s / radius_m, 0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True, slots=True)
-class WheelParams:
+class WheelParams(NamedTuple):
     mass_kg: float
     inertia_kg_m2: float
     radius_m: float
@@ -60,6 +59,7 @@ class WheelParams:
         )
 
 
+@kernel
 def slip_ratio(v: float, omega: float, radius_m: float, min_speed_m_s: float) -> float:
     """Eq. 13, regularised: (v - r w) / max(v, r w, v_min), in [-1, 1]."""
     rw = radius_m * omega
@@ -69,6 +69,7 @@ def slip_ratio(v: float, omega: float, radius_m: float, min_speed_m_s: float) ->
     return (v - rw) / den
 
 
+@kernel
 def step_wheel(
     p: WheelParams, tyre: Burckhardt, s: WheelState, brake_torque_nm: float, drive_torque_nm: float, dt: float
 ) -> WheelState:
@@ -89,13 +90,13 @@ def step_wheel(
         if den < vmin:
             den = vmin
         lam = (v - rw) / den
-        f = tyre.mu(lam) * mg
+        f = tyre_mu(tyre, lam) * mg
         fv = -f / m  # eq. 11, body
         fw = (r * f + drive_torque_nm - brake_torque_nm) / inertia  # eq. 11, wheel
         # linearly implicit Euler on (v, w): (1 - h J) dy = h f(y), with the slip mode's
         # Jacobian J from a = dF/dv = M g mu'(lam) / den (and dF/dw = -r a); only the
         # stabilising part (mu' > 0) is taken implicitly.
-        a = mg * tyre.dmu_dslip(lam) / den
+        a = mg * tyre_dmu_dslip(tyre, lam) / den
         if a < 0.0:
             a = 0.0
         ham = h * a / m
@@ -120,8 +121,7 @@ def step_wheel(
     return WheelState(v, w, x, lam, f)
 
 
-@dataclass(frozen=True, slots=True)
-class Cruise:
+class Cruise(NamedTuple):
     """The car returns gently to the reference speed when the pedal is released (sec. 4.1)."""
 
     reference_speed_m_s: float
@@ -147,11 +147,17 @@ class Cruise:
 
     def drive_torque(self, v_m_s: float, stroke_m: float) -> float:
         """Traction torque (N*m) that accelerates body and wheel at the commanded rate."""
-        if stroke_m >= self.release_stroke_m:
-            return 0.0
-        a = self.speed_gain_1_s * (self.reference_speed_m_s - v_m_s)
-        if a <= 0.0:
-            return 0.0
-        if a > self.max_accel_m_s2:
-            a = self.max_accel_m_s2
-        return a * (self.mass_kg * self.radius_m + self.inertia_kg_m2 / self.radius_m)
+        return drive_torque(self, v_m_s, stroke_m)
+
+
+@kernel
+def drive_torque(c: Cruise, v_m_s: float, stroke_m: float) -> float:
+    """Traction torque (N*m) that accelerates body and wheel at the commanded rate."""
+    if stroke_m >= c.release_stroke_m:
+        return 0.0
+    a = c.speed_gain_1_s * (c.reference_speed_m_s - v_m_s)
+    if a <= 0.0:
+        return 0.0
+    if a > c.max_accel_m_s2:
+        a = c.max_accel_m_s2
+    return a * (c.mass_kg * c.radius_m + c.inertia_kg_m2 / c.radius_m)

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
+
+from ..kernel import jit_enabled
 from ..models.driver import Mode
 from ..models.population import draw_driver
 from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
@@ -28,18 +31,54 @@ class TrialResult:
     duration_s: float
 
 
+#: the LogRow fields that are integers (the compiled loop's row array holds them as float64)
+_INT_FIELDS = tuple(i for i, name in enumerate(LogRow._fields) if LogRow.__annotations__[name] in (int, "int"))
+
+
+def as_log_row(values: list[float]) -> LogRow:
+    """One row of the compiled loop's array as the :class:`LogRow` a tick-by-tick run gives."""
+    for i in _INT_FIELDS:
+        values[i] = int(values[i])
+    return tuple.__new__(LogRow, values)
+
+
 def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] | None = None,
               on_event: Callable[[TrialEvent], None] | None = None,
-              on_display: Callable[[SimCore, float], None] | None = None) -> TrialResult:
-    """One trial with the simulated driver in simulated time (as fast as possible)."""
+              on_display: Callable[[SimCore, float], None] | None = None,
+              on_rows: Callable[[np.ndarray], None] | None = None, compiled: bool | None = None) -> TrialResult:
+    """One trial with the simulated driver in simulated time (as fast as possible).
+
+    With numba (:func:`bbw_sim.kernel.jit_enabled`) and no ``on_display``, the whole trial is one compiled
+    call (:mod:`bbw_sim.trial.fastloop`) and the rows come after it: to ``on_rows`` as one array (ticks x
+    columns), else to ``on_row`` one by one; otherwise it steps tick by tick in Python and gives each row
+    to ``on_row`` as it comes (or all to ``on_rows`` at the end, if there is no ``on_row``).  Both give the same
+    rows, bit for bit (tests/test_kernel.py).  ``compiled`` forces one way (None: the fast one)."""
     sim = SimCore(cfg, spec)
     plant = PlantCore(cfg, spec)
     dt = cfg.dt
-    every = cfg.display_every
     n_max = int(math.ceil(cfg.scenario.max_trial_s / dt)) + 1
+    if compiled is None:
+        compiled = on_display is None and jit_enabled()
+    if compiled:
+        if on_display is not None:
+            raise ValueError("a compiled trial cannot call on_display")
+        from ..trial.fastloop import run_compiled
+
+        rows = run_compiled(sim, plant, n_max)
+        if on_rows is not None:
+            on_rows(rows)
+        elif on_row is not None:
+            for values in rows.tolist():
+                on_row(as_log_row(values))
+        if on_event is not None:
+            for e in sim.world.events:
+                on_event(e)
+        return _result(sim, plant, len(rows), dt)
+    every = cfg.display_every
     stroke = plant.state.pedal_m
     applied = 0.0  # N*m, the torque the plant applied during the last period (the log's torque_applied_nm)
     emitted = 0
+    rows_seen: list[LogRow] = []
     k = 0
     for k in range(n_max):
         t = k * dt
@@ -51,6 +90,8 @@ def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] 
         row = sim.tick(t, stroke, True, plant.state.contact_force_n, plant.x0_m, 0.0, applied)
         if on_row is not None:
             on_row(row)
+        elif on_rows is not None:
+            rows_seen.append(row)
         applied = sim.torque_nm
         stroke = plant.tick(t, applied, dt)
         ev = sim.world.events
@@ -60,12 +101,18 @@ def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] 
             emitted += 1
         if sim.world.done:
             break
+    if on_rows is not None and on_row is None:
+        on_rows(np.array(rows_seen, dtype=float) if rows_seen else np.empty((0, len(COLUMNS))))
+    return _result(sim, plant, k + 1, dt)
+
+
+def _result(sim: SimCore, plant: PlantCore, ticks: int, dt: float) -> TrialResult:
     drv = plant.driver
     return TrialResult(sim.metadata(), sim.summary() | {"driver_reaction_time_s": drv.reaction_time_s,
                                                         "driver_mode": Mode(drv.mode).name,
                                                         "driver_act_t_s": drv.t_act_s,
                                                         "driver_emergency_t_s": drv.t_emergency_s},
-                       list(sim.world.events), k + 1, (k + 1) * dt)
+                       list(sim.world.events), ticks, ticks * dt)
 
 
 @dataclass
@@ -102,7 +149,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     try:
         log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **SimCore(cfg, spec).metadata(),
                   simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict())
-        result = run_trial(cfg, spec, on_row=log.row,
+        result = run_trial(cfg, spec, on_row=log.row, on_rows=log.row_block,
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
         log.event("end", t_s=result.duration_s, **result.summary)
         running = False

@@ -49,7 +49,9 @@ PARTS: dict[tuple[str, str], str] = {
     ("trial/plant.py", "tick"): "core tick (trial/, models/)",
     ("trial/core.py", "cue"): "core tick (trial/, models/)",
     ("trial/plant.py", "see"): "core tick (trial/, models/)",
+    ("trial/fastloop.py", "run_compiled"): "core tick (trial/, models/)",
     ("io/triallog.py", "row"): "log rows (printf formatting, buffered write)",
+    ("io/triallog.py", "block"): "log rows (printf formatting, buffered write)",
     ("io/triallog.py", "event"): "log events (JSON)",
     ("io/triallog.py", "close"): "log close (fsync, SHA-256 completion marker)",
     ("io/triallog.py", "read_rows"): "read-back of trial.csv (session scoring)",
@@ -82,11 +84,14 @@ def single_trials(cfg: SimConfig, folder: Path) -> dict[str, float]:
     from ..session.subject import trial_evidence
     from .simulated import run_logged_trial, run_trial
 
-    steps = wall = cpu = core_cpu = back_cpu = 0.0
+    steps = wall = cpu = core_cpu = back_cpu = py_cpu = 0.0
+    run_trial(cfg, TrialSpec(BENCH_MODEL, SITUATIONS[0], BENCH_SEED, BENCH_DRIVER))  # compiled (or loaded) first
     for k, situation in enumerate(SITUATIONS):
         spec = TrialSpec(BENCH_MODEL, situation, BENCH_SEED + k, BENCH_DRIVER)
         r, _w, c = _timed(lambda: run_trial(cfg, spec))
         core_cpu += c
+        _r, _w, c = _timed(lambda: run_trial(cfg, spec, compiled=False))
+        py_cpu += c
         out = folder / f"trial-{k}"
         logged, w, c = _timed(lambda: run_logged_trial(cfg, spec, out))
         steps += logged.result.rows
@@ -101,7 +106,8 @@ def single_trials(cfg: SimConfig, folder: Path) -> dict[str, float]:
         _, _w, c = _timed(back)
         back_cpu += c
     return {"steps": steps, "wall_s": wall, "steps_per_s": steps / wall, "cpu_us_per_step": cpu / steps * US_PER_S,
-            "core_us_per_step": core_cpu / steps * US_PER_S, "log_us_per_step": (cpu - core_cpu) / steps * US_PER_S,
+            "core_us_per_step": core_cpu / steps * US_PER_S, "python_us_per_step": py_cpu / steps * US_PER_S,
+            "log_us_per_step": (cpu - core_cpu) / steps * US_PER_S,
             "readback_us_per_step": back_cpu / steps * US_PER_S}
 
 
@@ -168,8 +174,10 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
                               "the share: of a session's CPU per trial-step", [
             ("trial-steps per second (wall)", f"{one['steps_per_s']:,.0f}", "", ""),
             ("CPU per trial-step, the trial with its log", f"{one['cpu_us_per_step']:.1f} µs", "", ""),
-            ("  the core alone (run_trial, no log)", f"{one['core_us_per_step']:.1f} µs",
+            ("  the core alone (run_trial, no log; compiled)", f"{one['core_us_per_step']:.2f} µs",
              f"{one['core_us_per_step'] / per:.0%}", ""),
+            ("  (the same core stepped tick by tick in Python, as the real-time loop does)",
+             f"{one['python_us_per_step']:.1f} µs", "", ""),
             ("  the log (formatting, writing, fsync, marker)", f"{one['log_us_per_step']:.1f} µs",
              f"{one['log_us_per_step'] / per:.0%}", ""),
             ("a session's read-back after the trial (read_rows, judge, phase plane)",

@@ -7,8 +7,11 @@ the stroke.  Pure: the tick time is passed in.
 
 from __future__ import annotations
 
-from ..models.driver import SimulatedDriver
-from ..models.pedal_plant import PedalPlant, PlantState
+import numpy as np
+
+from ..kernel import kernel
+from ..models.driver import SimulatedDriver, driver_command
+from ..models.pedal_plant import PedalPlant, PlantState, plant_step
 from ..models.population import draw_driver, draw_trial
 from ..models.systems import brake_system
 from .settings import SimConfig
@@ -36,7 +39,16 @@ class PlantCore:
 
     def tick(self, t: float, torque_nm: float, dt: float) -> float:
         """Advance from t to t + dt with the motor torque held; return the stroke at t + dt."""
-        x0, xd0 = self.driver.command(t)
-        self.x0_m = x0
-        self.state = self.plant.step(self.state, torque_nm, x0, xd0, dt)
+        d = self.driver
+        self.state, x0 = plant_tick(self.plant, self.state, d.s, d.subs, t, torque_nm, dt)
+        self.x0_m = float(x0)
         return self.state.pedal_m
+
+
+@kernel
+def plant_tick(plant: PedalPlant, ps: PlantState, ds: np.ndarray, subs: np.ndarray, t: float, torque_nm: float,
+               dt: float) -> tuple[PlantState, float]:
+    """The rig's side of one tick: the driver's CNS command at t, the pedal and foot stepped to t + dt
+    with the torque held.  Returns the new state and the command x0."""
+    x0, xd0 = driver_command(ds, subs, t)
+    return plant_step(plant, ps, torque_nm, x0, xd0, dt), x0
