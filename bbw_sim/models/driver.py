@@ -43,9 +43,7 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import NamedTuple
-
-import numpy as np
+from typing import Any, NamedTuple
 
 from ..config import DriverConfig
 from ..kernel import kernel
@@ -72,6 +70,10 @@ class Mode(enum.IntEnum):
     EMERGENCY = 3
     STOPPED = 4
 
+
+#: a table of numbers the kernels index and change: a float64 array when compiled, a list (of lists) in
+#: plain Python
+Table = Any
 
 MODE_FOLLOW, MODE_REACT, MODE_NORMAL, MODE_EMERGENCY, MODE_STOPPED = (int(m) for m in Mode)
 #: columns of the percept history and of the lead-speed history
@@ -103,15 +105,15 @@ class DriverParams(NamedTuple):
     reach_time_s: float
 
 
-#: the driver's scalar state: one float64 array, these its slots (the histories and the
-#: submovements are arrays beside it; NaN: not yet)
+#: the driver's scalar state: one table of numbers (a float64 array when compiled, a list in plain
+#: Python), these its slots (the histories and the submovements are tables beside it; NaN: not yet)
 (S_MODE, S_T_DETECT, S_T_ACT, S_T_EMERGENCY, S_INTEGRAL, S_REQUIRED_DECEL, S_CLOSING, S_LEAD_DECEL, S_OWN_DECEL,
  S_LAST_SPEED, S_HIST_HEAD, S_HIST_LEN, S_LEAD_HEAD, S_LEAD_LEN, S_CNS_BASE, S_N_SUBS) = range(16)
 N_STATE = 16
 
 
 @kernel
-def _ring_put(s: np.ndarray, head_slot: int, len_slot: int, capacity: int) -> int:
+def _ring_put(s: Table, head_slot: int, len_slot: int, capacity: int) -> int:
     """Where the next entry of a ring buffer goes (the oldest is dropped when full, as a deque with
     maxlen); updates its head and length in ``s``."""
     head, length = int(s[head_slot]), int(s[len_slot])
@@ -123,7 +125,7 @@ def _ring_put(s: np.ndarray, head_slot: int, len_slot: int, capacity: int) -> in
 
 
 @kernel
-def driver_required_decel(p: DriverParams, s: np.ndarray, gap_m: float, speed_m_s: float) -> float:
+def driver_required_decel(p: DriverParams, s: Table, gap_m: float, speed_m_s: float) -> float:
     """Deceleration that stops ``target_stop_gap_m`` behind the lead car's stopping point,
     and at least that which keeps a constant-speed lead car from being closed in on."""
     closing, lead_decel = s[S_CLOSING], s[S_LEAD_DECEL]
@@ -139,14 +141,14 @@ def driver_required_decel(p: DriverParams, s: np.ndarray, gap_m: float, speed_m_
 
 
 @kernel
-def driver_estimate(s: np.ndarray, hist: np.ndarray, lead: np.ndarray, t: float, gap: float, speed: float) -> None:
+def driver_estimate(s: Table, hist: Table, lead: Table, t: float, gap: float, speed: float) -> None:
     """Add a percept to the window; re-estimate closing speed, own and lead deceleration."""
-    slot = _ring_put(s, S_HIST_HEAD, S_HIST_LEN, hist.shape[0])
-    hist[slot, PERCEPT_T] = t
-    hist[slot, PERCEPT_GAP] = gap
-    hist[slot, PERCEPT_SPEED] = speed
+    slot = _ring_put(s, S_HIST_HEAD, S_HIST_LEN, len(hist))
+    hist[slot][PERCEPT_T] = t
+    hist[slot][PERCEPT_GAP] = gap
+    hist[slot][PERCEPT_SPEED] = speed
     head = int(s[S_HIST_HEAD])
-    old_t, old_gap, old_speed = hist[head, PERCEPT_T], hist[head, PERCEPT_GAP], hist[head, PERCEPT_SPEED]
+    old_t, old_gap, old_speed = hist[head][PERCEPT_T], hist[head][PERCEPT_GAP], hist[head][PERCEPT_SPEED]
     dt = t - old_t
     if dt <= 0.0 or not (math.isfinite(gap) and math.isfinite(old_gap)):
         return
@@ -156,24 +158,24 @@ def driver_estimate(s: np.ndarray, hist: np.ndarray, lead: np.ndarray, t: float,
     # the closing speed is the window's mean: take the lead car's speed against the window's mean own
     # speed too (both belong to the window's middle), or every change of own braking would look like
     # the lead car braking harder
-    lslot = _ring_put(s, S_LEAD_HEAD, S_LEAD_LEN, lead.shape[0])
-    lead[lslot, LEAD_T] = t
-    lead[lslot, LEAD_V] = 0.5 * (speed + old_speed) - closing
+    lslot = _ring_put(s, S_LEAD_HEAD, S_LEAD_LEN, len(lead))
+    lead[lslot][LEAD_T] = t
+    lead[lslot][LEAD_V] = 0.5 * (speed + old_speed) - closing
     lhead = int(s[S_LEAD_HEAD])
-    t0, v0 = lead[lhead, LEAD_T], lead[lhead, LEAD_V]
+    t0, v0 = lead[lhead][LEAD_T], lead[lhead][LEAD_V]
     if t > t0:
-        s[S_LEAD_DECEL] = (v0 - lead[lslot, LEAD_V]) / (t - t0)
+        s[S_LEAD_DECEL] = (v0 - lead[lslot][LEAD_V]) / (t - t0)
 
 
 @kernel
-def driver_toward(s: np.ndarray, subs: np.ndarray, t: float, target_m: float, duration_s: float) -> None:
+def driver_toward(s: Table, subs: Table, t: float, target_m: float, duration_s: float) -> None:
     base, n = cns_toward(s[S_CNS_BASE], subs, int(s[S_N_SUBS]), t, target_m, duration_s)
     s[S_CNS_BASE] = base
     s[S_N_SUBS] = n
 
 
 @kernel
-def driver_modulate(p: DriverParams, s: np.ndarray, subs: np.ndarray, t: float) -> None:
+def driver_modulate(p: DriverParams, s: Table, subs: Table, t: float) -> None:
     """Normal braking: correct the command toward the stroke that gives the needed deceleration."""
     a_des = s[S_REQUIRED_DECEL]
     integral = s[S_INTEGRAL]
@@ -196,7 +198,7 @@ def driver_modulate(p: DriverParams, s: np.ndarray, subs: np.ndarray, t: float) 
 
 
 @kernel
-def driver_perceive(p: DriverParams, s: np.ndarray, hist: np.ndarray, lead: np.ndarray, subs: np.ndarray,
+def driver_perceive(p: DriverParams, s: Table, hist: Table, lead: Table, subs: Table,
                     t: float, theta_rad: float, speed_m_s: float) -> None:
     """One look at the display (the VisualCue): update estimates, decide, correct the command."""
     gap = gap_from_visual_angle(p.width_m, theta_rad)
@@ -233,9 +235,8 @@ def driver_perceive(p: DriverParams, s: np.ndarray, hist: np.ndarray, lead: np.n
 
 
 @kernel
-def driver_command(s: np.ndarray, subs: np.ndarray, t: float) -> tuple[float, float]:
-    """The CNS command (x0, dx0/dt) at time t (Python floats when run uncompiled: the arrays give numpy
-    scalars, which would slow every later step of the plant)."""
+def driver_command(s: Table, subs: Table, t: float) -> tuple[float, float]:
+    """The CNS command (x0, dx0/dt) at time t (as Python floats, whatever the tables hold)."""
     x0, xd0 = cns_at(s[S_CNS_BASE], subs, int(s[S_N_SUBS]), t)
     return float(x0), float(xd0)
 
@@ -246,7 +247,7 @@ def _none_if_nan(x: float) -> float | None:
 
 class SimulatedDriver:
     """Deterministic for a given seed; no clock, no I/O: times are passed in.  The state is four
-    arrays (the scalars ``s``, percepts, lead speeds, submovements); the kernels above step them."""
+    tables (the scalars ``s``, percepts, lead speeds, submovements); the kernels above step them."""
 
     def __init__(self, cfg: DriverConfig, traits: DriverTraits, noise: TrialNoise, nominal_pedal: Surface,
                  lead_width_m: float, max_stroke_m: float) -> None:
@@ -268,14 +269,16 @@ class SimulatedDriver:
             float(noise.reaction_time_s), float(noise.reach_command_m), float(noise.reach_time_s))
         window = max(2, int(round(d.estimation_window_s / d.perception_period_s)) + 1)
         longest = max(n.movement_time_s, noise.reach_time_s)
-        self.hist = np.zeros((window, 3))
-        self.lead = np.zeros((window, 2))
-        self.subs = np.zeros((int(math.ceil(longest / d.perception_period_s)) + _SPARE_SUBMOVEMENTS, 3))
-        self.s = np.zeros(N_STATE)
-        self.s[[S_T_DETECT, S_T_ACT, S_T_EMERGENCY]] = math.nan
+        # lists of floats here (plain Python indexes a list faster than an array); the compiled trial
+        # copies them into arrays and back (bbw_sim.trial.fastloop)
+        self.hist = [[0.0] * 3 for _ in range(window)]
+        self.lead = [[0.0] * 2 for _ in range(window)]
+        self.subs = [[0.0] * 3 for _ in range(int(math.ceil(longest / d.perception_period_s)) + _SPARE_SUBMOVEMENTS)]
+        self.s = [0.0] * N_STATE
+        self.s[S_T_DETECT] = self.s[S_T_ACT] = self.s[S_T_EMERGENCY] = math.nan
         self.s[S_MODE] = MODE_FOLLOW
         self.s[S_LAST_SPEED] = math.inf
-        self.s[S_CNS_BASE] = leg.rest_position_m
+        self.s[S_CNS_BASE] = float(leg.rest_position_m)
 
     # ----------------------------------------------------------------- perception
     def perceive(self, t: float, theta_rad: float, speed_m_s: float) -> None:

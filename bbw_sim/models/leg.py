@@ -15,9 +15,7 @@ smooth however often the driver corrects it.
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
-import numpy as np
+from typing import Any, NamedTuple
 
 from ..kernel import kernel
 
@@ -40,35 +38,36 @@ class Submovement(NamedTuple):
     duration_s: float
 
 
-#: columns of a submovement array (one row a submovement, in the order they were started)
+#: columns of a submovement table (one row a submovement, in the order they were started): a 2-D
+#: float64 array when compiled, a list of lists in plain Python (where a list is the faster)
 SUB_T_START, SUB_AMPLITUDE, SUB_DURATION = range(3)
 
 
 @kernel
-def cns_at(base_m: float, subs: np.ndarray, n: int, t: float) -> tuple[float, float]:
+def cns_at(base_m: float, subs: Any, n: int, t: float) -> tuple[float, float]:
     """(x0, dx0/dt) at time t of base + the first ``n`` submovements of ``subs``."""
     x = base_m
     xd = 0.0
     for k in range(n):
-        dur = subs[k, SUB_DURATION]
-        amp = subs[k, SUB_AMPLITUDE]
-        p, v = minimum_jerk((t - subs[k, SUB_T_START]) / dur)
+        dur = subs[k][SUB_DURATION]
+        amp = subs[k][SUB_AMPLITUDE]
+        p, v = minimum_jerk((t - subs[k][SUB_T_START]) / dur)
         x += amp * p
         xd += amp * v / dur
     return x, xd
 
 
 @kernel
-def cns_final(base_m: float, subs: np.ndarray, n: int) -> float:
+def cns_final(base_m: float, subs: Any, n: int) -> float:
     """Where the command comes to rest once every submovement is done."""
     total = 0.0
     for k in range(n):
-        total += subs[k, SUB_AMPLITUDE]
+        total += subs[k][SUB_AMPLITUDE]
     return base_m + total
 
 
 @kernel
-def cns_toward(base_m: float, subs: np.ndarray, n: int, t: float, target_m: float,
+def cns_toward(base_m: float, subs: Any, n: int, t: float, target_m: float,
                duration_s: float) -> tuple[float, int]:
     """Add a submovement starting at t that brings the final command to ``target_m``: the
     submovements done by t are folded into the base, the live ones kept in order (``subs`` is
@@ -76,17 +75,17 @@ def cns_toward(base_m: float, subs: np.ndarray, n: int, t: float, target_m: floa
     done = 0.0
     live = 0
     for k in range(n):
-        if t >= subs[k, SUB_T_START] + subs[k, SUB_DURATION]:
-            done += subs[k, SUB_AMPLITUDE]
+        if t >= subs[k][SUB_T_START] + subs[k][SUB_DURATION]:
+            done += subs[k][SUB_AMPLITUDE]
         else:
-            subs[live, SUB_T_START] = subs[k, SUB_T_START]
-            subs[live, SUB_AMPLITUDE] = subs[k, SUB_AMPLITUDE]
-            subs[live, SUB_DURATION] = subs[k, SUB_DURATION]
+            subs[live][SUB_T_START] = subs[k][SUB_T_START]
+            subs[live][SUB_AMPLITUDE] = subs[k][SUB_AMPLITUDE]
+            subs[live][SUB_DURATION] = subs[k][SUB_DURATION]
             live += 1
     base = base_m + done
-    subs[live, SUB_T_START] = t
-    subs[live, SUB_AMPLITUDE] = target_m - cns_final(base, subs, live)
-    subs[live, SUB_DURATION] = duration_s
+    subs[live][SUB_T_START] = t
+    subs[live][SUB_AMPLITUDE] = target_m - cns_final(base, subs, live)
+    subs[live][SUB_DURATION] = duration_s
     return base, live + 1
 
 
@@ -97,11 +96,8 @@ class CNSCommand(NamedTuple):
     base_m: float
     subs: tuple[Submovement, ...] = ()
 
-    def _array(self, room: int = 0) -> np.ndarray:
-        a = np.zeros((len(self.subs) + room, 3))
-        if self.subs:
-            a[:len(self.subs)] = self.subs
-        return a
+    def _array(self, room: int = 0) -> list[list[float]]:
+        return [list(s) for s in self.subs] + [[0.0, 0.0, 0.0] for _ in range(room)]
 
     @property
     def final_m(self) -> float:

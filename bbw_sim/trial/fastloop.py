@@ -85,9 +85,12 @@ def run_compiled(sim: "SimCore", plant: "PlantCore", n_max: int) -> np.ndarray:
     rows = np.empty((n_max, N_COLUMNS))
     events = np.zeros((MAX_EVENTS, 3))
     w = sim.world
+    # the driver's tables are lists for plain Python; the compiled loop takes (and changes) arrays
+    ds, hist, lead, subs = (np.array(a, dtype=float) for a in (d.s, d.hist, d.lead, d.subs))
     n, n_ev, cs, ws, ps, x0 = loop(sim.controller.params, w.p, sim.cs, w.s, w.road_wet_icy, plant.plant,
-                                       plant.state, plant.x0_m, d.p, d.s, d.hist, d.lead, d.subs, sim.cfg.dt,
-                                       sim.cfg.display_every, rows, events)
+                                   plant.state, plant.x0_m, d.p, ds, hist, lead, subs, sim.cfg.dt,
+                                   sim.cfg.display_every, rows, events)
+    d.s, d.hist, d.lead, d.subs = ds.tolist(), hist.tolist(), lead.tolist(), subs.tolist()
     if n_ev >= MAX_EVENTS:
         raise RuntimeError(f"a trial logged more than {MAX_EVENTS} world events; raise fastloop.MAX_EVENTS")
     sim.cs, w.s, plant.state, plant.x0_m = cs, ws, ps, float(x0)

@@ -7,10 +7,8 @@ the stroke.  Pure: the tick time is passed in.
 
 from __future__ import annotations
 
-import numpy as np
-
 from ..kernel import kernel
-from ..models.driver import SimulatedDriver, driver_command
+from ..models.driver import SimulatedDriver, Table, driver_command
 from ..models.pedal_plant import PedalPlant, PlantState, plant_step
 from ..models.population import draw_driver, draw_trial
 from ..models.systems import brake_system
@@ -46,7 +44,7 @@ class PlantCore:
 
 
 @kernel
-def plant_tick(plant: PedalPlant, ps: PlantState, ds: np.ndarray, subs: np.ndarray, t: float, torque_nm: float,
+def plant_tick(plant: PedalPlant, ps: PlantState, ds: Table, subs: Table, t: float, torque_nm: float,
                dt: float) -> tuple[PlantState, float]:
     """The rig's side of one tick: the driver's CNS command at t, the pedal and foot stepped to t + dt
     with the torque held.  Returns the new state and the command x0."""
