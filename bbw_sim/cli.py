@@ -157,6 +157,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the subject's display (with --rig: default auto, a window where there is a screen, "
                         "else SDL's off-screen dummy driver; simulated time: off)")
     t.add_argument("--plot", action="store_true", help="also draw the trial as trial.png beside its log")
+    t.add_argument("--log-format", choices=("csv", "parquet"), default="csv",
+                   help="simulated time: the rows as trial.csv (default) or trial.parquet (exact float64)")
     t.add_argument("--record-frames", type=_path, default=None, metavar="DIR",
                    help="save the display's frames as PNG files in DIR (20 per second of trial)")
     _monitor_options(t)
@@ -274,6 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--workers", type=int, default=None,
                     help="worker processes (default: one per core; 1: in this process); with --dask local, its workers")
     st.add_argument("--chunk-size", type=int, default=1, metavar="M", help="drivers per chunk (default 1)")
+    st.add_argument("--log-format", choices=("parquet", "csv"), default="parquet",
+                    help="each trial's rows as trial.parquet (default: exact, small, fast) or trial.csv (text)")
     st.add_argument("--quiet", action="store_true", help="no progress display")
 
     i = sub.add_parser("init", help="copy the default configs, scenarios and DBC into a lab folder to edit")
@@ -299,9 +303,12 @@ def cmd_trial(args: argparse.Namespace) -> int:
     spec.validate(cfg)
     from .run.single import run_single
 
+    if args.rig is not None and args.log_format != "csv":
+        raise UserError("--log-format parquet is for simulated time: a real-time trial logs its rows as they come, "
+                        "in trial.csv")
     rc = run_single(cfg, spec, args.out, realtime=args.rig is not None, with_plant=args.with_plant,
                     quiet=args.quiet, display=args.display, record_frames=args.record_frames,
-                    monitor=not args.no_monitor, monitor_udp=args.monitor_udp)
+                    monitor=not args.no_monitor, monitor_udp=args.monitor_udp, row_format=args.log_format)
     if args.plot:
         cmd_plot(argparse.Namespace(folder=args.out, png=None))
     return rc
@@ -466,7 +473,8 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config_dir, args.scenario, None)
     return run_study(cfg, drivers=args.drivers, seed=args.seed, out=args.out, protocol=args.protocol, vary=args.vary,
-                     dask=args.dask, workers=args.workers, chunk_size=args.chunk_size, quiet=args.quiet)
+                     dask=args.dask, workers=args.workers, chunk_size=args.chunk_size, quiet=args.quiet,
+                     row_format=args.log_format)
 
 
 HANDLERS = {"export": cmd_export, "fit": cmd_fit, "surface": cmd_surface, "trial": cmd_trial, "plot": cmd_plot, "plant": cmd_plant, "bench": cmd_bench, "init": cmd_init,

@@ -146,8 +146,9 @@ def test_a_trial_picked_from_the_study_is_the_trial_run_alone(inproc, tmp_path):
     row = summary_rows(ses(inproc, "002"))[3]
     alone = tmp_path / "alone"
     p = bbw("trial", "--model", row["model"], "--situation", row["situation"], "--seed", row["seed"], "--driver",
-            row["driver"], "--out", str(alone), "--quiet")
+            row["driver"], "--out", str(alone), "--quiet", "--log-format", "parquet")  # the study's log format
     assert p.returncode == 0, p.stderr
+    assert (ses(inproc, "002") / row["folder"] / "trial.parquet").is_file() and (alone / "trial.parquet").is_file()
     ours, theirs = read_rows(ses(inproc, "002") / row["folder"] / "trial.csv"), read_rows(alone / "trial.csv")
     assert list(ours) == list(theirs)
     for c in ours:

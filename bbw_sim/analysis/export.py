@@ -68,7 +68,7 @@ from typing import Any, Callable, Iterator, Mapping
 
 from .. import __version__
 from ..errors import LogError, UserError
-from ..io.triallog import check_complete, log_format, read_events, read_rows
+from ..io.triallog import check_complete, log_format, read_events, read_rows, rows_file
 from ..phases import Phase
 
 TRIAL_CSV, TRIAL_JSONL = "trial.csv", "trial.jsonl"
@@ -139,7 +139,10 @@ class _Source:
 
 # ------------------------------------------------------------------ reading the input
 def _header(csv_path: Path) -> list[str]:
-    """trial.csv's column names (the first line), checked as read_rows checks them."""
+    """trial.csv's column names (the first line), checked as read_rows checks them (a trial.parquet's
+    from its schema)."""
+    if csv_path.suffix == ".parquet":
+        return _parquet_header(csv_path)
     try:
         with open(csv_path, "rb") as f:
             first = f.readline()
@@ -209,8 +212,8 @@ def _session_trials(ses: Path, summary: bytes, notes: list[str]) -> list[_Trial]
         except ValueError:
             raise LogError(f"{p} line {line}: trial {row.get('trial')!r} is not a whole number (corrupt log)") from None
         folder = ses / name
-        if not name or "/" in name or name in (".", "..") or not (folder / TRIAL_CSV).is_file():
-            raise LogError(f"{p} line {line}: its trial folder {folder} has no {TRIAL_CSV}")
+        if not name or "/" in name or name in (".", "..") or not rows_file(folder).is_file():
+            raise LogError(f"{p} line {line}: its trial folder {folder} has no {TRIAL_CSV} (nor trial.parquet)")
         if not (folder / TRIAL_JSONL).is_file():
             raise LogError(f"{p} line {line}: its trial folder {folder} has no {TRIAL_JSONL}")
         if index in seen:
@@ -229,10 +232,11 @@ def _session_trials(ses: Path, summary: bytes, notes: list[str]) -> list[_Trial]
 def _source(path: Path, units: Mapping[str, str]) -> _Source:
     path = Path(path)
     notes: list[str] = []
-    if (path / TRIAL_CSV).is_file() or (path / TRIAL_JSONL).is_file():
-        for name in (TRIAL_CSV, TRIAL_JSONL):
+    if rows_file(path).is_file() or (path / TRIAL_JSONL).is_file():
+        for name in (rows_file(path).name, TRIAL_JSONL):
             if not (path / name).is_file():
-                raise LogError(f"{path / name} is missing: a trial folder holds {TRIAL_CSV} and {TRIAL_JSONL}")
+                raise LogError(f"{path / name} is missing: a trial folder holds {TRIAL_CSV} (or trial.parquet) "
+                               f"and {TRIAL_JSONL}")
         found = dict(units)
         cols = path.parent / "columns.json"  # a trial inside a session: the units the session recorded
         if (path.parent / "session.json").is_file() and cols.is_file():
@@ -259,10 +263,27 @@ def _source(path: Path, units: Mapping[str, str]) -> _Source:
                     f"(session.json + summary.csv, e.g. logs/sub-01/ses-01)")
 
 
+def _parquet_header(path: Path) -> list[str]:
+    import pyarrow.parquet as pq
+
+    try:
+        names = list(pq.read_schema(path).names)
+    except OSError as exc:
+        raise LogError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except Exception as exc:  # pyarrow's own errors: not a whole Parquet file
+        raise LogError(f"{path} is not a readable Parquet file (corrupt or truncated log): "
+                       f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    if len(set(names)) != len(names) or not all(names):
+        raise LogError(f"{path}: its columns are not distinct names (corrupt log)")
+    if TIME_COLUMN not in names:
+        raise LogError(f"{path}: no {TIME_COLUMN} column (not a bbw-sim trial log)")
+    return names
+
+
 def _trial(folder: Path, index: int | None, notes: list[str]) -> _Trial:
     """A trial folder's header, metadata and events (read before anything is written)."""
     jsonl_path = folder / TRIAL_JSONL
-    columns = _header(folder / TRIAL_CSV)
+    columns = _header(rows_file(folder))
     why = check_complete(folder)  # its marker: the sizes and SHA-256 of the files as logged
     if why is not None:
         notes.append(f"{why}; exported as it is")
@@ -275,7 +296,7 @@ def _trial(folder: Path, index: int | None, notes: list[str]) -> _Trial:
 
 
 def _read_trial(t: _Trial, notes: list[str]) -> _TrialData:
-    csv_path = t.folder / TRIAL_CSV
+    csv_path = rows_file(t.folder)
     rows = read_rows(csv_path, notes)
     if list(rows) != t.columns:  # changed since its header was read
         raise LogError(f"{csv_path} line 1 changed while it was exported")
@@ -377,7 +398,7 @@ def _start_time(src: _Source) -> _dt.datetime:
             return _dt.datetime.fromisoformat(started)
         except ValueError:
             pass
-    mtime = (src.path / TRIAL_CSV).stat().st_mtime if src.kind == "trial" else src.path.stat().st_mtime
+    mtime = rows_file(src.path).stat().st_mtime if src.kind == "trial" else src.path.stat().st_mtime
     return _dt.datetime.fromtimestamp(mtime, _dt.timezone.utc).astimezone()
 
 
@@ -481,7 +502,7 @@ def _write_parquet(src: _Source, f: Any, bar: Any, notes: list[str]) -> tuple[in
                 if c in d.rows:
                     arrays.append(pa.array(d.rows[c], type=pa.float64()))
                 else:
-                    notes.append(f"{d.trial.folder / TRIAL_CSV}: no column {c} (null in the export)")
+                    notes.append(f"{rows_file(d.trial.folder)}: no column {c} (null in the export)")
                     arrays.append(pa.nulls(n, type=pa.float64()))
             writer.write_table(pa.Table.from_arrays(arrays, schema=writer.schema))
         if bar is not None:

@@ -50,7 +50,7 @@ from typing import Any, Callable, Iterable, Sequence
 import numpy as np
 
 from ..errors import ConfigError, UserError
-from ..io.triallog import read_rows
+from ..io.triallog import read_rows, rows_file
 from .sysid import CONFIDENCE, Fit, FitError, SingularFitError, fit_booster_feel, fit_linear_feel
 
 STROKE = "pedal_stroke_m"
@@ -130,13 +130,13 @@ def logs_label(paths: Sequence[Path]) -> str:
 
 
 def csv_of(log: Path) -> Path:
-    """The CSV file of a LOG: ``LOG/trial.csv`` for a trial folder, else LOG itself."""
+    """The rows file of a LOG: ``LOG/trial.csv`` (or ``LOG/trial.parquet``) for a trial folder, else LOG itself."""
     log = Path(log)
     if log.is_dir():
-        csv = log / TRIAL_CSV
+        csv = rows_file(log)
         if not csv.is_file():
-            raise UserError(f"{log}: no {TRIAL_CSV} in this folder (a LOG is a trial folder holding {TRIAL_CSV}, "
-                            f"or a CSV file)")
+            raise UserError(f"{log}: no {TRIAL_CSV} in this folder (a LOG is a trial folder holding {TRIAL_CSV} "
+                            f"or trial.parquet, or a CSV file)")
         return csv
     if not log.exists():
         raise UserError(f"{log}: no such file or folder")

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import LogError, UserError
-from ..io.triallog import read_events, read_rows
+from ..io.triallog import read_events, read_rows, rows_file
 
 if TYPE_CHECKING:
     import matplotlib.figure
@@ -32,7 +32,7 @@ def plot_trial(folder: str | Path, out: str | Path, stem: str = "trial") -> Path
     import matplotlib.pyplot as plt
 
     folder = Path(folder)
-    d = read_rows(folder / f"{stem}.csv")
+    d = read_rows(rows_file(folder, stem))
     ev = read_events(folder / f"{stem}.jsonl")
     missing = [c for c in ("t_s", "pedal_stroke_m", "speed_m_s", "gap_m") if c not in d]
     if not ev or ev[0].get("event") != "trial" or missing or d["t_s"].size == 0:

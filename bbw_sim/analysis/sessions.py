@@ -36,7 +36,7 @@ from typing import Any, Iterable
 
 
 from ..errors import LogError, UserError
-from ..io.triallog import read_rows
+from ..io.triallog import read_rows, rows_file
 from .phaseplane import trial_phase_plane
 from .table1 import CSV_COLUMNS, TABLE1_MODELS, csv_rows, markdown, table1
 
@@ -135,7 +135,7 @@ def figures(a: Analysed) -> tuple[dict[str, bytes], list[str]]:
         for t in _emergencies(a.trials):
             if t["model"] != model:
                 continue
-            path = Path(t["session"]) / t["folder"] / "trial.csv"
+            path = rows_file(Path(t["session"]) / t["folder"])
             try:
                 d = read_rows(path)
             except LogError as exc:

@@ -56,6 +56,12 @@ FLUSH_PERIOD_ROWS = 100
 #: in the ``trial`` event as ``log_format``.  1: bbw-sim 0.3 and older (no field).  2 (bbw-sim 0.4): the
 #: ``enabled`` column, ``pedal_stroke_m`` written exactly, the resolved config in the ``trial`` event.
 LOG_FORMAT = 2
+#: How a trial's rows are stored: "csv" (text, <stem>.csv, written row by row as the trial runs) or
+#: "parquet" (<stem>.parquet, float64 columns with their units, written whole when the trial ends:
+#: exact, and about ten times cheaper to write and read; for studies).  Both are log format 2.
+ROW_FORMATS = ("csv", "parquet")
+ROW_SUFFIX = {"csv": ".csv", "parquet": ".parquet"}
+PARQUET_COMPRESSION = "zstd"  # smallest files for about the same time as lz4 or snappy (measured)
 VALUE_FORMAT = "%.9g"
 EXACT_FORMAT = "%.17g"  # 17 significant digits: every float64 reads back bit for bit (IEEE 754 round trip)
 MARKER_SUFFIX = ".complete.json"  # <stem>.complete.json: the completion marker
@@ -140,6 +146,19 @@ def _close_synced(f: Any, path: Path) -> None:
         raise LogWriteError(path, exc) from None
 
 
+def _write_new_synced(path: Path, mode: str, write: Callable[[Any], object]) -> None:
+    """Create ``path`` (``mode`` "x" or "xb"), ``write`` it, flush and fsync it; an OSError leaves the file
+    abandoned (closed without another write) and propagates."""
+    with open(path, mode, encoding=None if "b" in mode else "utf-8") as f:
+        try:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        except OSError:
+            _abandon(f)
+            raise
+
+
 def _abandon(f: Any) -> None:
     """Close ``f`` after a failed write, without another try at what is in its buffer."""
     if f is None or f.closed:
@@ -154,7 +173,7 @@ def _abandon(f: Any) -> None:
         pass
 
 
-def _close_log_file(f: "RowFile | EventFile") -> None:
+def _close_log_file(f: "RowFile | EventFile") -> None:  # (ParquetRowFile closes itself)
     """Flush, fsync and close one log file, then fsync its folder; after a failed write only
     abandon it (what is on disk stays, nothing more is tried)."""
     if f.failed is not None:
@@ -236,6 +255,72 @@ class RowFile:
         _abandon(self._f)
 
 
+class ParquetRowFile:
+    """``<stem>.parquet`` in ``folder``: :class:`RowFile`'s interface, the rows kept in memory and written
+    as one table (float64 columns, units in the field metadata) when it is closed, then fsynced.  A trial
+    cut before that leaves no rows file at all (and no completion marker): for simulated trials, which
+    a resume runs again."""
+
+    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
+                 units: dict[str, str] | None = None) -> None:
+        self.folder = Path(folder)
+        _make_folder(self.folder)
+        self.path = self.folder / f"{stem}.parquet"
+        if self.path.exists():
+            raise UserError(f"{self.path} already exists; logs are never overwritten: choose another --out")
+        self.columns = tuple(columns)
+        self.units = dict(units or {})
+        self._blocks: list[Any] = []
+        self._single: list[Sequence[float]] = []
+        self.rows = 0
+        self.failed: LogWriteError | None = None
+        self._f = None  # no file until close (for _abandon)
+
+    def row(self, values: Sequence[float | int | bool]) -> None:
+        self._single.append(tuple(values))
+        self.rows += 1
+
+    def block(self, rows: Any) -> None:
+        import numpy as np
+
+        self._flush_single()
+        a = np.asarray(rows, dtype=float).reshape(-1, len(self.columns))
+        self._blocks.append(a)
+        self.rows += len(a)
+
+    def _flush_single(self) -> None:
+        import numpy as np
+
+        if self._single:
+            self._blocks.append(np.asarray(self._single, dtype=float).reshape(-1, len(self.columns)))
+            self._single = []
+
+    def flush(self) -> None:
+        pass  # nothing is on disk before close
+
+    def close(self) -> None:
+        import numpy as np
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        if self.failed is not None:
+            return
+        self._flush_single()
+        data = np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(self.columns)))
+        fields = [pa.field(c, pa.float64(), metadata={"unit": self.units.get(c, "")}) for c in self.columns]
+        schema = pa.schema(fields, metadata={"bbw_sim_log_format": str(LOG_FORMAT)})
+        table = pa.Table.from_arrays([pa.array(data[:, j]) for j in range(len(self.columns))], schema=schema)
+        try:
+            _write_new_synced(self.path, "xb", lambda f: pq.write_table(table, f, compression=PARQUET_COMPRESSION))
+        except OSError as exc:
+            self.failed = LogWriteError(self.path, exc)
+            raise self.failed from None
+        fsync_folder(self.folder)
+
+    def abandon(self) -> None:
+        self._blocks, self._single = [], []
+
+
 class EventFile:
     """``<stem>.jsonl`` in ``folder``: one JSON object per event, flushed as it comes.
 
@@ -278,13 +363,17 @@ class TrialLogWriter:
     (e.g. ``end``) to the JSONL file."""
 
     def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
-                 exact: Collection[str] = ()) -> None:
+                 exact: Collection[str] = (), row_format: str = "csv", units: dict[str, str] | None = None) -> None:
         self.folder = Path(folder)
         self.stem = stem
-        for p in (self.folder / f"{stem}.csv", self.folder / f"{stem}.jsonl", self.folder / marker_name(stem)):
+        if row_format not in ROW_FORMATS:
+            raise ValueError(f"row_format {row_format!r}: one of {ROW_FORMATS}")
+        for p in (*(self.folder / f"{stem}{x}" for x in ROW_SUFFIX.values()), self.folder / f"{stem}.jsonl",
+                  self.folder / marker_name(stem)):
             if p.exists():
                 raise UserError(f"{p} already exists; logs are never overwritten: choose another --out")
-        self._rows = RowFile(folder, columns, stem, exact)
+        self._rows: RowFile | ParquetRowFile = (
+            RowFile(folder, columns, stem, exact) if row_format == "csv" else ParquetRowFile(folder, columns, stem, units))
         try:
             self._events = EventFile(folder, stem)
         except UserError:
@@ -384,14 +473,7 @@ def write_marker(folder: str | Path, stem: str, files: Iterable[str], rows: int,
     if path.exists():
         raise UserError(f"{path} already exists; logs are never overwritten: choose another --out")
     try:
-        with open(path, "x", encoding="utf-8") as f:
-            try:
-                f.write(json.dumps(rec, indent=1) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
-            except OSError:
-                _abandon(f)
-                raise
+        _write_new_synced(path, "x", lambda f: f.write(json.dumps(rec, indent=1) + "\n"))
     except OSError as exc:
         _remove_quietly(path)  # a torn marker must not look like one
         raise LogWriteError(path, exc) from None
@@ -452,9 +534,11 @@ def check_complete(folder: str | Path, stem: str = "trial", hashes: bool = True)
 # ------------------------------------------------------------------ reading
 class Rows(dict):
     """What :func:`read_rows` returns: a dict of numpy arrays, one per column, and ``notes``
-    (one line each: what the reader dropped, e.g. a last row cut by a crash)."""
+    (one line each: what the reader dropped, e.g. a last row cut by a crash); ``exact``: the values
+    are the computed float64 (a Parquet log), not 9-digit prints (a CSV log)."""
 
     notes: list[str]
+    exact: bool = False
 
 
 class Events(list):
@@ -540,10 +624,10 @@ def read_trial_events(folder: str | Path, notes: list[str] | None = None, stem: 
     both there, line 1 the ``trial`` event, of a format this version reads (:func:`log_format`).  A
     LogError naming the file otherwise.  The readers of a whole trial (replay, its display) start here."""
     folder = Path(folder)
-    csv_path, jsonl = folder / f"{stem}.csv", folder / f"{stem}.jsonl"
+    csv_path, jsonl = rows_file(folder, stem), folder / f"{stem}.jsonl"
     for f in (csv_path, jsonl):
         if not f.is_file():
-            raise LogError(f"{f}: missing; a trial folder holds {csv_path.name} and {jsonl.name}")
+            raise LogError(f"{f}: missing; a trial folder holds {csv_path.name} (or {stem}.parquet) and {jsonl.name}")
     events = read_events(jsonl, notes)
     if not events or events[0].get("event") != "trial":
         raise LogError(f"{jsonl} line 1: not a trial log (its first event is not 'trial')")
@@ -551,8 +635,19 @@ def read_trial_events(folder: str | Path, notes: list[str] | None = None, stem: 
     return events
 
 
+def rows_file(folder: str | Path, stem: str = "trial") -> Path:
+    """The file holding the rows of the trial in ``folder``: ``<stem>.parquet`` if there is one, else
+    ``<stem>.csv`` (which may not exist)."""
+    folder = Path(folder)
+    pq_path = folder / f"{stem}{ROW_SUFFIX['parquet']}"
+    return pq_path if pq_path.is_file() else folder / f"{stem}{ROW_SUFFIX['csv']}"
+
+
 def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
-    """Read a trial CSV into a dict of numpy arrays, one per column.
+    """Read a trial's rows into a dict of numpy arrays, one per column: a CSV, or a Parquet file (a
+    ``<stem>.csv`` that is not there is read from its ``<stem>.parquet`` beside it).  The result's
+    ``exact`` says whether the values are the float64 the trial computed (Parquet, and the
+    EXACT_COLUMNS of a CSV) or were printed with 9 digits (the other CSV columns).
 
     A last row cut by a crash (no newline at its end) is dropped and said so: a line such as
     ``"trial.csv: last row is incomplete (cut by a crash or a full disk), dropped"`` is appended to ``notes``
@@ -562,7 +657,11 @@ def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
     import numpy as np
 
     p = Path(path)
+    if p.suffix == ROW_SUFFIX["csv"] and not p.exists() and p.with_suffix(ROW_SUFFIX["parquet"]).is_file():
+        p = p.with_suffix(ROW_SUFFIX["parquet"])
     _refuse_newer(p.with_suffix(".jsonl"))
+    if p.suffix == ROW_SUFFIX["parquet"]:
+        return _read_parquet_rows(p)
     said: list[str] = []
     text = _read_text(p)
     if not text:
@@ -585,8 +684,36 @@ def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
     data = flat.reshape(len(lines), n)
     out = Rows({name: data[:, i] for i, name in enumerate(header)})
     out.notes = said
+    out.exact = False
     if notes is not None:
         notes.extend(said)
+    return out
+
+
+def _read_parquet_rows(p: Path) -> Rows:
+    import numpy as np
+
+    try:
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(p)
+    except OSError as exc:
+        raise LogError(f"cannot read {p}: {exc.strerror or exc}") from None
+    except Exception as exc:  # pyarrow's own errors (ArrowInvalid, ...): a file that is not a whole Parquet file
+        raise LogError(f"{p} is not a readable Parquet file (corrupt or truncated log): "
+                       f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    names = table.column_names
+    if len(set(names)) != len(names) or not all(names):
+        raise LogError(f"{p}: its columns are not distinct names (corrupt log)")
+    out = Rows()
+    for name in names:
+        col = table.column(name)
+        try:
+            out[name] = np.asarray(col.to_numpy(), dtype=float)
+        except (TypeError, ValueError):
+            raise LogError(f"{p}: column {name} is not numbers (corrupt log)") from None
+    out.notes = []
+    out.exact = True
     return out
 
 

@@ -96,8 +96,10 @@ class CheckResult:
 def trial_folders(path: str | Path, trial: int | None = None) -> list[Path]:
     """The trial folders of PATH: PATH itself (a trial folder) or a session's trials in order; ``trial``
     picks one (a session's trial number, as in its summary.csv and its folder name)."""
+    from ..io.triallog import rows_file
+
     p = Path(path)
-    if (p / TRIAL_CSV).is_file() or (p / TRIAL_JSONL).is_file():
+    if rows_file(p).is_file() or (p / TRIAL_JSONL).is_file():
         if trial is not None:
             raise UserError(f"--trial picks a trial of a session; {p} is one trial")
         return [p]
@@ -117,7 +119,8 @@ def trial_folders(path: str | Path, trial: int | None = None) -> list[Path]:
         return [found[k] for k in sorted(found)]
     if not p.exists():
         raise UserError(f"{p} does not exist")
-    raise UserError(f"{p} is neither a trial folder (trial.csv, trial.jsonl) nor a session folder (session.json)")
+    raise UserError(f"{p} is neither a trial folder (trial.csv or trial.parquet, trial.jsonl) nor a session folder "
+                    f"(session.json)")
 
 
 @dataclass
@@ -129,6 +132,7 @@ class LoggedTrial:
     rows: dict[str, np.ndarray]
     notes: list[str]
     complete: bool  # the completion marker is there: the log holds the whole trial
+    exact: bool = False  # the rows are the computed float64 (trial.parquet), not 9-digit prints (trial.csv)
 
     @property
     def mode(self) -> str:
@@ -137,10 +141,10 @@ class LoggedTrial:
 
 def load_trial(folder: Path) -> LoggedTrial:
     """A trial's log, its config and spec, checked to be a log this version can replay (one line if not)."""
-    from ..io.triallog import read_rows, read_trial_events
+    from ..io.triallog import read_rows, read_trial_events, rows_file
     from ..trial.settings import from_resolved
 
-    jsonl, csv_path = folder / TRIAL_JSONL, folder / TRIAL_CSV
+    jsonl, csv_path = folder / TRIAL_JSONL, rows_file(folder)
     notes: list[str] = []
     ev = read_trial_events(folder, notes)[0]  # a LogError (one line, exit 2) if it is not a trial log
     fmt = log_format(ev, jsonl)
@@ -160,17 +164,21 @@ def load_trial(folder: Path) -> LoggedTrial:
         raise UserError(f"{csv_path} line 1: no column {lacking[0]} (not a trial log of format {LOG_FORMAT})")
     from ..io.triallog import read_marker
 
-    return LoggedTrial(folder, ev, cfg, spec, dict(rows), notes, read_marker(folder) is not None)
+    return LoggedTrial(folder, ev, cfg, spec, dict(rows), notes, read_marker(folder) is not None, rows.exact)
 
 
 # --------------------------------------------------------------------------- the check
-def _as_logged(values: np.ndarray, column: str) -> np.ndarray:
-    """Values as the log would hold them: printed at the column's precision and read back."""
+def _as_logged(values: np.ndarray, column: str, exact: bool = False) -> np.ndarray:
+    """Values as the log would hold them: printed at the column's precision and read back (a log that
+    holds the float64 itself, ``exact``, holds them as they are)."""
+    if exact:
+        return np.asarray(values, dtype=float)
     fmt = EXACT_FORMAT if column in EXACT_COLUMNS else VALUE_FORMAT
     return np.array([float(fmt % v) for v in values.tolist()], dtype=float)
 
 
-def compare(logged: dict[str, np.ndarray], replayed: list[LogRow], complete: bool = True) -> list[ColumnCheck]:
+def compare(logged: dict[str, np.ndarray], replayed: list[LogRow], complete: bool = True,
+            exact: bool = False) -> list[ColumnCheck]:
     """Every column of ``replayed`` against the log, row by row (nan equals nan).  A row the log has and the
     replay has not is a difference at that row; so is one the replay has and the log has not, unless the
     log is not ``complete`` (a crash or a full disk cut it: it holds the trial's first rows only)."""
@@ -181,7 +189,7 @@ def compare(logged: dict[str, np.ndarray], replayed: list[LogRow], complete: boo
     out = []
     for j, c in enumerate(COLUMNS):
         a = logged[c][:n]
-        b = _as_logged(got[:n, j], c)
+        b = _as_logged(got[:n, j], c, exact)
         same = (a == b) | (np.isnan(a) & np.isnan(b))
         diff = np.where(same, 0.0, np.abs(a - b))
         diff = np.where(np.isnan(diff), math.inf, diff)  # a number against nan: as different as can be
@@ -291,9 +299,9 @@ def check_trial(folder: Path) -> CheckResult:
     lt = load_trial(folder)
     n = len(lt.rows["t_s"])
     res = CheckResult(folder, n, lt.mode, notes=list(lt.notes))
-    res.passes["core"] = compare(lt.rows, replay_core(lt))
+    res.passes["core"] = compare(lt.rows, replay_core(lt), exact=lt.exact)
     if lt.mode == SIMULATED_MODE:
-        res.passes["closed loop"] = compare(lt.rows, replay_closed_loop(lt), lt.complete)
+        res.passes["closed loop"] = compare(lt.rows, replay_closed_loop(lt), lt.complete, lt.exact)
     else:
         frames = check_frames(lt, res.notes)
         if frames is not None:
@@ -316,8 +324,12 @@ def describe_difference(res: CheckResult) -> str | None:
     if first is None:
         return None
     name, c = first
+    from ..io.triallog import rows_file
+
+    log = rows_file(res.folder)
     line = (c.first_row or 0) + 2  # the CSV's line: the header is line 1
-    where = f"{res.folder / TRIAL_CSV} line {line} (row {c.first_row}): {c.column} logged {c.logged!r}"
+    at = f"line {line} (row {c.first_row})" if log.suffix == ".csv" else f"row {c.first_row}"
+    where = f"{log} {at}: {c.column} logged {c.logged!r}"
     if name == FRAMES_PASS:
         frame = "PedalState received" if c.column == "pedal_stroke_m" else "MotorCommand sent"
         return f"{where}, which no {frame} after the previous row's holds ({FRAMES_FILE})"

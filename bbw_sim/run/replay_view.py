@@ -139,10 +139,10 @@ def load_frames(folder: Path, cfg: Any = None) -> ReplayFrames:
     with a note.  Anything missing or malformed is one :class:`~bbw_sim.errors.UserError` line naming
     the file."""
     from ..display.snapshot import Phase, Snapshot
-    from ..io.triallog import read_rows, read_trial_events
+    from ..io.triallog import read_rows, read_trial_events, rows_file
 
     folder = Path(folder)
-    csv_path, jsonl = folder / TRIAL_CSV, folder / TRIAL_JSONL
+    csv_path, jsonl = rows_file(folder), folder / TRIAL_JSONL
     notes: list[str] = []
     events = read_trial_events(folder, notes)
     ev = events[0]

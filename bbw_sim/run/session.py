@@ -39,7 +39,7 @@ from .. import __version__, console
 from ..errors import UserError
 from ..io.session import (STATUS_ABORTED, STATUS_COMPLETE, STATUS_RUNNING, SessionFolder, trial_folder_name,
                           update_participants)
-from ..io.triallog import read_rows
+from ..io.triallog import read_rows, rows_file
 from ..phases import Phase
 from ..session.protocol import MAX_PRACTICE_TRIALS, PlannedTrial, breaks_after, load_protocol, plan, \
     resolve_protocol
@@ -227,7 +227,7 @@ def _live_trial(cfg: SimConfig, spec: TrialSpec, folder: Path, screen: Any, with
 def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed: int, resume: bool,
                 rig: str = "sim", with_plant: bool = False, display: str = "auto", driver: int | None = None,
                 quiet: bool = False, plot: bool = False, monitor: bool = True,
-                monitor_udp: tuple[str, int] | None = None) -> int:
+                monitor_udp: tuple[str, int] | None = None, row_format: str = "csv") -> int:
     """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal (any of
     :data:`bbw_sim.run.live.driver.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
     in one: session.json then says ``aborted`` with ``ended`` set, and ``--resume`` goes on).
@@ -235,7 +235,9 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     ``monitor`` on a terminal, its UDP JSON stream to ``monitor_udp``), and the real-time
     measures the system refuses are printed before the first trial.
     ``cfg.rig`` set: real time on that rig, a person on it who answers on the display
-    (:class:`PersonAtDisplay`), or with ``with_plant`` the virtual plant and its simulated subject."""
+    (:class:`PersonAtDisplay`), or with ``with_plant`` the virtual plant and its simulated subject.
+    ``row_format`` (simulated time only): the trials' rows as trial.csv or trial.parquet
+    (:data:`bbw_sim.io.triallog.ROW_FORMATS`; a real-time trial always logs its rows as CSV)."""
     realtime = cfg.rig is not None
     proto_path = resolve_protocol(protocol)
     proto = load_protocol(proto_path, cfg)
@@ -300,8 +302,8 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
 
     for p in current_plan():  # what the simulated subject learned in the practice it has done
         if p.practice and p.index in done and not real:
-            learn(p, trial_evidence(read_rows(s.path / trial_folder_name(p.index, p.model, p.situation)
-                                              / "trial.csv"), judgement))
+            learn(p, trial_evidence(read_rows(rows_file(s.path / trial_folder_name(p.index, p.model, p.situation))),
+                                    judgement))
     stop: dict[str, Any] = {"signal": None}
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -356,6 +358,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                 bar.running(f"{p.block} · trial {p.index + 1}/{len(trials)} · model {p.model} · {p.situation}")
                 s.event("trial", trial=p.index, block=p.block, model=p.model, situation=p.situation, seed=p.seed)
                 spec = TrialSpec(p.model, p.situation, p.seed, driver)
+                logged = None
                 if realtime:
                     watch = {} if mon is None else {"monitor": mon.shared, "trial_base": p.index}
                     summary, duration_s, fault = _live_trial(cfg, spec, folder, screen, with_plant, **watch)
@@ -375,10 +378,11 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                                      f"(protocol on_rig_fault: continue)")
                         continue
                 else:
-                    logged = run_logged_trial(cfg, spec, folder)
+                    logged = run_logged_trial(cfg, spec, folder, row_format=row_format)
                     summary, duration_s = logged.result.summary, logged.result.duration_s
                 sim_s += duration_s
-                rows = read_rows(folder / "trial.csv")  # what was logged: scored and judged from the disk
+                # what was logged: scored and judged from the disk, or from memory when that is the same (Parquet)
+                rows = logged.logged_rows() if logged is not None else read_rows(rows_file(folder))
                 response, latency = None, None
                 if p.ask_road and person is not None:
                     answered = person.rate(p.index + 1)

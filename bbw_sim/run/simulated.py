@@ -12,14 +12,17 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from ..kernel import jit_enabled
+
+if TYPE_CHECKING:
+    from ..io.triallog import Rows
 from ..models.driver import Mode
 from ..models.population import draw_driver
-from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
+from ..trial import COLUMNS, EXACT_COLUMNS, UNITS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
 
 
 @dataclass
@@ -120,11 +123,24 @@ class LoggedTrial:
     result: TrialResult
     out: Path
     wall_s: float
+    rows: np.ndarray | None = None  # what was logged, when the log holds it exactly (a Parquet log)
+
+    def logged_rows(self) -> "Rows":
+        """The trial's rows as :func:`~bbw_sim.io.triallog.read_rows` reads them back from the log: from
+        memory when the log is exact (Parquet: the very float64 on disk), else from the disk."""
+        from ..io.triallog import Rows, read_rows, rows_file
+
+        if self.rows is None:
+            return read_rows(rows_file(self.out))
+        out = Rows({c: self.rows[:, j] for j, c in enumerate(COLUMNS)})
+        out.notes, out.exact = [], True
+        return out
 
 
-def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: Path | None = None) -> LoggedTrial:
-    """``bbw-sim trial`` in simulated time: run one trial and write trial.csv and trial.jsonl in ``out``,
-    then the completion marker trial.complete.json.
+def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: Path | None = None,
+                     row_format: str = "csv") -> LoggedTrial:
+    """``bbw-sim trial`` in simulated time: run one trial and write trial.csv (or, with ``row_format``
+    "parquet", trial.parquet) and trial.jsonl in ``out``, then the completion marker trial.complete.json.
 
     Refused (one line) when the file system of ``out`` has too little room for a trial's logs.  A write
     that fails (a full disk, an I/O error) is one :class:`~bbw_sim.errors.UserError` line: the rows
@@ -144,12 +160,19 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         recorder = FrameRecorder(record_frames, cfg.vehicle.lead_car.width_m)
         on_display = lambda sim, t: recorder.add(snapshot_of(sim, t, False))  # noqa: E731
     t0 = time.perf_counter()
-    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS)
+    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS, row_format=row_format, units=UNITS)
+    kept: list[np.ndarray] = []
+
+    def on_rows(rows: np.ndarray) -> None:
+        log.row_block(rows)
+        if row_format == "parquet":
+            kept.append(rows)
+
     running = True
     try:
         log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **SimCore(cfg, spec).metadata(),
                   simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict())
-        result = run_trial(cfg, spec, on_row=log.row, on_rows=log.row_block,
+        result = run_trial(cfg, spec, on_row=log.row if row_format == "csv" else None, on_rows=on_rows,
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
         log.event("end", t_s=result.duration_s, **result.summary)
         running = False
@@ -166,4 +189,4 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     except BaseException:
         log.close_incomplete()
         raise
-    return LoggedTrial(result, Path(out), time.perf_counter() - t0)
+    return LoggedTrial(result, Path(out), time.perf_counter() - t0, kept[0] if kept else None)

@@ -85,8 +85,12 @@ LABEL_MIN_DIGITS = 3  # sub-001 ... (more digits when the study has more drivers
 #: 30 TB of logs and months of CPU; more is a typo, not a study (the disk check below refuses far less).
 MAX_STUDY_DRIVERS = 100_000
 #: For the disk estimate (bytes a driver's logs take), measured with the default config: a trial.csv
-#: cell with its comma is 8.5 B on average (3 250 858 B for 14 839 rows x 26 columns, emergency-wet) ...
-TYPICAL_BYTES_PER_VALUE = 8.5  # B
+#: cell with its comma is 8.5 B on average (3 250 858 B for 14 839 rows x 26 columns, emergency-wet);
+#: a trial.parquet cell 3.4 B (1 391 000 B for 15 646 rows x 26 columns, zstd, emergency-wet) ...
+TYPICAL_BYTES_PER_VALUE = {"csv": 8.5, "parquet": 3.4}  # B
+#: The study's trial rows: Parquet (exact and about ten times cheaper to write and read than CSV;
+#: bbw_sim.io.triallog.ROW_FORMATS); --log-format csv for text logs.
+DEFAULT_ROW_FORMAT = "parquet"
 #: ... and a trial lasts 17.3 s of simulated time on average over the four situations (park2005.yaml's
 #: comment, measured with bbw_sim.run.simulated.run_trial); a scenario's max_trial_s caps it.
 TYPICAL_TRIAL_S = 17.3  # s
@@ -181,18 +185,20 @@ def apply_vary(cfg: SimConfig, path: Path) -> tuple[SimConfig, dict[str, Any]]:
 
 
 # ---------------------------------------------------------------------------------------------- disk
-def driver_log_bytes(cfg: SimConfig, trials: int) -> int:
+def driver_log_bytes(cfg: SimConfig, trials: int, row_format: str = DEFAULT_ROW_FORMAT) -> int:
     """B, the estimated logs of one driver's session of ``trials`` trials (typical, not a bound: each
     trial still checks for room for its worst case before it starts)."""
     trial_s = min(TYPICAL_TRIAL_S, cfg.scenario.max_trial_s)
-    per_trial = len(COLUMNS) * TYPICAL_BYTES_PER_VALUE * (cfg.control_rate_hz * trial_s + 1) + TRIAL_FILES_BYTES
+    per_trial = (len(COLUMNS) * TYPICAL_BYTES_PER_VALUE[row_format] * (cfg.control_rate_hz * trial_s + 1)
+                 + TRIAL_FILES_BYTES)
     return int(trials * per_trial + SESSION_FILES_BYTES)
 
 
-def check_disk(out: Path, cfg: SimConfig, trials: int, drivers_left: int, drivers: int) -> int:
+def check_disk(out: Path, cfg: SimConfig, trials: int, drivers_left: int, drivers: int,
+               row_format: str = DEFAULT_ROW_FORMAT) -> int:
     """Refuse, in one line, a study whose logs (estimated) do not fit on the disk of ``out`` (times the
     free-space margin, bbw_sim.io.diskspace); the estimate in bytes."""
-    need = driver_log_bytes(cfg, trials) * drivers_left
+    need = driver_log_bytes(cfg, trials, row_format) * drivers_left
     m = margin()
     if m == 0:
         return need
@@ -271,6 +277,7 @@ class ChunkJob:
     protocol: str  # DIR/protocol.yaml
     token: str
     drivers: tuple[Driver, ...]
+    row_format: str = DEFAULT_ROW_FORMAT
 
 
 @dataclass
@@ -337,7 +344,7 @@ def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
     wall0, cpu0 = time.monotonic(), time.thread_time()
     if status != STATUS_COMPLETE:
         rc = run_session(job.cfg, subject=d.label, protocol=job.protocol, out=root, seed=d.seed,
-                         resume=status is not None, driver=d.index, quiet=True)
+                         resume=status is not None, driver=d.index, quiet=True, row_format=job.row_format)
         if rc != 0:
             return DriverResult(d.label, "stopped", host=host)
     trials, rows = logged_rows(ses)
@@ -607,7 +614,7 @@ def _manifest(cfg: SimConfig, drivers: list[Driver], seed: int, proto_path: Path
             "subjects": [{"subject": d.label, "simulated_driver": d.index, "session_seed": d.seed} for d in drivers]}
 
 
-SAME_STUDY_KEYS = ("drivers", "seed", "protocol_sha256", "config_resolved_sha256", "bbw_sim_version")
+SAME_STUDY_KEYS = ("drivers", "seed", "protocol_sha256", "config_resolved_sha256", "bbw_sim_version", "row_format")
 
 
 def _open_study(out: Path, manifest: dict[str, Any]) -> tuple[dict[str, Any], bool]:
@@ -631,8 +638,11 @@ def _open_study(out: Path, manifest: dict[str, Any]) -> tuple[dict[str, Any], bo
 
 def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
           vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
-          quiet: bool = False, analyse: bool = True) -> StudyReport:
-    """Run (or resume) the study; see the module's docstring.  Refusals are one UserError line."""
+          quiet: bool = False, analyse: bool = True, row_format: str = DEFAULT_ROW_FORMAT) -> StudyReport:
+    """Run (or resume) the study; see the module's docstring.  Refusals are one UserError line.
+    ``row_format``: the trials' rows as trial.parquet (the default) or trial.csv."""
+    if row_format not in TYPICAL_BYTES_PER_VALUE:
+        raise UserError(f"--log-format {row_format!r}: one of {', '.join(TYPICAL_BYTES_PER_VALUE)}")
     if drivers < 1:
         raise UserError(f"--drivers {drivers}: a study needs at least 1 driver")
     if drivers > MAX_STUDY_DRIVERS:
@@ -654,13 +664,13 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     trials = len(plan(proto, 0))
     out = Path(out)
     if not (out / STUDY_JSON).is_file():
-        check_disk(out, cfg, trials, drivers, drivers)  # before anything is drawn or written
+        check_disk(out, cfg, trials, drivers, drivers, row_format)  # before anything is drawn or written
     people = drivers_of(seed, drivers)
-    info, resumed = _open_study(out, _manifest(cfg, people, seed, proto_src, vary, overrides))
+    info, resumed = _open_study(out, _manifest(cfg, people, seed, proto_src, vary, overrides) | {"row_format": row_format})
     left = [d for d in people if not finished(out, d)]
     where = f"Dask {dask}" if dask is not None else "in-process" if workers == 1 else f"{workers} worker processes"
     rep = StudyReport(out, drivers, trials, workers=workers, where=where, skipped=drivers - len(left))
-    rep.log_bytes_estimate = check_disk(out, cfg, trials, len(left), drivers)
+    rep.log_bytes_estimate = check_disk(out, cfg, trials, len(left), drivers, row_format)
     client = _dask_client(dask, workers) if dask is not None and left else None  # refused before any write
     try:
         _prepare(out, info, resumed, proto_src, vary)
@@ -669,7 +679,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
         (out / STOP_FILE).unlink(missing_ok=True)
         _event(out, "resume" if resumed else "start", drivers=drivers, seed=seed, left=len(left), where=where)
         _ = (cfg.digest, cfg.resolved)  # computed here: a worker elsewhere reads no config file
-        jobs = [ChunkJob(cfg, str(out), str(out / PROTOCOL_COPY), token, tuple(left[i:i + chunk_size]))
+        jobs = [ChunkJob(cfg, str(out), str(out / PROTOCOL_COPY), token, tuple(left[i:i + chunk_size]), row_format)
                 for i in range(0, len(left), chunk_size)]
         stopped = _run(out, cfg, people, jobs, rep, client, workers, quiet)
     finally:
@@ -803,10 +813,10 @@ def _analyse(out: Path, drivers: int) -> tuple[Path, list[Any]]:
 
 def run_study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
               vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
-              quiet: bool = False) -> int:
+              quiet: bool = False, row_format: str = DEFAULT_ROW_FORMAT) -> int:
     """``bbw-sim study``: run the study and print what it did; exit status 0, or 130 when stopped."""
     rep = study(cfg, drivers=drivers, seed=seed, out=out, protocol=protocol, vary=vary, dask=dask, workers=workers,
-                chunk_size=chunk_size, quiet=quiet)
+                chunk_size=chunk_size, quiet=quiet, row_format=row_format)
     rate = rep.steps / rep.drivers_wall_s if rep.drivers_wall_s > 0 else 0.0
     ran = (f"{rep.ran} driver(s) run ({rep.steps:,} trial-steps in {rep.drivers_wall_s:.1f} s wall, {rate:,.0f} "
            f"trial-steps/s, {rep.cpu_s:.1f} s CPU; {rep.where})")

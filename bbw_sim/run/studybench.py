@@ -54,7 +54,8 @@ PARTS: dict[tuple[str, str], str] = {
     ("io/triallog.py", "block"): "log rows (printf formatting, buffered write)",
     ("io/triallog.py", "event"): "log events (JSON)",
     ("io/triallog.py", "close"): "log close (fsync, SHA-256 completion marker)",
-    ("io/triallog.py", "read_rows"): "read-back of trial.csv (session scoring)",
+    ("io/triallog.py", "read_rows"): "read-back of the rows (session scoring)",
+    ("run/simulated.py", "logged_rows"): "read-back of the rows (session scoring)",
     ("session/subject.py", "trial_evidence"): "simulated subject's judgement",
     ("session/subject.py", "respond"): "simulated subject's judgement",
     ("session/subject.py", "learn"): "simulated subject's judgement",
@@ -76,11 +77,11 @@ def _timed(f: Callable[[], Any]) -> tuple[Any, float, float]:
     return r, time.perf_counter() - w0, time.thread_time() - c0
 
 
-def single_trials(cfg: SimConfig, folder: Path) -> dict[str, float]:
-    """One trial alone per situation, as bbw-sim trial runs it; then the same trials without a log and
-    with a session's read-back: CPU microseconds per trial-step of each."""
+def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict[str, float]:
+    """One trial alone per situation, as bbw-sim trial runs it (its rows as ``row_format``); then the same
+    trials without a log and with a session's read-back (from the disk for a CSV, from memory for Parquet,
+    as a session does): CPU microseconds per trial-step of each."""
     from ..analysis.phaseplane import trial_phase_plane
-    from ..io.triallog import read_rows
     from ..session.subject import trial_evidence
     from .simulated import run_logged_trial, run_trial
 
@@ -93,13 +94,13 @@ def single_trials(cfg: SimConfig, folder: Path) -> dict[str, float]:
         _r, _w, c = _timed(lambda: run_trial(cfg, spec, compiled=False))
         py_cpu += c
         out = folder / f"trial-{k}"
-        logged, w, c = _timed(lambda: run_logged_trial(cfg, spec, out))
+        logged, w, c = _timed(lambda: run_logged_trial(cfg, spec, out, row_format=row_format))
         steps += logged.result.rows
         wall += w
         cpu += c
 
         def back() -> None:
-            rows = read_rows(out / "trial.csv")
+            rows = logged.logged_rows()
             trial_evidence(rows, cfg.driver.road_judgement)
             trial_phase_plane(rows)
 
@@ -127,14 +128,14 @@ def _shares(stats: pstats.Stats, parts: dict[tuple[str, str], str], total: float
 def profile_session(cfg: SimConfig, protocol: str, folder: Path) -> tuple[list[tuple[str, float]], float, int]:
     """One simulated driver's whole session under cProfile: (part, s) rows, total s, trial-steps."""
     from .session import run_session
-    from .study import logged_rows, quiet_output
+    from .study import DEFAULT_ROW_FORMAT, logged_rows, quiet_output
 
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     with quiet_output():
         prof.enable()
         run_session(cfg, subject="01", protocol=protocol, out=folder, seed=BENCH_SEED, resume=False,
-                    driver=BENCH_DRIVER, quiet=True)
+                    driver=BENCH_DRIVER, quiet=True, row_format=DEFAULT_ROW_FORMAT)
         prof.disable()
     total = time.perf_counter() - t0
     _, steps = logged_rows(folder / "sub-01" / "ses-01")
@@ -168,21 +169,22 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
     root = Path(tempfile.mkdtemp(prefix="bbw-bench-study-")) if keep is None else keep
     root.mkdir(parents=True, exist_ok=True)
     try:
-        one = single_trials(cfg, root / "single")
-        per = one["cpu_us_per_step"] + one["readback_us_per_step"]  # what a session spends per trial-step
-        console.figures_table("one trial alone (bbw-sim trial in simulated time, the four situations, model 4); "
-                              "the share: of a session's CPU per trial-step", [
-            ("trial-steps per second (wall)", f"{one['steps_per_s']:,.0f}", "", ""),
-            ("CPU per trial-step, the trial with its log", f"{one['cpu_us_per_step']:.1f} µs", "", ""),
-            ("  the core alone (run_trial, no log; compiled)", f"{one['core_us_per_step']:.2f} µs",
-             f"{one['core_us_per_step'] / per:.0%}", ""),
-            ("  (the same core stepped tick by tick in Python, as the real-time loop does)",
-             f"{one['python_us_per_step']:.1f} µs", "", ""),
-            ("  the log (formatting, writing, fsync, marker)", f"{one['log_us_per_step']:.1f} µs",
-             f"{one['log_us_per_step'] / per:.0%}", ""),
-            ("a session's read-back after the trial (read_rows, judge, phase plane)",
-             f"{one['readback_us_per_step']:.1f} µs", f"{one['readback_us_per_step'] / per:.0%}", ""),
-        ])
+        for fmt in ("csv", "parquet"):
+            one = single_trials(cfg, root / f"single-{fmt}", fmt)
+            per = one["cpu_us_per_step"] + one["readback_us_per_step"]  # what a session spends per trial-step
+            console.figures_table(f"one trial alone, rows as trial.{fmt} (bbw-sim trial in simulated time, the four "
+                                  f"situations, model 4); the share: of a session's CPU per trial-step", [
+                ("trial-steps per second (wall)", f"{one['steps_per_s']:,.0f}", "", ""),
+                ("CPU per trial-step, the trial with its log", f"{one['cpu_us_per_step']:.2f} µs", "", ""),
+                ("  the core alone (run_trial, no log; compiled)", f"{one['core_us_per_step']:.2f} µs",
+                 f"{one['core_us_per_step'] / per:.0%}", ""),
+                ("  (the same core stepped tick by tick in Python, as the real-time loop does)",
+                 f"{one['python_us_per_step']:.1f} µs", "", ""),
+                (f"  the log (trial.{fmt}: formatting, writing, fsync, marker)", f"{one['log_us_per_step']:.2f} µs",
+                 f"{one['log_us_per_step'] / per:.0%}", ""),
+                ("a session's read-back after the trial (the rows, judge, phase plane)",
+                 f"{one['readback_us_per_step']:.2f} µs", f"{one['readback_us_per_step'] / per:.0%}", ""),
+            ])
         parts, total, steps = profile_session(cfg, protocol, root / "profile")
         console.figures_table(f"one driver's {protocol} session under cProfile: {steps:,} trial-steps in {total:.1f} s "
                               f"(the profiler slows small calls most: read the shares, not the seconds)",
