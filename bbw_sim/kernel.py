@@ -37,12 +37,6 @@ _COMPILED: dict[str, Any] = {}
 JIT_ENV = "BBW_SIM_JIT"
 
 
-def unroll(container: Any) -> Any:
-    """``for v in unroll(a_tuple)``: a loop over a tuple of mixed types (numba's ``literal_unroll``
-    when compiled; the tuple itself in plain Python)."""
-    return container
-
-
 def kernel(fn: F) -> F:
     """Mark ``fn`` as model code a compiled trial may call; returns ``fn`` unchanged."""
     key = _key(fn)
@@ -84,7 +78,7 @@ def cache_dir() -> Path:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return Path(os.environ["NUMBA_CACHE_DIR"])
     h = hashlib.sha256()
-    for path in sorted({inspect.getsourcefile(fn) or "" for fn in _KERNELS.values()}):
+    for path in sorted({inspect.getsourcefile(fn) or "" for fn in _KERNELS.values()} | {__file__}):  # and how
         h.update(path.encode() + b"\0" + Path(path).read_bytes())
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
     return base / "bbw-sim" / "numba" / h.hexdigest()[:16]
@@ -110,7 +104,6 @@ def _compile_all() -> None:
         copies.append((copy, fn))
     # bind every global name that refers to a kernel (a function or a module attribute) to its compiled form
     by_fn = {id(_KERNELS[k]): made[k] for k in _KERNELS}
-    by_fn[id(unroll)] = numba.literal_unroll
     for copy, fn in copies:
         g = copy.__globals__
         for name, value in list(g.items()):

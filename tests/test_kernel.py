@@ -99,3 +99,13 @@ def test_every_kernel_is_registered_once_by_its_module():
     names = kernels()
     assert "bbw_sim.trial.fastloop.trial_loop" in names and "bbw_sim.trial.core.sim_tick" in names
     assert all(fn.__module__.startswith("bbw_sim.") for fn in names.values())
+
+
+def test_the_compiled_row_store_writes_every_column():
+    import inspect
+
+    from bbw_sim.trial.fastloop import _store
+
+    src = inspect.getsource(_store)
+    assert [f"rows[k, {j}] = r[{j}]" in src for j in range(len(COLUMNS))] == [True] * len(COLUMNS)
+    assert src.count("rows[k, ") == len(COLUMNS)

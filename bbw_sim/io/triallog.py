@@ -61,7 +61,12 @@ LOG_FORMAT = 2
 #: exact, and about ten times cheaper to write and read; for studies).  Both are log format 2.
 ROW_FORMATS = ("csv", "parquet")
 ROW_SUFFIX = {"csv": ".csv", "parquet": ".parquet"}
-PARQUET_COMPRESSION = "zstd"  # smallest files for about the same time as lz4 or snappy (measured)
+#: How trial.parquet is written (measured on a 15 603-row trial, 2026-12-14): zstd on byte-stream-split
+#: columns without dictionaries is the smallest file (0.85 MB against 1.47 MB with pyarrow's defaults,
+#: 3.25 MB raw) and among the fastest (3.9 ms against 15 ms with the defaults; lz4 1.8 ms for 1.33 MB).
+#: No column statistics: no reader of ours uses them.
+PARQUET_OPTIONS = {"compression": "zstd", "use_dictionary": False, "column_encoding": "BYTE_STREAM_SPLIT",
+                   "write_statistics": False}
 VALUE_FORMAT = "%.9g"
 EXACT_FORMAT = "%.17g"  # 17 significant digits: every float64 reads back bit for bit (IEEE 754 round trip)
 MARKER_SUFFIX = ".complete.json"  # <stem>.complete.json: the completion marker
@@ -309,9 +314,10 @@ class ParquetRowFile:
         data = np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(self.columns)))
         fields = [pa.field(c, pa.float64(), metadata={"unit": self.units.get(c, "")}) for c in self.columns]
         schema = pa.schema(fields, metadata={"bbw_sim_log_format": str(LOG_FORMAT)})
-        table = pa.Table.from_arrays([pa.array(data[:, j]) for j in range(len(self.columns))], schema=schema)
+        cols = np.ascontiguousarray(data.T)  # one contiguous row per column: pyarrow takes each without a copy
+        table = pa.Table.from_arrays([pa.array(cols[j]) for j in range(len(self.columns))], schema=schema)
         try:
-            _write_new_synced(self.path, "xb", lambda f: pq.write_table(table, f, compression=PARQUET_COMPRESSION))
+            _write_new_synced(self.path, "xb", lambda f: pq.write_table(table, f, **PARQUET_OPTIONS))
         except OSError as exc:
             self.failed = LogWriteError(self.path, exc)
             raise self.failed from None

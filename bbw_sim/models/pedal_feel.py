@@ -103,13 +103,15 @@ def grid_cell(axis: Sequence[float], q: float) -> tuple[int, float]:
 
 
 @kernel
-def table_force(xs: Sequence[float], vs: Sequence[float], f: np.ndarray, x: float, xd: float) -> float:
-    """Bilinear interpolation in ``f[stroke index][velocity index]``, clamped at the grid edges
-    (tuples or arrays)."""
+def table_force(xs: Sequence[float], vs: Sequence[float], f: Sequence[float], x: float, xd: float) -> float:
+    """Bilinear interpolation in the forces ``f``, row by row (``f[i * len(vs) + j]`` at stroke i and
+    velocity j), clamped at the grid edges."""
+    nv = len(vs)
     i, tx = grid_cell(xs, x)
     j, tv = grid_cell(vs, xd)
-    f0 = f[i][j] + (f[i][j + 1] - f[i][j]) * tv
-    f1 = f[i + 1][j] + (f[i + 1][j + 1] - f[i + 1][j]) * tv
+    a, b = i * nv + j, (i + 1) * nv + j
+    f0 = f[a] + (f[a + 1] - f[a]) * tv
+    f1 = f[b] + (f[b + 1] - f[b]) * tv
     return f0 + (f1 - f0) * tx
 
 
@@ -157,6 +159,10 @@ class TableFeel:
     stroke_m: tuple[float, ...]
     velocity_m_s: tuple[float, ...]
     force_n: tuple[tuple[float, ...], ...]  # [stroke index][velocity index]
+    flat_n: tuple[float, ...] = field(init=False, repr=False, compare=False)  # force_n row by row
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "flat_n", tuple(float(v) for row in self.force_n for v in row))
 
     @classmethod
     def from_surface(cls, surface: Surface, stroke_m: Sequence[float], velocity_m_s: Sequence[float]) -> "TableFeel":
@@ -165,32 +171,33 @@ class TableFeel:
         return cls(tuple(map(float, stroke_m)), tuple(map(float, velocity_m_s)), grid)
 
     def force(self, x: float, xd: float) -> float:
-        return table_force(self.stroke_m, self.velocity_m_s, self.force_n, x, xd)
+        return table_force(self.stroke_m, self.velocity_m_s, self.flat_n, x, xd)
 
     def as_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return np.array(self.stroke_m), np.array(self.velocity_m_s), np.array(self.force_n)
 
 
 class SurfaceParams(NamedTuple):
-    """Any of the three surfaces as numbers (what a compiled tick can take)."""
+    """Any of the three surfaces as numbers (what a compiled tick can take): tuples only, no arrays,
+    so that passing it costs a compiled call no reference counting."""
 
     kind: int  # SURFACE_LINEAR, SURFACE_BOOSTER, SURFACE_TABLE
     c: tuple[float, float, float, float, float, float, float, float, float]  # eq. 10: (C1, C2, 0...); eq. 8: C1..C9
-    stroke_m: np.ndarray  # the table's axes and forces (empty for eqs. 8 and 10)
-    velocity_m_s: np.ndarray
-    force_n: np.ndarray
+    stroke_m: tuple[float, ...]  # the table's axes and its forces row by row (a 2 x 2 stand-in for eqs. 8, 10)
+    velocity_m_s: tuple[float, ...]
+    force_n: tuple[float, ...]
 
     @classmethod
     def of(cls, surface: Surface) -> "SurfaceParams":
-        empty = np.zeros(2)
+        axis, grid = (0.0, 1.0), (0.0,) * 4
         if isinstance(surface, LinearFeel):
             c = (float(surface.c1), float(surface.c2)) + (0.0,) * 7
-            return cls(SURFACE_LINEAR, c, empty, empty, np.zeros((2, 2)))
+            return cls(SURFACE_LINEAR, c, axis, axis, grid)
         if isinstance(surface, BoosterFeel):
-            return cls(SURFACE_BOOSTER, tuple(map(float, surface.params())), empty, empty, np.zeros((2, 2)))
+            return cls(SURFACE_BOOSTER, tuple(map(float, surface.params())), axis, axis, grid)
         if isinstance(surface, TableFeel):
-            xs, vs, f = surface.as_arrays()
-            return cls(SURFACE_TABLE, (0.0,) * 9, xs, vs, f)
+            return cls(SURFACE_TABLE, (0.0,) * 9, tuple(map(float, surface.stroke_m)),
+                       tuple(map(float, surface.velocity_m_s)), surface.flat_n)
         raise TypeError(f"no surface parameters for {type(surface).__name__}")
 
 

@@ -283,11 +283,13 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     done = {int(r["trial"]) for r in rows_done}
     practised = sum(1 for r in rows_done if r["block"] == "practice")
 
+    fixed = plan(proto, seed) if not real else []  # a simulated subject's plan never changes: drawn once
+
     def current_plan() -> list[PlannedTrial]:
         """The plan; a real subject's practice stays open (one more trial each time) until it
         presses Enter, and the number it ran is then kept in session.json for --resume."""
         if not real:
-            return plan(proto, seed)
+            return fixed
         n = info.get("practice_trials")
         if n is None:
             n = min(practised + 1, MAX_PRACTICE_TRIALS) if proto.practice.models else 0
@@ -330,8 +332,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         from .live.single import start_monitor
 
         mon = start_monitor(monitor, monitor_udp, warnings, quiet)
-    from .live.driver import STOP_SIGNALS  # the one tuple: Ctrl-C, kill, a closed terminal (SIGHUP), Ctrl-\
-    from .live.single import EXIT_INTERRUPTED
+    from .stopping import EXIT_INTERRUPTED, STOP_SIGNALS  # Ctrl-C, kill, a closed terminal (SIGHUP), Ctrl-\
 
     # only a process's main thread may set handlers: a session in a worker thread (a Dask worker's) is
     # stopped by its worker, as any task is

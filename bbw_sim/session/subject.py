@@ -85,6 +85,7 @@ All parameters, with their sources, are the ``road_judgement`` section of driver
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Mapping, Sequence
@@ -134,6 +135,14 @@ def _binned(x: np.ndarray, y: np.ndarray, mask: np.ndarray, edges: np.ndarray, d
     return med, time
 
 
+@functools.lru_cache(maxsize=8)
+def _band_filter(lo_hz: float, hi_hz: float, fs_hz: float) -> np.ndarray:
+    """The pulsation band's 2nd-order Butterworth band-pass as second-order sections (designed once)."""
+    from scipy import signal
+
+    return signal.butter(2, [lo_hz, hi_hz], btype="bandpass", fs=fs_hz, output="sos")
+
+
 def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: "RoadJudgement") -> float:
     from scipy import signal
 
@@ -143,7 +152,7 @@ def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: "Road
     n_win = max(1, int(round(p.pulsation_window_s / dt)))
     if len(force) < 4 * n_win or lo >= hi:
         return 0.0
-    sos = signal.butter(2, [lo, hi], btype="bandpass", fs=fs, output="sos")
+    sos = _band_filter(float(lo), float(hi), fs)
     band = signal.sosfiltfilt(sos, np.where(np.isfinite(force), force, 0.0))
     ratios = []
     for s in range(0, len(force) - n_win + 1, n_win):

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..kernel import compiled, kernel, unroll
+from ..kernel import compiled, kernel
 from ..models.driver import driver_perceive
 from ..models.impedance import ControllerParams, ControllerState
 from ..models.lead_car import visual_angle
@@ -55,10 +55,7 @@ def trial_loop(cp: ControllerParams, wp: WorldParams, cs: ControllerState, ws: W
             driver_perceive(dp, ds, hist, lead, subs, t, visual_angle(wp.lead.width_m, gap), ws.w.v_m_s)
         cs, row, ws, mask, abs_speed = sim_tick(cp, wp, cs, ws, road_wet_icy, t, stroke, True, ps.contact_force_n,
                                                 x0, 0.0, applied, math.nan)
-        j = 0
-        for value in unroll(row):
-            rows[k, j] = value
-            j += 1
+        _store(rows, k, row)  # N_COLUMNS values
         if mask != 0 and n_events < events.shape[0]:
             events[n_events, EVENT_TICK] = k
             events[n_events, EVENT_MASK] = mask
@@ -70,6 +67,39 @@ def trial_loop(cp: ControllerParams, wp: WorldParams, cs: ControllerState, ws: W
         if ws.done:
             break
     return k + 1, n_events, cs, ws, ps, x0
+
+
+@kernel
+def _store(rows: np.ndarray, k: int, r: tuple) -> None:
+    """Row ``k`` of ``rows`` from a :class:`~.row.LogRow` tuple of mixed types, one column a line: numba's
+    ``literal_unroll`` over the tuple cost 0.4 us a tick, half the compiled trial (measured).  A column
+    left out would leave np.empty's garbage, which tests/test_kernel.py would see."""
+    rows[k, 0] = r[0]
+    rows[k, 1] = r[1]
+    rows[k, 2] = r[2]
+    rows[k, 3] = r[3]
+    rows[k, 4] = r[4]
+    rows[k, 5] = r[5]
+    rows[k, 6] = r[6]
+    rows[k, 7] = r[7]
+    rows[k, 8] = r[8]
+    rows[k, 9] = r[9]
+    rows[k, 10] = r[10]
+    rows[k, 11] = r[11]
+    rows[k, 12] = r[12]
+    rows[k, 13] = r[13]
+    rows[k, 14] = r[14]
+    rows[k, 15] = r[15]
+    rows[k, 16] = r[16]
+    rows[k, 17] = r[17]
+    rows[k, 18] = r[18]
+    rows[k, 19] = r[19]
+    rows[k, 20] = r[20]
+    rows[k, 21] = r[21]
+    rows[k, 22] = r[22]
+    rows[k, 23] = r[23]
+    rows[k, 24] = r[24]
+    rows[k, 25] = r[25]
 
 
 #: events a trial can have at most per tick (one mask per tick) are stored; this bounds the array

@@ -67,9 +67,7 @@ FAULT_CODE_WAIT_PERIODS = 2.5  # RigFault periods to wait for the code of a latc
 FRAMES_PER_S = 4000.0  # raw CAN frames logged per second of trial (3 at 1 kHz, the rest slower), for the space check
 STALL_PERIODS = 1.5  # a gap between ticks longer than this many periods is logged as a stall event
 ARM_S = 0.3  # s the link must be healthy (fresh PedalState, no fault) before a trial starts: the phase lock settles
-#: Signals that stop a run cleanly (disable frames, SimFault shutdown, the log closed with its end event):
-#: Ctrl-C, kill, a closed terminal or dropped ssh (SIGHUP), Ctrl-\ (SIGQUIT).
-STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT)
+from ..stopping import STOP_SIGNALS  # noqa: E402  (the one tuple, in a module of its own)
 
 
 def realtime_options(cfg: SimConfig, fifo: bool = True) -> RealtimeOptions:

@@ -15,7 +15,7 @@ from .monitor import MonitorProcess
 
 #: Abort reasons from the log writer (RealtimeLog.health): their detail line leads the message.
 LOG_REASONS = frozenset({"disk_full", "log_write_failed", "log_writer_died", "log_writer_stalled", "log_ring_dropped"})
-EXIT_INTERRUPTED = 130  # exit status after Ctrl-C / SIGTERM (the shell's convention for SIGINT)
+from ..stopping import EXIT_INTERRUPTED  # noqa: E402  (exit status after Ctrl-C / SIGTERM)
 
 
 def start_monitor(panel: bool, udp: tuple[str, int] | None, warnings: tuple[str, ...],
