@@ -107,5 +107,5 @@ def test_the_compiled_row_store_writes_every_column():
     from bbw_sim.trial.fastloop import _store
 
     src = inspect.getsource(_store)
-    assert [f"rows[k, {j}] = r[{j}]" in src for j in range(len(COLUMNS))] == [True] * len(COLUMNS)
-    assert src.count("rows[k, ") == len(COLUMNS)
+    assert [f"cols[{j}, k] = r[{j}]" in src for j in range(len(COLUMNS))] == [True] * len(COLUMNS)
+    assert src.count("cols[") == len(COLUMNS)

@@ -61,11 +61,11 @@ LOG_FORMAT = 2
 #: exact, and about ten times cheaper to write and read; for studies).  Both are log format 2.
 ROW_FORMATS = ("csv", "parquet")
 ROW_SUFFIX = {"csv": ".csv", "parquet": ".parquet"}
-#: How trial.parquet is written (measured on a 15 603-row trial, 2026-12-14): zstd on byte-stream-split
-#: columns without dictionaries is the smallest file (0.85 MB against 1.47 MB with pyarrow's defaults,
-#: 3.25 MB raw) and among the fastest (3.9 ms against 15 ms with the defaults; lz4 1.8 ms for 1.33 MB).
-#: No column statistics: no reader of ours uses them.
-PARQUET_OPTIONS = {"compression": "zstd", "use_dictionary": False, "column_encoding": "BYTE_STREAM_SPLIT",
+#: How trial.parquet is written (measured on a 15 603-row trial, 2026-12-14): byte-stream-split columns
+#: without dictionaries, then lz4: 0.89 MB in 2.8 ms, against 1.47 MB in 15 ms with pyarrow's defaults;
+#: zstd 0.85 MB in 3.9 ms, snappy 1.02 MB in 2.2 ms, raw 3.25 MB in 1.8 ms.  No column statistics: no
+#: reader of ours uses them.
+PARQUET_OPTIONS = {"compression": "lz4", "use_dictionary": False, "column_encoding": "BYTE_STREAM_SPLIT",
                    "write_statistics": False}
 VALUE_FORMAT = "%.9g"
 EXACT_FORMAT = "%.17g"  # 17 significant digits: every float64 reads back bit for bit (IEEE 754 round trip)
@@ -289,7 +289,9 @@ class ParquetRowFile:
         import numpy as np
 
         self._flush_single()
-        a = np.asarray(rows, dtype=float).reshape(-1, len(self.columns))
+        a = np.asarray(rows, dtype=float)
+        if a.ndim != 2 or a.shape[1] != len(self.columns):
+            a = a.reshape(-1, len(self.columns))
         self._blocks.append(a)
         self.rows += len(a)
 
@@ -311,7 +313,10 @@ class ParquetRowFile:
         if self.failed is not None:
             return
         self._flush_single()
-        data = np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(self.columns)))
+        if len(self._blocks) == 1:  # a whole trial in one block (as a compiled trial hands it over): no copy
+            data = self._blocks[0]
+        else:
+            data = np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(self.columns)))
         fields = [pa.field(c, pa.float64(), metadata={"unit": self.units.get(c, "")}) for c in self.columns]
         schema = pa.schema(fields, metadata={"bbw_sim_log_format": str(LOG_FORMAT)})
         cols = np.ascontiguousarray(data.T)  # one contiguous row per column: pyarrow takes each without a copy

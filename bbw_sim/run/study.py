@@ -86,8 +86,8 @@ LABEL_MIN_DIGITS = 3  # sub-001 ... (more digits when the study has more drivers
 MAX_STUDY_DRIVERS = 100_000
 #: For the disk estimate (bytes a driver's logs take), measured with the default config: a trial.csv
 #: cell with its comma is 8.5 B on average (3 250 858 B for 14 839 rows x 26 columns, emergency-wet);
-#: a trial.parquet cell 3.4 B (1 391 000 B for 15 646 rows x 26 columns, zstd, emergency-wet) ...
-TYPICAL_BYTES_PER_VALUE = {"csv": 8.5, "parquet": 3.4}  # B
+#: a trial.parquet cell 2.2 B (890 000 B for 15 603 rows x 26 columns, lz4, emergency-wet) ...
+TYPICAL_BYTES_PER_VALUE = {"csv": 8.5, "parquet": 2.2}  # B
 #: The study's trial rows: Parquet (exact and about ten times cheaper to write and read than CSV;
 #: bbw_sim.io.triallog.ROW_FORMATS); --log-format csv for text logs.
 DEFAULT_ROW_FORMAT = "parquet"

@@ -86,7 +86,10 @@ def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict
     from .simulated import run_logged_trial, run_trial
 
     steps = wall = cpu = core_cpu = back_cpu = py_cpu = 0.0
-    run_trial(cfg, TrialSpec(BENCH_MODEL, SITUATIONS[0], BENCH_SEED, BENCH_DRIVER))  # compiled (or loaded) first
+    # compiled (or loaded from numba's cache) and the log's libraries imported first: a trial alone in a
+    # process of its own pays those once (about a second), which is not what a trial-step costs
+    run_logged_trial(cfg, TrialSpec(BENCH_MODEL, SITUATIONS[0], BENCH_SEED, BENCH_DRIVER), folder / "warm-up",
+                     row_format=row_format)
     for k, situation in enumerate(SITUATIONS):
         spec = TrialSpec(BENCH_MODEL, situation, BENCH_SEED + k, BENCH_DRIVER)
         r, _w, c = _timed(lambda: run_trial(cfg, spec))
