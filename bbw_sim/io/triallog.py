@@ -320,7 +320,10 @@ class ParquetRowFile:
         fields = [pa.field(c, pa.float64(), metadata={"unit": self.units.get(c, "")}) for c in self.columns]
         schema = pa.schema(fields, metadata={"bbw_sim_log_format": str(LOG_FORMAT)})
         cols = np.ascontiguousarray(data.T)  # one contiguous row per column: pyarrow takes each without a copy
-        table = pa.Table.from_arrays([pa.array(cols[j]) for j in range(len(self.columns))], schema=schema)
+        # each column's buffer as it is (no copy); pa.array would import pandas, 0.35 s a process
+        arrays = [pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(cols[j])])
+                  for j in range(len(self.columns))]
+        table = pa.Table.from_arrays(arrays, schema=schema)
         try:
             _write_new_synced(self.path, "xb", lambda f: pq.write_table(table, f, **PARQUET_OPTIONS))
         except OSError as exc:
