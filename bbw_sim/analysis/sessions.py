@@ -137,7 +137,7 @@ def figures(a: Analysed) -> tuple[dict[str, bytes], list[str]]:
                 continue
             path = rows_file(Path(t["session"]) / t["folder"])
             try:
-                d = read_rows(path)
+                d = read_rows(path, columns=TRIAL_COLUMNS)
             except LogError as exc:
                 problems.append(str(exc))
                 continue

@@ -657,11 +657,12 @@ def rows_file(folder: str | Path, stem: str = "trial") -> Path:
     return pq_path if pq_path.is_file() else folder / f"{stem}{ROW_SUFFIX['csv']}"
 
 
-def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
+def read_rows(path: str | Path, notes: list[str] | None = None, columns: Sequence[str] | None = None) -> Rows:
     """Read a trial's rows into a dict of numpy arrays, one per column: a CSV, or a Parquet file (a
     ``<stem>.csv`` that is not there is read from its ``<stem>.parquet`` beside it).  The result's
     ``exact`` says whether the values are the float64 the trial computed (Parquet, and the
-    EXACT_COLUMNS of a CSV) or were printed with 9 digits (the other CSV columns).
+    EXACT_COLUMNS of a CSV) or were printed with 9 digits (the other CSV columns).  ``columns``: only
+    these, where the file has them (a Parquet file reads no other; a CSV is read whole).
 
     A last row cut by a crash (no newline at its end) is dropped and said so: a line such as
     ``"trial.csv: last row is incomplete (cut by a crash or a full disk), dropped"`` is appended to ``notes``
@@ -675,7 +676,7 @@ def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
         p = p.with_suffix(ROW_SUFFIX["parquet"])
     _refuse_newer(p.with_suffix(".jsonl"))
     if p.suffix == ROW_SUFFIX["parquet"]:
-        return _read_parquet_rows(p)
+        return _read_parquet_rows(p, columns)
     said: list[str] = []
     text = _read_text(p)
     if not text:
@@ -704,13 +705,17 @@ def read_rows(path: str | Path, notes: list[str] | None = None) -> Rows:
     return out
 
 
-def _read_parquet_rows(p: Path) -> Rows:
+def _read_parquet_rows(p: Path, columns: Sequence[str] | None = None) -> Rows:
     import numpy as np
 
     try:
         import pyarrow.parquet as pq
 
-        table = pq.read_table(p)
+        with pq.ParquetFile(p) as f:  # one open for the schema and the columns (read_table takes 1.6x as long)
+            if columns is not None:
+                names = set(f.schema_arrow.names)
+                columns = [c for c in columns if c in names]
+            table = f.read(columns=columns)
     except OSError as exc:
         raise LogError(f"cannot read {p}: {exc.strerror or exc}") from None
     except Exception as exc:  # pyarrow's own errors (ArrowInvalid, ...): a file that is not a whole Parquet file
