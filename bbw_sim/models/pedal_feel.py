@@ -50,7 +50,6 @@ from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
-from scipy.signal import butter
 
 from ..config import BoosterFeel as BoosterFeelCfg
 from ..config import LinearFeel as LinearFeelCfg
@@ -232,6 +231,8 @@ class Biquad(NamedTuple):
 
     @classmethod
     def butter_lowpass(cls, cutoff_hz: float, sample_rate_hz: float) -> "Biquad":
+        from scipy.signal import butter  # here, not at the top: importing scipy.signal takes 0.6 s
+
         b, a = butter(2, cutoff_hz, btype="low", fs=sample_rate_hz)
         return cls(float(b[0]), float(b[1]), float(b[2]), float(a[1]), float(a[2]))
 
