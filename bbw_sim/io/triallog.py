@@ -57,8 +57,8 @@ FLUSH_PERIOD_ROWS = 100
 #: ``enabled`` column, ``pedal_stroke_m`` written exactly, the resolved config in the ``trial`` event.
 LOG_FORMAT = 2
 #: How a trial's rows are stored: "csv" (text, <stem>.csv, written row by row as the trial runs) or
-#: "parquet" (<stem>.parquet, float64 columns with their units, written whole when the trial ends:
-#: exact, and about ten times cheaper to write and read; for studies).  Both are log format 2.
+#: "parquet" (<stem>.parquet since bbw-sim 0.5, float64 columns with their units, written whole when the
+#: trial ends: exact, and about twenty times cheaper to write and read; for studies).  Both are log format 2.
 ROW_FORMATS = ("csv", "parquet")
 ROW_SUFFIX = {"csv": ".csv", "parquet": ".parquet"}
 #: How trial.parquet is written (measured on a 15 603-row trial, 2026-12-14): byte-stream-split columns

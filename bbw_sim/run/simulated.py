@@ -48,15 +48,17 @@ def as_log_row(values: list[float]) -> LogRow:
 def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] | None = None,
               on_event: Callable[[TrialEvent], None] | None = None,
               on_display: Callable[[SimCore, float], None] | None = None,
-              on_rows: Callable[[np.ndarray], None] | None = None, compiled: bool | None = None) -> TrialResult:
+              on_rows: Callable[[np.ndarray], None] | None = None, compiled: bool | None = None,
+              sim: SimCore | None = None) -> TrialResult:
     """One trial with the simulated driver in simulated time (as fast as possible).
 
     With numba (:func:`bbw_sim.kernel.jit_enabled`) and no ``on_display``, the whole trial is one compiled
     call (:mod:`bbw_sim.trial.fastloop`) and the rows come after it: to ``on_rows`` as one array (ticks x
     columns), else to ``on_row`` one by one; otherwise it steps tick by tick in Python and gives each row
     to ``on_row`` as it comes (or all to ``on_rows`` at the end, if there is no ``on_row``).  Both give the same
-    rows, bit for bit (tests/test_kernel.py).  ``compiled`` forces one way (None: the fast one)."""
-    sim = SimCore(cfg, spec)
+    rows, bit for bit (tests/test_kernel.py).  ``compiled`` forces one way (None: the fast one).  ``sim``: a
+    fresh SimCore of this trial to run (for a caller that wrote its metadata first)."""
+    sim = SimCore(cfg, spec) if sim is None else sim
     plant = PlantCore(cfg, spec)
     dt = cfg.dt
     n_max = int(math.ceil(cfg.scenario.max_trial_s / dt)) + 1
@@ -170,9 +172,10 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
 
     running = True
     try:
-        log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **SimCore(cfg, spec).metadata(),
+        sim = SimCore(cfg, spec)
+        log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **sim.metadata(),
                   simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict())
-        result = run_trial(cfg, spec, on_row=log.row if row_format == "csv" else None, on_rows=on_rows,
+        result = run_trial(cfg, spec, on_row=log.row if row_format == "csv" else None, on_rows=on_rows, sim=sim,
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
         log.event("end", t_s=result.duration_s, **result.summary)
         running = False

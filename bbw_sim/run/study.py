@@ -425,6 +425,32 @@ def _run_inline(jobs: Sequence[ChunkJob], report: Report) -> None:
             return
 
 
+_PREFETCH: list[threading.Thread] = []
+
+
+def _prefetch_analysis() -> None:
+    """Import what the analysis needs (matplotlib, scipy.stats: about 1 s) in a thread of this process,
+    once, while the last drivers run and a core would idle; the analysis then starts at once."""
+    if _PREFETCH:
+        return
+
+    def load() -> None:
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot  # noqa: F401
+            import scipy.stats  # noqa: F401
+
+            from ..analysis import sessions, study, table1  # noqa: F401
+        except Exception:  # noqa: BLE001 - only a head start: the analysis imports (and reports) them again
+            pass
+
+    t = threading.Thread(target=load, name="study-analysis-imports", daemon=True)
+    _PREFETCH.append(t)
+    t.start()
+
+
 def _run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
     """The chunks on ``workers`` processes of this machine.  A worker process that dies breaks the pool:
     a new one runs the chunks not yet reported (their drivers resume), up to MAX_POOL_RESTARTS times."""
@@ -441,6 +467,8 @@ def _run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
             pending = set(futures)
             while pending:
                 done, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                if 0 < len(pending) < workers:
+                    _prefetch_analysis()  # a core is free from here on: the analysis's imports go there
                 for f in done:
                     try:
                         rs = f.result()
