@@ -1,7 +1,7 @@
 """One model code, two ways to run it: plain Python, or compiled with numba.
 
 The model functions of :mod:`bbw_sim.models` and :mod:`bbw_sim.trial` that a tick calls are
-written once, as plain functions of floats, ints, bools, NamedTuples and numpy arrays (no
+written once, as plain functions of floats, ints, bools, NamedTuples and tables (no
 ``None``, no dicts, no exceptions), and marked with :func:`kernel`.  Marking changes nothing:
 the module keeps the plain Python function, which is what the real-time loop and every
 per-tick caller run (a call into compiled code from Python costs a few microseconds of
@@ -113,5 +113,5 @@ def _compile_all() -> None:
 
 
 def kernels() -> dict[str, Callable[..., Any]]:
-    """Every kernel by its dotted name (for tests and ``bbw-sim warm``)."""
+    """Every kernel by its dotted name (for tests)."""
     return dict(_KERNELS)

@@ -279,7 +279,6 @@ class ParquetRowFile:
         self._single: list[Sequence[float]] = []
         self.rows = 0
         self.failed: LogWriteError | None = None
-        self._f = None  # no file until close (for _abandon)
 
     def row(self, values: Sequence[float | int | bool]) -> None:
         self._single.append(tuple(values))
@@ -289,9 +288,7 @@ class ParquetRowFile:
         import numpy as np
 
         self._flush_single()
-        a = np.asarray(rows, dtype=float)
-        if a.ndim != 2 or a.shape[1] != len(self.columns):
-            a = a.reshape(-1, len(self.columns))
+        a = np.asarray(rows, dtype=float).reshape(-1, len(self.columns))  # a view when already that shape
         self._blocks.append(a)
         self.rows += len(a)
 

@@ -251,13 +251,9 @@ class SimulatedDriver:
 
     def __init__(self, cfg: DriverConfig, traits: DriverTraits, noise: TrialNoise, nominal_pedal: Surface,
                  lead_width_m: float, max_stroke_m: float) -> None:
-        self.cfg = cfg
         self.traits = traits
         self.noise = noise
-        self.leg = leg = traits.leg
-        self.pedal = nominal_pedal
-        self.width_m = lead_width_m
-        self.max_stroke_m = max_stroke_m
+        leg = traits.leg
         d, n = cfg.decision, cfg.normal
         self.reaction_time_s = noise.reaction_time_s
         self.p = DriverParams(

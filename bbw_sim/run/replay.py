@@ -37,7 +37,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from ..errors import UserError
-from ..io.triallog import EXACT_FORMAT, LOG_FORMAT, VALUE_FORMAT, log_format
+from ..io.triallog import EXACT_FORMAT, LOG_FORMAT, VALUE_FORMAT, log_format, rows_file
 from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, SimConfig, SimCore, TrialSpec
 
 TRIAL_CSV = "trial.csv"
@@ -96,8 +96,6 @@ class CheckResult:
 def trial_folders(path: str | Path, trial: int | None = None) -> list[Path]:
     """The trial folders of PATH: PATH itself (a trial folder) or a session's trials in order; ``trial``
     picks one (a session's trial number, as in its summary.csv and its folder name)."""
-    from ..io.triallog import rows_file
-
     p = Path(path)
     if rows_file(p).is_file() or (p / TRIAL_JSONL).is_file():
         if trial is not None:
@@ -141,7 +139,7 @@ class LoggedTrial:
 
 def load_trial(folder: Path) -> LoggedTrial:
     """A trial's log, its config and spec, checked to be a log this version can replay (one line if not)."""
-    from ..io.triallog import read_rows, read_trial_events, rows_file
+    from ..io.triallog import read_rows, read_trial_events
     from ..trial.settings import from_resolved
 
     jsonl, csv_path = folder / TRIAL_JSONL, rows_file(folder)
@@ -324,8 +322,6 @@ def describe_difference(res: CheckResult) -> str | None:
     if first is None:
         return None
     name, c = first
-    from ..io.triallog import rows_file
-
     log = rows_file(res.folder)
     line = (c.first_row or 0) + 2  # the CSV's line: the header is line 1
     at = f"line {line} (row {c.first_row})" if log.suffix == ".csv" else f"row {c.first_row}"

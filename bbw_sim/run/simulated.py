@@ -17,12 +17,12 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from ..kernel import jit_enabled
-
-if TYPE_CHECKING:
-    from ..io.triallog import Rows
 from ..models.driver import Mode
 from ..models.population import draw_driver
 from ..trial import COLUMNS, EXACT_COLUMNS, UNITS, LogRow, PlantCore, SimConfig, SimCore, TrialEvent, TrialSpec
+
+if TYPE_CHECKING:
+    from ..io.triallog import Rows
 
 
 @dataclass

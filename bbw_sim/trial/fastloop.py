@@ -111,7 +111,7 @@ def run_compiled(sim: "SimCore", plant: "PlantCore", n_max: int) -> np.ndarray:
     Returns the rows (ticks x columns, float64: a view of a column-major array, so that each column is
     contiguous for the Parquet writer); ``sim.world``, ``sim.cs``, ``plant.state`` and
     ``plant.driver`` are left as a tick-by-tick run leaves them, with the world's events."""
-    loop = compiled_loop()
+    loop = compiled(trial_loop)  # made once per process (bbw_sim.kernel keeps it); numba caches it on disk
     d = plant.driver
     cols = np.empty((N_COLUMNS, n_max))
     events = np.zeros((MAX_EVENTS, 3))
@@ -130,14 +130,3 @@ def run_compiled(sim: "SimCore", plant: "PlantCore", n_max: int) -> np.ndarray:
     for tick, mask, abs_speed in events[:n_ev]:
         w.events.extend(world_events(w.p, ws, int(mask), float(abs_speed), int(tick) * dt))
     return cols[:, :n].T
-
-
-_LOOP = None
-
-
-def compiled_loop():
-    """:func:`trial_loop` compiled (made once per process; numba caches the machine code on disk)."""
-    global _LOOP
-    if _LOOP is None:
-        _LOOP = compiled(trial_loop)
-    return _LOOP

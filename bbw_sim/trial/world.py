@@ -149,7 +149,6 @@ class VehicleWorld:
                              BrakeChain.from_config(cfg.brake, cfg.dt, system.abs_enabled), lead,
                              float(v.stop_speed_m_s), float(sc.max_trial_s), float(sc.stopped_hold_s), float(cfg.dt))
         self.initial_gap_m = sc.headway_s * sc.initial_speed_m_s
-        self.dt = cfg.dt
         self.s = WorldState(BrakeState(), WheelState.rolling(sc.initial_speed_m_s, self.p.wheel.radius_m),
                             LeadState(self.initial_gap_m, sc.initial_speed_m_s), PHASE_FOLLOWING, OUTCOME_NONE,
                             NAN, NAN, NAN, NAN, 0.0, False)
