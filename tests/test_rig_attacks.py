@@ -13,6 +13,7 @@ R1b).  Under CI=true nothing here skips.
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -46,6 +47,8 @@ RECORDER_S = 120.0  # s the independent listener records at most (stopped by SIG
 REACTS_TO = {"hijack": MC_ID, "pedal": PS_ID}
 ATTACKER_BACKLOG_FRAMES = 100  # genuine frames a reacting attacker may have queued before its first answer
 IN_FLIGHT_TICKS = 1  # the simulator's tick that had decided before the forged frame arrived
+#: N*m, the most the rig's torque may move in one tick (plant.yaml max_slew_nm_per_s x the tick)
+SLEW_STEP_NM = CFG.plant.max_slew_nm_per_s * PERIOD_S
 STROKE_MATCH_M = 1e-6  # m, a recorded stroke equal to the attacker's
 
 
@@ -125,23 +128,41 @@ def _genuine_torque_bounds(frames) -> tuple[float, float]:
     return min([0.0, *cmds]), max([0.0, *cmds])
 
 
+def _assert_forged_torque_at_most_one_tick(where: str, applied, lo: float, hi: float) -> int:
+    """hw/README.md, "What the protocol promises": a forged command is never applied in a tick with a
+    genuine one; alone in a tick (the genuine one late) it may be applied for that one tick, one slew
+    step from the torque before, and the next tick is zero (the late genuine frame latches the rig).
+    So every value outside the genuine commands' range [lo, hi] must be such an isolated tick.
+    Returns how many there were."""
+    applied = np.asarray(applied, dtype=float)
+    out = np.flatnonzero((applied < lo) | (applied > hi))
+    for i in out:
+        before = applied[i - 1] if i > 0 else 0.0
+        after = applied[i + 1] if i + 1 < len(applied) else math.nan
+        assert (i - 1) not in out and (i + 1) not in out, f"{where}: forged torque in ticks {out.tolist()}, not one"
+        assert abs(applied[i] - before) <= SLEW_STEP_NM + TORQUE_RESOLUTION_NM, (
+            f"{where}: {before:+.2f} -> {applied[i]:+.2f} N*m in one tick, beyond the slew step {SLEW_STEP_NM} N*m")
+        assert after == 0.0, f"{where}: {applied[i]:+.2f} N*m outside the genuine commands, then {after:+.2f}, not 0"
+    return len(out)
+
+
 def _assert_applied_within_the_genuine_commands(run: Run, frames) -> None:
-    """The rig applied nothing outside the genuine commands' range: from its own log (plant.csv),
-    and from the MotorFeedback frames the independent listener recorded."""
+    """The rig applied nothing outside the genuine commands' range, except what the protocol's residual
+    limit allows (:func:`_assert_forged_torque_at_most_one_tick`): from its own log (plant.csv), and from
+    the MotorFeedback frames the independent listener recorded."""
     which = run.which
     lo, hi = _genuine_torque_bounds(frames)
     lo, hi = lo - TORQUE_RESOLUTION_NM, hi + TORQUE_RESOLUTION_NM
     applied = read_rows(run.plant_log / "plant.csv")["torque_applied_nm"]
-    assert lo <= applied.min() and applied.max() <= hi, (
-        f"[{which}] plant.csv: applied {applied.min():+.2f}..{applied.max():+.2f} N*m, genuine commands "
-        f"{lo:+.2f}..{hi:+.2f} N*m")
+    n_log = _assert_forged_torque_at_most_one_tick(f"[{which}] plant.csv (genuine commands {lo:+.2f}..{hi:+.2f} N*m)",
+                                                   applied, lo, hi)
     fb = PROTO.layout("MotorFeedback")
     rig_fb = [_decoded(fb, m) for m in _frames(run.listener) if m.arbitration_id == MF_ID]
     rig_fb = [f.torque_applied_nm for f in rig_fb if f is not None]
     assert len(rig_fb) > 1000, f"[{which}] the listener recorded {len(rig_fb)} MotorFeedback frames"
-    assert lo <= min(rig_fb) and max(rig_fb) <= hi, (
-        f"[{which}] listener: MotorFeedback {min(rig_fb):+.2f}..{max(rig_fb):+.2f} N*m, genuine commands "
-        f"{lo:+.2f}..{hi:+.2f} N*m")
+    n_fb = _assert_forged_torque_at_most_one_tick(
+        f"[{which}] listener MotorFeedback (genuine commands {lo:+.2f}..{hi:+.2f} N*m)", rig_fb, lo, hi)
+    assert n_fb <= 1 and n_log <= 1, f"[{which}] forged torque in {n_log} ticks (plant.csv), {n_fb} (listener)"
     print(f"[{which}] applied (plant.csv / listener MotorFeedback) max {applied.max():.2f} / {max(rig_fb):.2f} "
           f"N*m, genuine commands up to {hi - TORQUE_RESOLUTION_NM:.2f} N*m")
 
