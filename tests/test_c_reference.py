@@ -736,7 +736,7 @@ def test_re_arm_does_not_depend_on_the_caller_taking_events(lib, cfg):
 def test_a_latched_flood_announces_each_code_once_per_latch(lib, cfg):
     """A 5 kHz flood raises second_sender and bad_frame every tick; while latched, a code already
     raised in this latch is no new onset (no RigFault storm), the latched code is the newest, and
-    after the re-arm the same codes are announced again."""
+    after the re-arm (by a new session, after a silence: R6) the same codes are announced again."""
     sim = Sim(cfg, SESSION_A)
     rng = random.Random(2000)
     vec = Vector("no fault-frame storm", trips={200: FaultCode.OVER_TEMPERATURE, 250: FaultCode.OVER_TEMPERATURE,
@@ -747,8 +747,13 @@ def test_a_latched_flood_announces_each_code_once_per_latch(lib, cfg):
             return []
         return [((j + 0.5) / 5.0, raw(0x10, bytes(rng.randrange(256) for _ in range(8)))) for j in range(5)]
 
-    genuine_stream(cfg, vec, range(1, 601), sim, torque=lambda k: 40.0, enable=lambda k: not 450 <= k < 452,
-                   extra=flood)
+    # R6: the session locked at the second_sender never releases it: after the flood a silence (the
+    # watchdog unlocks it), then a simulator started anew with its own session does the handshake
+    genuine_stream(cfg, vec, range(1, 421), sim, torque=lambda k: 40.0, extra=flood)
+    for k in range(421, 441):
+        vec.add(k)
+    genuine_stream(cfg, vec, range(441, 601), Sim(cfg, SESSION_B), torque=lambda k: 40.0,
+                   enable=lambda k: not 450 <= k < 452, extra=flood)
     tr = run_all_bases(lib, cfg, vec)
     ss, bf = FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME
     assert tr.onsets[100] == [(ss, 0x10), (bf, 0x10)]
@@ -868,6 +873,10 @@ def random_mix(cfg, seed: int, n_ticks: int) -> Vector:
     while len(vec.ticks) < n_ticks:
         r = rng.random()
         k += 1 if r < 0.985 else (rng.randint(2, 12) if r < 0.9995 else rng.randint(100, 80_000))
+        if r >= 0.9995 and rng.random() < 0.5:  # after the long silence, a simulator started anew (R6:
+            a = Sim(cfg, rng.randrange(1, 0x10000))  # only another session releases a second_sender latch)
+            proto = a.p
+            foreign = Sim(cfg, a.p.session, first_counter=rng.randrange(16))
         frames: list[tuple[float, can.Message]] = []
         # the genuine simulator: a random walk, sometimes beyond the limits, sometimes a handshake
         if rng.random() < 0.006:

@@ -207,6 +207,25 @@ def test_the_rig_re_arms_without_anyone_taking_its_events():
     assert r.g.faults == [FaultCode.WATCHDOG, FaultCode.ESTOP]
 
 
+def test_a_forger_with_the_sniffed_session_cannot_re_arm_the_rig_after_the_simulator_leaves():
+    """R6: the simulator sees the forged commands, sends its exit burst (enable=0) and stops; the forger
+    goes on with the sniffed session and counters that follow on.  Its enable=1 after the simulator's
+    enable=0 would be a re-arm handshake: it is not, because a second_sender latch is released only
+    by another session (after the watchdog's silence unlocked this one), so it never gets torque."""
+    r = Rig()
+    for _ in range(20):
+        r.tick(torque=4.32)
+    forger = attacker(0x4A11)
+    forger._tx_counter[r.g.mc_id] = r.sender.next_counter("MotorCommand")  # it sniffed the counter too
+    r.tick(forger.encode_motor_command(100.0, True), torque=4.32)  # with the genuine one in its tick
+    assert r.g.latched and FaultCode.SECOND_SENDER in r.g.faults
+    for _ in range(3):
+        r.tick(torque=0.0, enable=False)  # the simulator's exit burst ...
+    forger._tx_counter[r.g.mc_id] = r.sender.next_counter("MotorCommand")
+    out = [r.tick(forger.encode_motor_command(100.0, True), send=False) for _ in range(500)]  # ... then only it
+    assert max(out) == 0.0 and r.g.latched
+
+
 def test_a_latched_rig_announces_each_fault_code_once_per_latch():
     """While latched, a fault code already raised during this latch is not announced again: a 5 kHz
     flood gives one onset each for second_sender and bad_frame, not two every tick.  ``code`` is the
@@ -229,11 +248,22 @@ def test_a_latched_rig_announces_each_fault_code_once_per_latch():
         r.tick()  # the flood is over
     r.tick(enable=False)
     r.tick()
-    assert not r.g.latched and r.g.take_events().cleared == [FaultCode.SECOND_SENDER]
-    r.tick(*r.garbage())
-    assert [c for c, _ in r.g.take_events().onsets] == [FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME]
-    assert r.g.faults == [FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME, FaultCode.OVER_TEMPERATURE,
-                          FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME]
+    assert r.g.latched  # R6: not by the session locked at the second_sender (the forger may have it)
+    for _ in range(8):
+        r.tick(send=False)  # a silence longer than the watchdog unlocks the session ...
+    r.sender = attacker(0x5EED)  # ... and a simulator started anew has a new one
+    r.tick(enable=False)
+    r.tick()
+    ev = r.g.take_events()
+    assert not r.g.latched and ev.cleared == [FaultCode.SECOND_SENDER]
+    assert [c for c, _ in ev.onsets] == [FaultCode.WATCHDOG]  # the silence, within the same latch
+    onsets = []
+    for _ in range(5):  # the new sender's rate window starts empty: the flood shows within a few ticks
+        r.tick(*r.garbage())
+        onsets += [c for c, _ in r.g.take_events().onsets]
+    assert sorted(onsets) == sorted([FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME])  # a new latch: again
+    assert r.g.faults == [FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME, FaultCode.OVER_TEMPERATURE, FaultCode.WATCHDOG,
+                          FaultCode.BAD_FRAME, FaultCode.SECOND_SENDER]
 
 
 def test_a_bus_clock_stepping_back_is_not_a_second_sender():

@@ -52,6 +52,10 @@ R6  re-arm: a latched rig applies torque again only after it has seen, from
     the locked session, enable=0 and then enable=1 with fresh commands, and only
     in a tick in which no fault was raised (by the rules or by :meth:`_trip` since
     the last :meth:`step`).  This does not depend on the caller taking the events.
+    A second_sender latch is never released by the session locked at its first
+    second_sender (a forger with the sniffed session could otherwise answer the
+    simulator's exit burst with enable=1): only by another one, which can lock only
+    after the watchdog's silence unlocked that session.
 R7  slew: the applied torque moves toward an in-limit command by at most
     ``max_slew_nm_per_s * dt`` per tick; it drops to zero at once on a fault, on
     stale commands, on enable=0, and for a command of exactly 0 N*m (zero is the
@@ -120,6 +124,8 @@ class CommandGuard:
         self.code = FaultCode.NONE  # the newest latched fault
         self.watchdog = False  # commands are stale now
         self.seen_disable = False  # enable=0 seen since the latch (R6)
+        # R6: the session locked when second_sender latched, which never releases that latch (None: none)
+        self.refused_session: int | None = None
         self.torque_nm = 0.0  # applied
         self.applied_counter = 0  # counter of the command applied (or of the newest valid one)
         self.faults: list[FaultCode] = []  # every fault raised, in order (each code once per latch)
@@ -191,6 +197,9 @@ class CommandGuard:
             self.code = code
         self.latched = True
         self.seen_disable = False
+        if code is FaultCode.SECOND_SENDER and self.session is not None and self.refused_session is None:
+            # R6: the session locked at the latch's first second_sender: a sender with it may be the forger
+            self.refused_session = self.session
 
     def step(self, now: float) -> float:
         """Apply R2-R7 to this tick's frames; returns the torque to apply (N*m)."""
@@ -219,8 +228,9 @@ class CommandGuard:
             self.watchdog = False
         cmd = self.last_cmd
         if self.latched and fresh and self.seen_disable and cmd is not None and cmd.enable \
-                and not self._raised:
+                and not self._raised and self.session != self.refused_session:
             self.latched = False  # R6: enable=0 then enable=1, and no fault raised in this tick
+            self.refused_session = None
             self._events.cleared.append(self.code)
             self.code = FaultCode.NONE
             self._latch_codes.clear()

@@ -332,6 +332,11 @@ void bbw_rig_guard_trip(struct bbw_rig_guard *g, uint8_t code, uint16_t detail)
         g->code = code;
     g->latched = true;
     g->seen_disable = false;
+    if (code == BBW_FAULT_SECOND_SENDER && g->locked && !g->has_refused) {
+        /* R6: the session locked at the latch's first second_sender: a sender with it may be the forger */
+        g->has_refused = true;
+        g->refused_session = g->session;
+    }
 }
 
 static uint16_t saturate_u16(double x) /* int(min(0xFFFF, x)) for x >= 0 */
@@ -375,8 +380,10 @@ double bbw_rig_guard_step(struct bbw_rig_guard *g, double now_s, struct bbw_rig_
     }
     if (fresh && g->watchdog)
         g->watchdog = false;
-    if (g->latched && fresh && g->seen_disable && cmd != NULL && cmd->enable && !g->raised) {
+    if (g->latched && fresh && g->seen_disable && cmd != NULL && cmd->enable && !g->raised &&
+        !(g->has_refused && g->locked && g->session == g->refused_session)) {
         g->latched = false; /* R6: enable=0 then enable=1, and no fault raised in this tick */
+        g->has_refused = false;
         t->cleared[t->n_cleared++] = g->code;
         g->code = BBW_FAULT_NONE;
         for (i = 0; i < 8u; i++)

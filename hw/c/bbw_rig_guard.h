@@ -224,6 +224,8 @@ struct bbw_rig_guard { /* all state; treat as opaque */
     uint8_t code;
     bool watchdog;
     bool seen_disable;
+    bool has_refused;         /* R6: a second_sender latch refuses the session locked when it latched ... */
+    uint16_t refused_session; /* ... this one, until a re-arm from another session */
     double torque_nm;
     uint8_t applied_counter;
     bool second; /* R2 sign seen since the last step */
