@@ -124,14 +124,15 @@ def _binned(x: np.ndarray, y: np.ndarray, mask: np.ndarray, edges: np.ndarray, d
     """Median of ``y`` and time spent, per stroke bin, over the samples in ``mask``."""
     nb = len(edges) - 1
     med = np.full(nb, np.nan)
-    time = np.zeros(nb)
     idx = np.digitize(x, edges) - 1  # bin b holds edges[b] <= x < edges[b+1]
-    for b in range(nb):
-        sel = mask & (idx == b)
-        n = int(sel.sum())
-        time[b] = n * dt
-        if n * dt >= min_s:
-            med[b] = float(np.median(y[sel]))
+    keep = mask & (idx >= 0) & (idx < nb)
+    bins = idx[keep]
+    counts = np.bincount(bins, minlength=nb)[:nb]
+    time = counts * dt
+    order = np.argsort(bins, kind="stable")  # each bin's samples together, in time order
+    groups = np.split(y[keep][order], np.cumsum(counts)[:-1])
+    for b in np.flatnonzero(time >= min_s):
+        med[b] = float(np.median(groups[b]))
     return med, time
 
 
@@ -154,13 +155,11 @@ def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: "Road
         return 0.0
     sos = _band_filter(float(lo), float(hi), fs)
     band = signal.sosfiltfilt(sos, np.where(np.isfinite(force), force, 0.0))
-    ratios = []
-    for s in range(0, len(force) - n_win + 1, n_win):
-        seg = slice(s, s + n_win)
-        if pressed[seg].all():
-            mean = float(np.mean(force[seg]))
-            if mean > 0:
-                ratios.append(2.0 * math.sqrt(2.0) * math.sqrt(float(np.mean(band[seg] ** 2))) / mean)
+    m = len(force) // n_win  # whole windows, one per row
+    held = pressed[:m * n_win].reshape(m, n_win).all(axis=1)
+    means = force[:m * n_win].reshape(m, n_win)[held].mean(axis=1)
+    power = (band[:m * n_win].reshape(m, n_win)[held] ** 2).mean(axis=1)
+    ratios = [2.0 * math.sqrt(2.0) * math.sqrt(float(pw)) / float(mean) for mean, pw in zip(means, power) if mean > 0]
     k = int(math.ceil(p.pulsation_min_s / (n_win * dt)))
     if len(ratios) < k:
         return 0.0
