@@ -19,10 +19,11 @@ would shift the plot).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from ..phases import Phase
 
@@ -61,8 +62,22 @@ def phase_plane(t_s: np.ndarray, stroke_m: np.ndarray, stop_index: int | None = 
     v = np.gradient(xs, ts)
     down = np.where(v > 0.0, v, 0.0)
     # area above the stroke axis: sum of v dx over the downward strokes = integral of v^2 dt
-    area = float(trapezoid(down * down, ts))
+    area = float(np.trapezoid(down * down, ts))
     return PhasePlane(xs, v, area, float(xs.max()), float(v.max()))
+
+
+def fig12_curve(pp: PhasePlane) -> np.ndarray:
+    """A trial's phase plane as Fig. 12 draws it: an (n, 2) array of (stroke mm, speed m/s)."""
+    return np.column_stack((pp.x_m * 1e3, pp.v_m_s))
+
+
+#: What Fig. 12 draws of some trials, known before the analysis (the study's sessions computed them):
+#: curve_key(session folder, trial folder name) -> fig12_curve(the trial's phase plane).
+KnownCurves = dict[tuple[str, str], np.ndarray]
+
+
+def curve_key(session: str | Path, folder: str) -> tuple[str, str]:
+    return os.path.realpath(session), folder
 
 
 def trial_phase_plane(rows: "dict[str, np.ndarray]") -> PhasePlane:
