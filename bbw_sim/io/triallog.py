@@ -45,7 +45,9 @@ import errno
 import hashlib
 import json
 import math
+import mmap
 import os
+import threading
 from pathlib import Path
 from typing import Any, Callable, Collection, Iterable, Sequence
 
@@ -67,6 +69,9 @@ ROW_SUFFIX = {"csv": ".csv", "parquet": ".parquet"}
 #: reader of ours uses them.
 PARQUET_OPTIONS = {"compression": "lz4", "use_dictionary": False, "column_encoding": "BYTE_STREAM_SPLIT",
                    "write_statistics": False}
+#: A trial's Parquet file is at most this times its raw float64 values plus this many bytes (lz4 grows
+#: incompressible data by at most 0.4 % plus 16 B a block; the schema, units and footer are < 16 kB)
+PARQUET_BOUND_RATIO, PARQUET_BOUND_EXTRA_BYTES = 1.01, 256 * 1024
 VALUE_FORMAT = "%.9g"
 EXACT_FORMAT = "%.17g"  # 17 significant digits: every float64 reads back bit for bit (IEEE 754 round trip)
 MARKER_SUFFIX = ".complete.json"  # <stem>.complete.json: the completion marker
@@ -162,6 +167,77 @@ def _write_new_synced(path: Path, mode: str, write: Callable[[Any], object]) -> 
         except OSError:
             _abandon(f)
             raise
+
+
+#: B, the alignment of a write past the page cache (O_DIRECT): buffer address, offset and length.  4 KiB
+#: covers every logical block size of today's disks (512 B or 4 KiB).
+DIRECT_ALIGN_BYTES = 4096
+_direct_buffers = threading.local()  # one page-aligned buffer per thread, kept: fresh memory costs faults
+
+
+def aligned_buffer(size: int) -> mmap.mmap:
+    """A page-aligned buffer (anonymous mmap) of at least ``size`` bytes, this thread's own and reused,
+    for :func:`write_new_direct`: what is in it is overwritten by the next call in this thread."""
+    buf = getattr(_direct_buffers, "buf", None)
+    if buf is None or len(buf) < size:
+        if buf is not None:
+            buf.close()
+        buf = mmap.mmap(-1, max(_aligned(size), 1 << 20))
+        _direct_buffers.buf = buf
+    return buf
+
+
+def _aligned(n: int) -> int:
+    return -(-n // DIRECT_ALIGN_BYTES) * DIRECT_ALIGN_BYTES
+
+
+def write_new_direct(path: Path, buf: mmap.mmap, n: int) -> None:
+    """Create ``path`` (never overwriting) holding the first ``n`` bytes of ``buf`` (an
+    :func:`aligned_buffer`; what follows them in it is zeroed), on the disk when this returns
+    (fsynced).  Written past the page cache (``O_DIRECT``) where the file system takes it: a trial's
+    Parquet file is not read again soon, and filling the page cache with a study's gigabytes costs more
+    CPU than making them (some 8 ms per MB on a virtual machine, against 0.2 ms past it).  Elsewhere
+    (tmpfs, macOS: no O_DIRECT) an ordinary write.  An OSError leaves what is there and propagates."""
+    padded = _aligned(n)
+    if len(buf) < padded:
+        raise ValueError(f"a buffer of {len(buf)} B cannot be written as {padded} B")
+    direct = getattr(os, "O_DIRECT", 0)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    try:
+        fd = os.open(path, flags | direct, 0o644)
+    except OSError as exc:
+        if not direct or exc.errno != errno.EINVAL:
+            raise
+        fd, direct = os.open(path, flags, 0o644), 0  # a file system without O_DIRECT refuses the open
+    view = memoryview(buf)
+    try:
+        if direct:
+            buf[n:padded] = bytes(padded - n)
+            try:
+                _write_all(fd, view[:padded])
+                os.ftruncate(fd, n)  # the padding off again
+            except OSError as exc:
+                if exc.errno != errno.EINVAL:
+                    raise
+                import fcntl  # (Linux: O_DIRECT is there)
+
+                # opened, but the file system will not write past its cache after all: the ordinary way
+                fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~direct)
+                os.ftruncate(fd, 0)
+                os.lseek(fd, 0, os.SEEK_SET)
+                _write_all(fd, view[:n])
+        else:
+            _write_all(fd, view[:n])
+        os.fsync(fd)
+    finally:
+        view.release()
+        os.close(fd)
+
+
+def _write_all(fd: int, view: memoryview) -> None:
+    done = 0
+    while done < len(view):
+        done += os.write(fd, view[done:])
 
 
 def _abandon(f: Any) -> None:
@@ -279,6 +355,7 @@ class ParquetRowFile:
         self._single: list[Sequence[float]] = []
         self.rows = 0
         self.failed: LogWriteError | None = None
+        self.digest: tuple[int, str] | None = None  # (bytes, SHA-256) of the file once written
 
     def row(self, values: Sequence[float | int | bool]) -> None:
         self._single.append(tuple(values))
@@ -321,11 +398,25 @@ class ParquetRowFile:
         arrays = [pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(cols[j])])
                   for j in range(len(self.columns))]
         table = pa.Table.from_arrays(arrays, schema=schema)
+        # encoded straight into this thread's aligned buffer (no growing, no copy, no fresh memory), written
+        # from there past the page cache; the bound: the raw values, lz4's worst case and the metadata
+        buf = aligned_buffer(int(cols.nbytes * PARQUET_BOUND_RATIO) + PARQUET_BOUND_EXTRA_BYTES)
+        target = pa.py_buffer(buf)
+        sink = pa.FixedSizeBufferWriter(target)
         try:
-            _write_new_synced(self.path, "xb", lambda f: pq.write_table(table, f, **PARQUET_OPTIONS))
+            pq.write_table(table, sink, **PARQUET_OPTIONS)
+            n = sink.tell()
+        finally:
+            sink.close()
+            del sink, target  # the buffer's export ends here (the next trial may grow it)
+        with memoryview(buf) as mv:
+            digest = (n, hashlib.sha256(mv[:n]).hexdigest())  # for the marker: not read back from the disk
+        try:
+            write_new_direct(self.path, buf, n)
         except OSError as exc:
             self.failed = LogWriteError(self.path, exc)
             raise self.failed from None
+        self.digest = digest
         fsync_folder(self.folder)
 
     def abandon(self) -> None:
@@ -417,7 +508,8 @@ class TrialLogWriter:
             self._rows.close()
         finally:
             self._events.close()
-        write_marker(self.folder, self.stem, [self.csv_path.name, self.events_path.name], self.rows)
+        known = {self.csv_path.name: self._rows.digest} if getattr(self._rows, "digest", None) else {}
+        write_marker(self.folder, self.stem, [self.csv_path.name, self.events_path.name], self.rows, digests=known)
         self.completed = True
 
     def close_incomplete(self) -> None:
@@ -466,16 +558,18 @@ def file_digest(path: str | Path, beat: Callable[[], None] | None = None) -> tup
 
 
 def write_marker(folder: str | Path, stem: str, files: Iterable[str], rows: int,
-                 beat: Callable[[], None] | None = None) -> Path:
+                 beat: Callable[[], None] | None = None, digests: dict[str, tuple[int, str]] | None = None) -> Path:
     """Write ``<stem>.complete.json`` in ``folder`` -- call it only once ``files`` (names in
     ``folder``) are flushed, fsynced and closed -- then fsync it and the folder.  Raises
-    :class:`LogWriteError` if it cannot be written (then the trial has no marker)."""
+    :class:`LogWriteError` if it cannot be written (then the trial has no marker).  ``digests``:
+    (bytes, SHA-256) of some of the files, taken from what was written (a file written past the page
+    cache is not read back from the disk to be hashed)."""
     folder = Path(folder)
     listed = []
     for name in files:
         p = folder / name
         try:
-            size, sha = file_digest(p, beat)
+            size, sha = (digests or {}).get(name) or file_digest(p, beat)
         except OSError as exc:
             raise LogWriteError(p, exc) from None
         listed.append({"name": name, "bytes": size, "sha256": sha})
@@ -723,14 +817,31 @@ def _read_parquet_rows(p: Path, columns: Sequence[str] | None = None) -> Rows:
         raise LogError(f"{p}: its columns are not distinct names (corrupt log)")
     out = Rows()
     for name in names:
-        col = table.column(name)
         try:
-            out[name] = np.asarray(col.to_numpy(), dtype=float)
-        except (TypeError, ValueError):
+            out[name] = _float_column(table.column(name))
+        except (TypeError, ValueError, NotImplementedError, ArithmeticError):
             raise LogError(f"{p}: column {name} is not numbers (corrupt log)") from None
     out.notes = []
     out.exact = True
     return out
+
+
+def _float_column(col: Any) -> Any:
+    """A pyarrow column as one float64 numpy array (nulls as nan), from its buffers: pyarrow's own
+    ``to_numpy`` imports pandas (0.3 s a process) to do it."""
+    import numpy as np
+    import pyarrow as pa
+
+    parts = []
+    for ch in col.chunks:
+        if ch.type != pa.float64():
+            ch = ch.cast(pa.float64())  # an integer column of a hand-made file; text raises
+        if ch.null_count:
+            ch = ch.fill_null(math.nan)
+        parts.append(np.frombuffer(ch.buffers()[1], dtype=np.float64, count=len(ch), offset=ch.offset * 8))
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _raise_bad_line(p: Path, lines: list[str], n: int) -> None:
