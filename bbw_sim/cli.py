@@ -208,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="go on with the subject's newest session where it stopped")
     se.add_argument("--quiet", action="store_true", help="no progress display")
     se.add_argument("--plot", action="store_true", help="also draw session.png (scores and depressions by model)")
+    se.add_argument("--log-format", choices=("csv", "parquet"), default="csv",
+                    help="--rig sim: the trials' rows as trial.csv (default) or trial.parquet (exact float64; "
+                         "each trial's log is closed while the next one runs)")
     _monitor_options(se)
 
     an = sub.add_parser("analyze", help="sessions into Table 1, Figures 12-14 and report.html")
@@ -368,11 +371,13 @@ def cmd_session(args: argparse.Namespace) -> int:
         raise UserError("--with-plant needs --rig CONFIG (a real-time session on a bus)")
     if args.monitor_udp is not None and args.rig == "sim":
         raise UserError("--monitor-udp needs --rig CONFIG: the monitor watches the real-time loop")
+    if args.log_format != "csv" and args.rig != "sim":
+        raise UserError("--log-format parquet is for --rig sim: a real-time trial logs its rows as they come, as CSV")
     cfg = load_config(args.config_dir, args.scenario, None if args.rig == "sim" else args.rig)
     return run_session(cfg, subject=args.subject, protocol=args.protocol, out=args.out, seed=args.seed,
                        resume=args.resume, rig=args.rig, with_plant=args.with_plant, display=args.display,
                        driver=args.driver, quiet=args.quiet, plot=args.plot, monitor=not args.no_monitor,
-                       monitor_udp=args.monitor_udp)
+                       monitor_udp=args.monitor_udp, row_format=args.log_format)
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:

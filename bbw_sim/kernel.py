@@ -7,7 +7,7 @@ the module keeps the plain Python function, which is what the real-time loop and
 per-tick caller run (a call into compiled code from Python costs a few microseconds of
 argument conversion, more than most of these functions take).
 
-:func:`compiled` returns the same function compiled by ``numba.njit(cache=True)``: a copy of
+:func:`compiled` returns the same function compiled by ``numba.njit(cache=True, nogil=True)``: a copy of
 its code whose global names of other kernels are bound to *their* compiled forms, so a
 compiled function calls compiled functions all the way down.  A whole trial in simulated
 time (:mod:`bbw_sim.trial.fastloop`) runs as one such call.  So ``bbw-sim trial``, the study
@@ -100,7 +100,7 @@ def _compile_all() -> None:
         g = dict(fn.__globals__)
         copy = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
         copy.__qualname__, copy.__module__, copy.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
-        made[key] = numba.njit(cache=True)(copy)
+        made[key] = numba.njit(cache=True, nogil=True)(copy)  # nogil: a thread closes the last trial meanwhile
         copies.append((copy, fn))
     # bind every global name that refers to a kernel (a function or a module attribute) to its compiled form
     by_fn = {id(_KERNELS[k]): made[k] for k in _KERNELS}

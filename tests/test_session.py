@@ -104,13 +104,18 @@ def test_a_small_session_writes_the_bids_layout_and_scores(tmp_path, small):
     assert _ses(out, "07", "02").is_dir() and (ses / "summary.csv").read_bytes() == before
 
 
-def test_kill_9_mid_trial_then_resume_gives_the_uninterrupted_summary(tmp_path, small):
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_kill_9_mid_trial_then_resume_gives_the_uninterrupted_summary(tmp_path, small, fmt):
+    """Parquet: a trial's log is closed (and its summary row appended) by a thread while the next trial
+    runs, so the kill can cut two trials; every trial in summary.csv must still be whole on disk."""
     ref_out, out = tmp_path / "ref", tmp_path / "cut"
-    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(ref_out), "--seed", "9", "--quiet")
+    fmt_args = ("--log-format", fmt)
+    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(ref_out), "--seed", "9", "--quiet",
+            *fmt_args)
     assert p.returncode == 0, p.stderr
     ses = _ses(out, "s1")
     proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", "session", "--subject", "s1", "--protocol",
-                             str(small), "--out", str(out), "--seed", "9", "--quiet"], cwd=REPO_ROOT,
+                             str(small), "--out", str(out), "--seed", "9", "--quiet", *fmt_args], cwd=REPO_ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         end = time.monotonic() + RUN_TIMEOUT_S
@@ -130,15 +135,17 @@ def test_kill_9_mid_trial_then_resume_gives_the_uninterrupted_summary(tmp_path, 
     assert json.loads((ses / "session.json").read_text())["status"] == "running"  # never marked complete
     for r in done:
         assert check_complete(ses / r["folder"]) is None  # every completed trial intact
-    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(out), "--resume", "--quiet")
+    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(out), "--resume", "--quiet",
+            *fmt_args)
     assert p.returncode == 0, p.stderr
     assert (ses / "summary.csv").read_text() == (_ses(ref_out, "s1") / "summary.csv").read_text()
     # the cut trial's partial log is kept aside, and what reached the disk reads back
     # (the kill lands within a trial almost always; between two trials there is nothing to set aside)
-    aside = [d for d in ses.iterdir() if ".interrupted-" in d.name]
-    assert len(aside) <= 1
-    for d in aside:
-        assert d.name.startswith(f"trial-{len(done):03d}")  # the first trial not done
+    aside = sorted(d for d in ses.iterdir() if ".interrupted-" in d.name)
+    in_flight = 1 if fmt == "csv" else 2  # the trial being closed, and the one running meanwhile
+    assert len(aside) <= in_flight
+    for k, d in enumerate(aside):
+        assert d.name.startswith(f"trial-{len(done) + k:03d}")  # the first trials not done
         if (d / "trial.csv").exists() and (d / "trial.csv").stat().st_size:
             read_rows(d / "trial.csv")
     assert json.loads((ses / "session.json").read_text())["status"] == "complete"

@@ -6,8 +6,11 @@ trial runs in its own folder in the trial log contract; once its logs are
 closed and synced, the subject's road-condition response (the simulated
 subject's judgement, :mod:`bbw_sim.session.subject`, from what it felt in that
 trial) and the scores of sec. 4.3 (:mod:`bbw_sim.session.scoring`) go into one
-fsynced row of summary.csv, and only then does the next trial begin.  The
-folder layout is :mod:`bbw_sim.io.session`'s.
+fsynced row of summary.csv.  In real time (and with CSV logs) only then does
+the next trial begin; a simulated trial's Parquet log is closed, its marker
+written and its summary row appended by a thread while the next trial runs, in
+the same order (:mod:`bbw_sim.io.background`).  The folder layout is
+:mod:`bbw_sim.io.session`'s.
 
 ``--resume`` takes the subject's newest session, re-plans it from the seed in
 its session.json (the same order), keeps every trial summary.csv names, moves
@@ -23,6 +26,7 @@ a rig, with the display's prompts and breaks, is the next part of issue 10.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import hashlib
 import math
@@ -31,12 +35,13 @@ import threading
 import time
 import zlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from .. import __version__, console
 from ..errors import UserError
+from ..io.background import InOrder
 from ..io.session import (STATUS_ABORTED, STATUS_COMPLETE, STATUS_RUNNING, SessionFolder, trial_folder_name,
                           update_participants)
 from ..io.triallog import read_rows, rows_file
@@ -46,7 +51,7 @@ from ..session.protocol import MAX_PRACTICE_TRIALS, PlannedTrial, breaks_after, 
 from ..session.scoring import Response, adaptation_score, road_score
 from ..session.subject import RoadJudge, trial_evidence
 from ..trial import COLUMNS, UNITS, SimConfig, TrialSpec
-from ..analysis.phaseplane import trial_phase_plane
+from ..analysis.phaseplane import PhasePlane, trial_phase_plane
 from ..models.population import MAX_DRIVER_INDEX
 from .simulated import run_logged_trial
 
@@ -119,13 +124,23 @@ def _unscored_row(cfg: SimConfig, p: PlannedTrial, driver: int, folder: Path, su
             "initial_headway_m": cfg.scenario.headway_s * cfg.scenario.initial_speed_m_s, "folder": folder.name}
 
 
+def _closing(logged: Any, s: SessionFolder, row: dict[str, Any]) -> Callable[[], None]:
+    """The job that makes a trial whole on disk, in order: its logs closed and its completion marker
+    written (LoggedTrial.close), then its row appended to summary.csv."""
+
+    def job() -> None:
+        logged.close()
+        s.append_summary(SUMMARY_COLUMNS, row)
+
+    return job
+
+
 def _trial_row(cfg: SimConfig, p: PlannedTrial, driver: int, folder: Path, summary: dict[str, Any],
-               response: int | None, rows: dict[str, np.ndarray]) -> dict[str, Any]:
-    """The trial's summary.csv row; ``rows`` is its trial.csv as logged (read once by the caller)."""
+               response: int | None, pp: PhasePlane) -> dict[str, Any]:
+    """The trial's summary.csv row; ``pp`` is the phase plane of its rows as logged."""
     sit = cfg.scenario.situations[p.situation]
     wet = sit.road != "dry"
     headway = cfg.scenario.headway_s * cfg.scenario.initial_speed_m_s
-    pp = trial_phase_plane(rows)
     collided = summary["outcome"] == "collision"
     stopped = summary["outcome"] == "stopped"
 
@@ -227,7 +242,8 @@ def _live_trial(cfg: SimConfig, spec: TrialSpec, folder: Path, screen: Any, with
 def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed: int, resume: bool,
                 rig: str = "sim", with_plant: bool = False, display: str = "auto", driver: int | None = None,
                 quiet: bool = False, plot: bool = False, monitor: bool = True,
-                monitor_udp: tuple[str, int] | None = None, row_format: str = "csv") -> int:
+                monitor_udp: tuple[str, int] | None = None, row_format: str = "csv",
+                on_trial: Callable[[dict[str, Any], PhasePlane], None] | None = None) -> int:
     """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal (any of
     :data:`bbw_sim.run.live.driver.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
     in one: session.json then says ``aborted`` with ``ended`` set, and ``--resume`` goes on).
@@ -237,7 +253,8 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     ``cfg.rig`` set: real time on that rig, a person on it who answers on the display
     (:class:`PersonAtDisplay`), or with ``with_plant`` the virtual plant and its simulated subject.
     ``row_format`` (simulated time only): the trials' rows as trial.csv or trial.parquet
-    (:data:`bbw_sim.io.triallog.ROW_FORMATS`; a real-time trial always logs its rows as CSV)."""
+    (:data:`bbw_sim.io.triallog.ROW_FORMATS`; a real-time trial always logs its rows as CSV).
+    ``on_trial(row, phase_plane)``: called with each scored trial's summary row and phase plane."""
     realtime = cfg.rig is not None
     proto_path = resolve_protocol(protocol)
     proto = load_protocol(proto_path, cfg)
@@ -340,6 +357,10 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     old = {sig: signal.signal(sig, on_signal) for sig in STOP_SIGNALS} if on_main else {}
     status = STATUS_ABORTED
     sim_s = 0.0  # s of simulated trial time run by this process
+    # a simulated trial's Parquet log is closed, and its summary row appended, in a thread while the next
+    # trial runs (bbw_sim.io.background); a CSV log is read back from the disk, so it is closed first
+    closer = InOrder("bbw-sim-trial-close") if not realtime and row_format == "parquet" else None
+    unclosed: list[Any] = []  # a trial run whose logs are neither closed nor handed to the closer
     wall0 = time.monotonic()
     trials = current_plan()
     try:
@@ -379,7 +400,9 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                                      f"(protocol on_rig_fault: continue)")
                         continue
                 else:
-                    logged = run_logged_trial(cfg, spec, folder, row_format=row_format)
+                    logged = run_logged_trial(cfg, spec, folder, row_format=row_format, defer_close=closer is not None)
+                    if logged.close is not None:
+                        unclosed.append(logged)
                     summary, duration_s = logged.result.summary, logged.result.duration_s
                 sim_s += duration_s
                 # what was logged: scored and judged from the disk, or from memory when that is the same (Parquet)
@@ -398,8 +421,15 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                         response = int(judge.respond(ev))
                     if p.practice:
                         learn(p, ev)
-                row = _trial_row(cfg, p, driver, folder, summary, response, rows) | {"response_latency_s": latency}
-                s.append_summary(SUMMARY_COLUMNS, row)
+                pp = trial_phase_plane(rows)
+                row = _trial_row(cfg, p, driver, folder, summary, response, pp) | {"response_latency_s": latency}
+                if on_trial is not None:
+                    on_trial(row, pp)
+                if closer is not None and logged is not None and logged.close is not None:
+                    closer.submit(_closing(logged, s, row))  # once the trial before is closed (raises its error)
+                    unclosed.remove(logged)
+                else:
+                    s.append_summary(SUMMARY_COLUMNS, row)
                 done.add(p.index)
                 said = "" if response is None else f", answered {Response(response).name.lower()} " \
                                                    f"(road score {row['road_score']:+d})"
@@ -415,11 +445,18 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                     s.event("break", after_trial=p.index, seconds=proto.break_s, simulated=person is None)
                     if person is not None:
                         person.rest(proto.break_s, bar)
+        if closer is not None:
+            closer.wait()  # the last trial's logs and summary row (raises the error of a failed write)
         if stop["signal"] is None and all(t.index in done for t in current_plan()):
             status = STATUS_COMPLETE
             if person is not None:
                 person.end(proto.end_screen_s)
     finally:
+        for lt in unclosed:  # run, but not logged whole (an error or a signal came first): no marker
+            lt.abandon()
+        if closer is not None:
+            with contextlib.suppress(BaseException):  # raised above when nothing else was on its way
+                closer.wait()
         for sig, h in old.items():
             signal.signal(sig, h)
         if mon is not None:

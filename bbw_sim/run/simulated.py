@@ -126,6 +126,10 @@ class LoggedTrial:
     out: Path
     wall_s: float
     rows: np.ndarray | None = None  # what was logged, when the log holds it exactly (a Parquet log)
+    #: with ``run_logged_trial(defer_close=True)``: closes the logs and writes the completion marker
+    #: (raises the UserError line of a failed write); ``abandon`` closes them without a marker
+    close: Callable[[], None] | None = None
+    abandon: Callable[[], None] | None = None
 
     def logged_rows(self) -> "Rows":
         """The trial's rows as :func:`~bbw_sim.io.triallog.read_rows` reads them back from the log: from
@@ -140,7 +144,7 @@ class LoggedTrial:
 
 
 def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: Path | None = None,
-                     row_format: str = "csv") -> LoggedTrial:
+                     row_format: str = "csv", defer_close: bool = False) -> LoggedTrial:
     """``bbw-sim trial`` in simulated time: run one trial and write trial.csv (or, with ``row_format``
     "parquet", trial.parquet) and trial.jsonl in ``out``, then the completion marker trial.complete.json.
 
@@ -148,11 +152,17 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     that fails (a full disk, an I/O error) is one :class:`~bbw_sim.errors.UserError` line: the rows
     written so far stay readable (``read_rows`` drops a torn last row and says so), an ``end`` event
     (outcome ``aborted``, ``abort_reason`` ``disk_full`` or ``log_write_failed``) is tried, and the
-    trial gets no completion marker."""
+    trial gets no completion marker.
+
+    ``defer_close`` (a Parquet log, whose rows are in memory): return once the trial has run, with the
+    logs still open; the caller closes them with the result's ``close`` -- in another thread, while the
+    next trial runs (:class:`bbw_sim.io.background.InOrder`) -- or ``abandon``s them."""
     from ..errors import UserError
     from ..io.diskspace import check_free_space, trial_bytes_estimate
     from ..io.triallog import LOG_FORMAT, LogWriteError, TrialLogWriter
 
+    if defer_close and row_format != "parquet":
+        raise ValueError("defer_close needs row_format 'parquet': a CSV is read back from the disk once closed")
     check_free_space(out, trial_bytes_estimate(COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s))
     on_display = None
     if record_frames is not None:
@@ -170,7 +180,17 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         if row_format == "parquet":
             kept.append(rows)
 
-    running = True
+    def close() -> None:
+        try:
+            log.close()
+        except LogWriteError as exc:
+            log.close_incomplete()
+            raise UserError(f"{exc}: the trial ran, but its logs could not be completed (no completion marker); "
+                            f"what was written is kept in {log.folder}") from None
+        except BaseException:
+            log.close_incomplete()
+            raise
+
     try:
         sim = SimCore(cfg, spec)
         log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **sim.metadata(),
@@ -178,18 +198,18 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         result = run_trial(cfg, spec, on_row=log.row if row_format == "csv" else None, on_rows=on_rows, sim=sim,
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
         log.event("end", t_s=result.duration_s, **result.summary)
-        running = False
-        log.close()
     except LogWriteError as exc:
-        if running:
-            log.try_event("end", t_s=round(max(0, log.rows - 1) * cfg.dt, 9), outcome="aborted",
-                          abort_reason="disk_full" if exc.disk_full else "log_write_failed", error=str(exc))
+        log.try_event("end", t_s=round(max(0, log.rows - 1) * cfg.dt, 9), outcome="aborted",
+                      abort_reason="disk_full" if exc.disk_full else "log_write_failed", error=str(exc))
         log.close_incomplete()
-        if running:
-            raise UserError(f"{exc}: trial aborted; the rows written so far are kept in {log.csv_path}") from None
-        raise UserError(f"{exc}: the trial ran, but its logs could not be completed (no completion marker); "
-                        f"what was written is kept in {log.folder}") from None
+        raise UserError(f"{exc}: trial aborted; the rows written so far are kept in {log.csv_path}") from None
     except BaseException:
         log.close_incomplete()
         raise
-    return LoggedTrial(result, Path(out), time.perf_counter() - t0, kept[0] if kept else None)
+    done = LoggedTrial(result, Path(out), time.perf_counter() - t0, kept[0] if kept else None)
+    if defer_close:
+        done.close, done.abandon = close, log.close_incomplete
+        return done
+    close()
+    done.wall_s = time.perf_counter() - t0
+    return done
