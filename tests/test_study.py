@@ -135,6 +135,11 @@ def test_a_study_of_two_drivers_writes_sessions_logs_the_analysis_and_the_compar
         effects = list(csv.DictReader(f))
     assert len(effects) == len(PAPER_TABLE1) + 4 + len(PAPER_CLAIMS)
     assert {e["verdict"] for e in effects} <= VERDICTS and all(e["source"].startswith("Park (2005)") for e in effects)
+    # the study drew Fig. 12 from the phase planes its sessions handed back; read from the logs, it is the same
+    p = bbw("analyze", str(sessions(inproc)), "--out", str(tmp_path / "all"))
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "all" / "fig12_phase_planes.png").read_bytes() == (an / "fig12_phase_planes.png").read_bytes()
+    assert (tmp_path / "all" / "table1.csv").read_bytes() == (an / "table1.csv").read_bytes()
     # any one of the sessions is an ordinary session: analyze and replay --check work on it
     p = bbw("analyze", str(ses(inproc, "002")), "--out", str(tmp_path / "one"))
     assert p.returncode == 0, p.stderr

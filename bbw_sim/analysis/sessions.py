@@ -30,6 +30,8 @@ import html
 import io
 import json
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -37,7 +39,7 @@ from typing import Any, Iterable
 
 from ..errors import LogError, UserError
 from ..io.triallog import read_rows, rows_file
-from .phaseplane import trial_phase_plane
+from .phaseplane import KnownCurves, curve_key, fig12_curve, trial_phase_plane
 from .table1 import CSV_COLUMNS, TABLE1_MODELS, csv_rows, markdown, table1
 
 NUMERIC = ("trial", "experiment", "model", "adaptation_score", "peak_stroke_m", "peak_stroke_rate_m_s",
@@ -121,36 +123,61 @@ def _png(fig: Any) -> bytes:
     return buf.getvalue()
 
 
-def figures(a: Analysed) -> tuple[dict[str, bytes], list[str]]:
-    """The three figures as PNG bytes (name -> bytes), and the trial logs that could not be read."""
+#: Threads reading the emergency trials' logs for Fig. 12 (pyarrow releases the GIL): one per core.
+_READERS = max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def _fig12_curve(t: dict, known: KnownCurves | None = None) -> tuple[Any, str | None]:
+    """One emergency trial's phase plane for Fig. 12 (:func:`fig12_curve`), or the problem that kept
+    its log from being read."""
+    if known:
+        curve = known.get(curve_key(t["session"], t["folder"]))
+        if curve is not None:
+            return curve, None
+    path = rows_file(Path(t["session"]) / t["folder"])
+    try:
+        d = read_rows(path, columns=TRIAL_COLUMNS)
+    except LogError as exc:
+        return None, str(exc)
+    except OSError as exc:
+        return None, f"{path}: cannot be read ({exc.strerror})"
+    lacking = [c for c in TRIAL_COLUMNS if c not in d]
+    if lacking:
+        return None, f"{path} line 1: not a bbw-sim trial log (no column {lacking[0]})"
+    return fig12_curve(trial_phase_plane(d)), None
+
+
+def figures(a: Analysed, known: KnownCurves | None = None) -> tuple[dict[str, bytes], list[str]]:
+    """The three figures as PNG bytes (name -> bytes), and the trial logs that could not be read.
+    ``known``: Fig. 12's curves of some trials (the rest are read from their logs)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from matplotlib.collections import LineCollection
+
     problems: list[str] = []
     out: dict[str, bytes] = {}
+    em = [t for t in _emergencies(a.trials) if t["model"] in TABLE1_MODELS]
+    with ThreadPoolExecutor(max_workers=_READERS) as pool:  # pyarrow reads without the GIL: both cores
+        curves = list(pool.map(lambda t: _fig12_curve(t, known), em))
     fig, axes = plt.subplots(1, len(TABLE1_MODELS), figsize=(13, 4), sharex=True, sharey=True)
     for ax, model in zip(axes, TABLE1_MODELS):
-        for t in _emergencies(a.trials):
+        lines, colors, styles = [], [], []
+        for t, (curve, problem) in zip(em, curves):
             if t["model"] != model:
                 continue
-            path = rows_file(Path(t["session"]) / t["folder"])
-            try:
-                d = read_rows(path, columns=TRIAL_COLUMNS)
-            except LogError as exc:
-                problems.append(str(exc))
+            if problem is not None:
+                problems.append(problem)
                 continue
-            except OSError as exc:
-                problems.append(f"{path}: cannot be read ({exc.strerror})")
-                continue
-            lacking = [c for c in TRIAL_COLUMNS if c not in d]
-            if lacking:
-                problems.append(f"{path} line 1: not a bbw-sim trial log (no column {lacking[0]})")
-                continue
-            pp = trial_phase_plane(d)
             wet = t["road"] == "wet"
-            ax.plot(pp.x_m * 1e3, pp.v_m_s, ":" if wet else "-", color="tab:red" if wet else "tab:blue", lw=0.8)
+            lines.append(curve)
+            colors.append("tab:red" if wet else "tab:blue")
+            styles.append(":" if wet else "-")
+        # one collection per panel: drawn in one pass, some ten times faster than a Line2D per trial
+        ax.add_collection(LineCollection(lines, colors=colors, linestyles=styles, linewidths=0.8))
+        ax.autoscale_view()
         ax.plot([], [], "-", color="tab:blue", label="dry")
         ax.plot([], [], ":", color="tab:red", label="wet/icy")
         ax.axhline(0.0, color="0.6", lw=0.6)
@@ -182,15 +209,17 @@ def figures(a: Analysed) -> tuple[dict[str, bytes], list[str]]:
     return out, problems
 
 
-def analyze(paths: Iterable[str | Path], out: str | Path) -> tuple[Path, Analysed]:
-    """Write the tables, figures and report of the sessions in ``paths`` into the new folder ``out``."""
+def analyze(paths: Iterable[str | Path], out: str | Path, known: KnownCurves | None = None) -> tuple[Path, Analysed]:
+    """Write the tables, figures and report of the sessions in ``paths`` into the new folder ``out``.
+    ``known``: Fig. 12's curves of trials whose logs need not be read again (``bbw-sim study`` has them
+    from its sessions)."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} is not empty; an analysis never overwrites: choose another --out")
     a = read_sessions(paths)
     em = _emergencies(a.trials)
     cells = table1(em, group_of=lambda t: f"sub-{t['subject']}") + table1(em)
-    pngs, log_problems = figures(a)
+    pngs, log_problems = figures(a, known)
     a.problems += log_problems
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -69,6 +69,7 @@ from ..config import ConfigError, read_yaml, validate
 from ..errors import UserError
 from ..io.diskspace import MB, free_bytes, margin
 from ..io.session import STATUS_COMPLETE, update_participants
+from ..analysis.phaseplane import curve_key
 from ..io.triallog import fsync_folder
 from ..models.population import MAX_DRIVER_INDEX, draw_driver
 from ..session.protocol import load_protocol, plan, resolve_protocol
@@ -103,6 +104,9 @@ DASK_CONNECT_TIMEOUT_S = 3.0  # s, an unreachable --dask address is refused afte
 #: Dask re-runs a chunk whose task failed this many times (a lost worker is re-run by Dask itself,
 #: up to its distributed.scheduler.allowed-failures).
 DASK_RETRIES = 2
+#: Fig. 12's curves the drivers' sessions hand back are kept for the analysis up to this many bytes
+#: (about 1.5 MB a park2005 driver: 340 drivers); the analysis reads the other trials' logs again.
+KNOWN_CURVES_MAX_BYTES = 512 * MB  # B
 MAX_POOL_RESTARTS = 3  # a pool whose worker process died is rebuilt this many times, then the study stops
 DASK_ADDRESS = re.compile(r"(?:tcp|tls|ucx|inproc)://\S+")
 PR_SET_PDEATHSIG = 1  # linux/prctl.h: a worker process gets a signal when the study's process dies
@@ -290,6 +294,9 @@ class DriverResult:
     wall_s: float = 0.0
     host: str = ""
     error: str = ""
+    #: Fig. 12's curves of the emergency trials this run scored (trial folder -> (n, 2) array:
+    #: bbw_sim.analysis.sessions.fig12_curve): the analysis need not read those logs again
+    curves: dict[str, Any] = field(default_factory=dict)
 
 
 _CHUNK_LOCK = threading.Lock()  # one chunk at a time in a Dask worker process
@@ -329,6 +336,7 @@ def logged_rows(ses: Path) -> tuple[int, int]:
 
 
 def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
+    from ..analysis.phaseplane import fig12_curve
     from .session import run_session
 
     out = Path(job.out)
@@ -342,9 +350,16 @@ def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
         shutil.rmtree(root)  # begun, but no session.json yet: nothing of it counts
     before = logged_rows(ses)[1] if status is not None else 0
     wall0, cpu0 = time.monotonic(), time.thread_time()
+    curves: dict[str, Any] = {}
+
+    def keep_curve(row: dict[str, Any], pp: Any) -> None:
+        if row["lead_event"] == "emergency":
+            curves[row["folder"]] = fig12_curve(pp)
+
     if status != STATUS_COMPLETE:
         rc = run_session(job.cfg, subject=d.label, protocol=job.protocol, out=root, seed=d.seed,
-                         resume=status is not None, driver=d.index, quiet=True, row_format=job.row_format)
+                         resume=status is not None, driver=d.index, quiet=True, row_format=job.row_format,
+                         on_trial=keep_curve)
         if rc != 0:
             return DriverResult(d.label, "stopped", host=host)
     trials, rows = logged_rows(ses)
@@ -353,7 +368,7 @@ def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
     fsync_folder(target.parent)
     shutil.rmtree(root, ignore_errors=True)
     return DriverResult(d.label, "done", trials, rows - before, time.thread_time() - cpu0,
-                        time.monotonic() - wall0, host)
+                        time.monotonic() - wall0, host, curves=curves)
 
 
 def run_chunk(job: ChunkJob) -> list[DriverResult]:
@@ -628,6 +643,9 @@ class StudyReport:
     analysis: Path | None = None
     log_bytes_estimate: int = 0
     finished: int = 0  # drivers finished in all, after this call
+    #: Fig. 12's curves from the sessions this call ran (bbw_sim.analysis.sessions.KnownCurves)
+    curves: dict[tuple[str, str], Any] = field(default_factory=dict)
+    curves_bytes: int = 0
 
 
 def _manifest(cfg: SimConfig, drivers: list[Driver], seed: int, proto_path: Path, vary: Path | None,
@@ -727,7 +745,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     shutil.rmtree(out / STAGING, ignore_errors=True)
     if analyse:
         a0 = time.monotonic()
-        rep.analysis, rep.effects = _analyse(out, drivers)
+        rep.analysis, rep.effects = _analyse(out, drivers, rep.curves)
         rep.analysis_wall_s = time.monotonic() - a0
         _event(out, "analysis", folder=str(rep.analysis), wall_s=round(rep.analysis_wall_s, 3))
     rep.status = STATUS_COMPLETE_STUDY
@@ -768,6 +786,14 @@ def _run(out: Path, cfg: SimConfig, people: Sequence[Driver], jobs: Sequence[Chu
         update_participants(out / SESSIONS, d.label, {"simulated_driver": d.index, "session_seed": d.seed} | traits)
         recorded.add(d.label)
 
+    def keep_curves(r: DriverResult) -> None:
+        size = sum(c.nbytes for c in r.curves.values())
+        if rep.curves_bytes + size > KNOWN_CURVES_MAX_BYTES:
+            return
+        rep.curves_bytes += size
+        ses = final_session(out, r.label)
+        rep.curves.update({curve_key(ses, folder): c for folder, c in r.curves.items()})
+
     bar = console.StudyProgress(rep.drivers, rep.drivers * rep.trials_per_driver, quiet=quiet)
 
     def report(rs: list[DriverResult]) -> None:
@@ -777,6 +803,7 @@ def _run(out: Path, cfg: SimConfig, people: Sequence[Driver], jobs: Sequence[Chu
                 rep.ran += 1
                 rep.steps += r.steps
                 rep.cpu_s += r.cpu_s
+                keep_curves(r)
                 participant(by_label[r.label])
                 _event(out, "driver", subject=r.label, status="done", trials=r.trials, steps=r.steps,
                        cpu_s=round(r.cpu_s, 3), wall_s=round(r.wall_s, 3), host=r.host)
@@ -811,9 +838,10 @@ def _run(out: Path, cfg: SimConfig, people: Sequence[Driver], jobs: Sequence[Chu
     return stopped
 
 
-def _analyse(out: Path, drivers: int) -> tuple[Path, list[Any]]:
+def _analyse(out: Path, drivers: int, known: dict[tuple[str, str], Any] | None = None) -> tuple[Path, list[Any]]:
     """Table 1, Figs. 12-14 and the report of every session, then the comparison with the paper, into
-    DIR/analysis (written beside it first, renamed when whole: an analysis cut short is redone)."""
+    DIR/analysis (written beside it first, renamed when whole: an analysis cut short is redone).
+    ``known``: Fig. 12's curves the sessions handed back (the other trials' logs are read)."""
     from ..analysis.sessions import analyze
     from ..analysis.study import compare_with_paper, write_comparison
     from ..analysis.table1 import table1
@@ -826,7 +854,7 @@ def _analyse(out: Path, drivers: int) -> tuple[Path, list[Any]]:
     shutil.rmtree(partial, ignore_errors=True)
     with warnings.catch_warnings():  # scipy on samples that are all alike (every reach to the end stop): p is nan
         warnings.simplefilter("ignore", RuntimeWarning)
-        _, a = analyze([out / SESSIONS], partial)
+        _, a = analyze([out / SESSIONS], partial, known)
         em = [t for t in a.trials if t["lead_event"] == "emergency" and math.isfinite(t["peak_stroke_m"])]  # Table 1's trials, as analyze's
         effects = compare_with_paper(a.trials, table1(em))
     for p in a.problems:
