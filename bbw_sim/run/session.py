@@ -26,7 +26,6 @@ a rig, with the display's prompts and breaks, is the next part of issue 10.
 
 from __future__ import annotations
 
-import contextlib
 import datetime as _dt
 import hashlib
 import math
@@ -455,8 +454,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         for lt in unclosed:  # run, but not logged whole (an error or a signal came first): no marker
             lt.abandon()
         if closer is not None:
-            with contextlib.suppress(BaseException):  # raised above when nothing else was on its way
-                closer.wait()
+            closer.close()  # a failed close was raised above, unless something else was on its way
         for sig, h in old.items():
             signal.signal(sig, h)
         if mon is not None:
