@@ -1,5 +1,5 @@
-"""Closing a trial's logs while the next runs (bbw_sim.io.background) and writing them past the page
-cache (bbw_sim.io.triallog.write_new_direct)."""
+"""Closing a trial's logs while the next runs (bbw_sim.io.background) and writing a file from a reused
+buffer (bbw_sim.io.triallog.write_new_from)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from bbw_sim.io.background import InOrder
-from bbw_sim.io.triallog import aligned_buffer, write_new_direct
+from bbw_sim.io.triallog import write_buffer, write_new_from
 
 JOB_S = 0.02  # s, how long a test job takes (only to let the next one queue up behind it)
 
@@ -60,34 +60,16 @@ def test_a_job_runs_in_another_thread_while_the_caller_goes_on():
     assert not q.busy
 
 
-def _folders(tmp_path: Path) -> list[Path]:
-    """A folder on this test's file system, and one on a tmpfs (no O_DIRECT there, or a different one) if any."""
-    out = [tmp_path]
-    shm = Path("/dev/shm")
-    if shm.is_dir() and os.access(shm, os.W_OK):
-        d = shm / f"bbw-sim-test-{os.getpid()}-{tmp_path.name}"
-        d.mkdir()
-        out.append(d)
-    return out
-
-
 @pytest.mark.parametrize("n", [0, 1, 4095, 4096, 4097, 3 * 1024 * 1024 + 17])
-def test_a_file_written_past_the_page_cache_holds_exactly_its_bytes(tmp_path, n):
+def test_a_file_written_from_a_reused_buffer_holds_exactly_its_bytes(tmp_path, n):
     data = os.urandom(n)
-    for folder in _folders(tmp_path):
-        try:
-            buf = aligned_buffer(n + 4096)
-            buf[:n] = data
-            buf[n:n + 16] = b"x" * 16  # whatever follows in the buffer is not written
-            p = folder / f"f{n}"
-            write_new_direct(p, buf, n)
-            assert p.read_bytes() == data
-            assert hashlib.sha256(p.read_bytes()).hexdigest() == hashlib.sha256(data).hexdigest()
-            with pytest.raises(FileExistsError):  # never overwritten
-                write_new_direct(p, buf, n)
-            assert p.read_bytes() == data
-        finally:
-            if folder != tmp_path:
-                for f in folder.iterdir():
-                    f.unlink()
-                folder.rmdir()
+    buf = write_buffer(n + 16)
+    buf[:n] = data
+    buf[n:n + 16] = b"x" * 16  # whatever follows in the buffer is not written
+    p = tmp_path / f"f{n}"
+    write_new_from(p, buf, n)
+    assert p.read_bytes() == data
+    assert hashlib.sha256(p.read_bytes()).hexdigest() == hashlib.sha256(data).hexdigest()
+    with pytest.raises(FileExistsError):  # never overwritten
+        write_new_from(p, buf, n)
+    assert p.read_bytes() == data

@@ -169,75 +169,36 @@ def _write_new_synced(path: Path, mode: str, write: Callable[[Any], object]) -> 
             raise
 
 
-#: B, the alignment of a write past the page cache (O_DIRECT): buffer address, offset and length.  4 KiB
-#: covers every logical block size of today's disks (512 B or 4 KiB).
-DIRECT_ALIGN_BYTES = 4096
-_direct_buffers = threading.local()  # one page-aligned buffer per thread, kept: fresh memory costs faults
+_write_buffers = threading.local()  # one buffer per thread, kept: fresh memory costs page faults
 
 
-def aligned_buffer(size: int) -> mmap.mmap:
-    """A page-aligned buffer (anonymous mmap) of at least ``size`` bytes, this thread's own and reused,
-    for :func:`write_new_direct`: what is in it is overwritten by the next call in this thread."""
-    buf = getattr(_direct_buffers, "buf", None)
+def write_buffer(size: int) -> mmap.mmap:
+    """A buffer (anonymous mmap) of at least ``size`` bytes, this thread's own and reused, to encode a
+    file into before :func:`write_new_from`: what is in it is overwritten by the next use in this thread."""
+    buf = getattr(_write_buffers, "buf", None)
     if buf is None or len(buf) < size:
         if buf is not None:
             buf.close()
-        buf = mmap.mmap(-1, max(_aligned(size), 1 << 20))
-        _direct_buffers.buf = buf
+        buf = mmap.mmap(-1, max(size, 1 << 20))
+        _write_buffers.buf = buf
     return buf
 
 
-def _aligned(n: int) -> int:
-    return -(-n // DIRECT_ALIGN_BYTES) * DIRECT_ALIGN_BYTES
+def write_new_from(path: Path, buf: Any, n: int) -> None:
+    """Create ``path`` (never overwriting) holding the first ``n`` bytes of ``buf``, on the disk when
+    this returns (fsynced).  An OSError leaves what is there and propagates.
 
-
-def write_new_direct(path: Path, buf: mmap.mmap, n: int) -> None:
-    """Create ``path`` (never overwriting) holding the first ``n`` bytes of ``buf`` (an
-    :func:`aligned_buffer`; what follows them in it is zeroed), on the disk when this returns
-    (fsynced).  Written past the page cache (``O_DIRECT``) where the file system takes it: a trial's
-    Parquet file is not read again soon, and filling the page cache with a study's gigabytes costs more
-    CPU than making them (some 8 ms per MB on a virtual machine, against 0.2 ms past it).  Elsewhere
-    (tmpfs, macOS: no O_DIRECT) an ordinary write.  An OSError leaves what is there and propagates."""
-    padded = _aligned(n)
-    if len(buf) < padded:
-        raise ValueError(f"a buffer of {len(buf)} B cannot be written as {padded} B")
-    direct = getattr(os, "O_DIRECT", 0)
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    (Written past the page cache with O_DIRECT, a study's logs cost this VM less CPU, but each such
+    write stalled a real-time loop running beside it by several ms: not done.)"""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o644)
     try:
-        fd = os.open(path, flags | direct, 0o644)
-    except OSError as exc:
-        if not direct or exc.errno != errno.EINVAL:
-            raise
-        fd, direct = os.open(path, flags, 0o644), 0  # a file system without O_DIRECT refuses the open
-    view = memoryview(buf)
-    try:
-        if direct:
-            buf[n:padded] = bytes(padded - n)
-            try:
-                _write_all(fd, view[:padded])
-                os.ftruncate(fd, n)  # the padding off again
-            except OSError as exc:
-                if exc.errno != errno.EINVAL:
-                    raise
-                import fcntl  # (Linux: O_DIRECT is there)
-
-                # opened, but the file system will not write past its cache after all: the ordinary way
-                fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~direct)
-                os.ftruncate(fd, 0)
-                os.lseek(fd, 0, os.SEEK_SET)
-                _write_all(fd, view[:n])
-        else:
-            _write_all(fd, view[:n])
+        with memoryview(buf) as view:
+            done = 0
+            while done < n:
+                done += os.write(fd, view[done:n])
         os.fsync(fd)
     finally:
-        view.release()
         os.close(fd)
-
-
-def _write_all(fd: int, view: memoryview) -> None:
-    done = 0
-    while done < len(view):
-        done += os.write(fd, view[done:])
 
 
 def _abandon(f: Any) -> None:
@@ -398,9 +359,9 @@ class ParquetRowFile:
         arrays = [pa.Array.from_buffers(pa.float64(), len(data), [None, pa.py_buffer(cols[j])])
                   for j in range(len(self.columns))]
         table = pa.Table.from_arrays(arrays, schema=schema)
-        # encoded straight into this thread's aligned buffer (no growing, no copy, no fresh memory), written
-        # from there past the page cache; the bound: the raw values, lz4's worst case and the metadata
-        buf = aligned_buffer(int(cols.nbytes * PARQUET_BOUND_RATIO) + PARQUET_BOUND_EXTRA_BYTES)
+        # encoded straight into this thread's buffer (no growing, no copy, no fresh memory) and written from
+        # there; the bound: the raw values, lz4's worst case and the metadata
+        buf = write_buffer(int(cols.nbytes * PARQUET_BOUND_RATIO) + PARQUET_BOUND_EXTRA_BYTES)
         target = pa.py_buffer(buf)
         sink = pa.FixedSizeBufferWriter(target)
         try:
@@ -412,7 +373,7 @@ class ParquetRowFile:
         with memoryview(buf) as mv:
             digest = (n, hashlib.sha256(mv[:n]).hexdigest())  # for the marker: not read back from the disk
         try:
-            write_new_direct(self.path, buf, n)
+            write_new_from(self.path, buf, n)
         except OSError as exc:
             self.failed = LogWriteError(self.path, exc)
             raise self.failed from None
