@@ -1,18 +1,17 @@
-"""Closing a trial's logs while the next runs (bbw_sim.io.background) and writing a file from a reused
-buffer (bbw_sim.io.triallog.write_new_from)."""
+"""Closing a trial's logs while the next runs (bbw_sim.io.background), and the Parquet writer's reused
+buffer (bbw_sim.io.triallog.write_buffer)."""
 
 from __future__ import annotations
 
-import hashlib
-import os
 import threading
 import time
-from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bbw_sim.io.background import InOrder
-from bbw_sim.io.triallog import write_buffer, write_new_from
+from bbw_sim.io.triallog import TrialLogWriter, check_complete, read_rows
+from bbw_sim.trial import COLUMNS, UNITS
 
 JOB_S = 0.02  # s, how long a test job takes (only to let the next one queue up behind it)
 
@@ -60,16 +59,16 @@ def test_a_job_runs_in_another_thread_while_the_caller_goes_on():
     assert not q.busy
 
 
-@pytest.mark.parametrize("n", [0, 1, 4095, 4096, 4097, 3 * 1024 * 1024 + 17])
-def test_a_file_written_from_a_reused_buffer_holds_exactly_its_bytes(tmp_path, n):
-    data = os.urandom(n)
-    buf = write_buffer(n + 16)
-    buf[:n] = data
-    buf[n:n + 16] = b"x" * 16  # whatever follows in the buffer is not written
-    p = tmp_path / f"f{n}"
-    write_new_from(p, buf, n)
-    assert p.read_bytes() == data
-    assert hashlib.sha256(p.read_bytes()).hexdigest() == hashlib.sha256(data).hexdigest()
-    with pytest.raises(FileExistsError):  # never overwritten
-        write_new_from(p, buf, n)
-    assert p.read_bytes() == data
+def test_parquet_logs_written_one_after_another_from_the_reused_buffer_read_back_exactly(tmp_path):
+    """A thread's write buffer is reused: a smaller file after a larger one must not carry its bytes, and
+    each marker's SHA-256 (taken from the buffer, not the disk) must be the file's."""
+    rng = np.random.default_rng(7)
+    for k, n in enumerate((20_000, 300, 5_000)):
+        data = rng.standard_normal((n, len(COLUMNS)))
+        log = TrialLogWriter(tmp_path / f"t{k}", columns=COLUMNS, row_format="parquet", units=UNITS)
+        log.row_block(data)
+        log.event("end", t_s=0.0)
+        log.close()
+        assert check_complete(tmp_path / f"t{k}") is None  # sizes and SHA-256 against the files on disk
+        rows = read_rows(tmp_path / f"t{k}" / "trial.parquet")
+        assert all(np.array_equal(rows[c], data[:, j]) for j, c in enumerate(COLUMNS))

@@ -174,31 +174,14 @@ _write_buffers = threading.local()  # one buffer per thread, kept: fresh memory 
 
 def write_buffer(size: int) -> mmap.mmap:
     """A buffer (anonymous mmap) of at least ``size`` bytes, this thread's own and reused, to encode a
-    file into before :func:`write_new_from`: what is in it is overwritten by the next use in this thread."""
-    buf = getattr(_write_buffers, "buf", None)
+    file into before it is written: what is in it is overwritten by the next use in this thread."""
+    buf = getattr(_write_buffers, "buf", None)  # (closed only here, with no view of it left)
     if buf is None or len(buf) < size:
         if buf is not None:
             buf.close()
         buf = mmap.mmap(-1, max(size, 1 << 20))
         _write_buffers.buf = buf
     return buf
-
-
-def write_new_from(path: Path, buf: Any, n: int) -> None:
-    """Create ``path`` (never overwriting) holding the first ``n`` bytes of ``buf``, on the disk when
-    this returns (fsynced).  An OSError leaves what is there and propagates.
-
-    (Written past the page cache with O_DIRECT, a study's logs cost this VM less CPU, but each such
-    write stalled a real-time loop running beside it by several ms: not done.)"""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o644)
-    try:
-        with memoryview(buf) as view:
-            done = 0
-            while done < n:
-                done += os.write(fd, view[done:n])
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def _abandon(f: Any) -> None:
@@ -370,10 +353,12 @@ class ParquetRowFile:
         finally:
             sink.close()
             del sink, target  # the buffer's export ends here (the next trial may grow it)
-        with memoryview(buf) as mv:
-            digest = (n, hashlib.sha256(mv[:n]).hexdigest())  # for the marker: not read back from the disk
+        # (written past the page cache with O_DIRECT, a study's logs cost this VM less CPU, but each such
+        # write stalled a real-time loop running beside it by several ms: not done)
         try:
-            write_new_from(self.path, buf, n)
+            with memoryview(buf) as mv, mv[:n] as encoded:
+                digest = (n, hashlib.sha256(encoded).hexdigest())  # for the marker: not read back from the disk
+                _write_new_synced(self.path, "xb", lambda f: f.write(encoded))
         except OSError as exc:
             self.failed = LogWriteError(self.path, exc)
             raise self.failed from None
@@ -523,8 +508,8 @@ def write_marker(folder: str | Path, stem: str, files: Iterable[str], rows: int,
     """Write ``<stem>.complete.json`` in ``folder`` -- call it only once ``files`` (names in
     ``folder``) are flushed, fsynced and closed -- then fsync it and the folder.  Raises
     :class:`LogWriteError` if it cannot be written (then the trial has no marker).  ``digests``:
-    (bytes, SHA-256) of some of the files, taken from what was written (a file written past the page
-    cache is not read back from the disk to be hashed)."""
+    (bytes, SHA-256) of some of the files, taken from the bytes as they were written (those files are
+    not read back to be hashed)."""
     folder = Path(folder)
     listed = []
     for name in files:

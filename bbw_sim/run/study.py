@@ -72,6 +72,7 @@ from ..io.session import STATUS_COMPLETE, update_participants
 from ..analysis.phaseplane import curve_key
 from ..io.triallog import fsync_folder
 from ..models.population import MAX_DRIVER_INDEX, draw_driver
+from ..rt.procstat import usable_cpus
 from ..session.protocol import load_protocol, plan, resolve_protocol
 from ..trial import COLUMNS, SimConfig
 
@@ -295,7 +296,7 @@ class DriverResult:
     host: str = ""
     error: str = ""
     #: Fig. 12's curves of the emergency trials this run scored (trial folder -> (n, 2) array:
-    #: bbw_sim.analysis.sessions.fig12_curve): the analysis need not read those logs again
+    #: bbw_sim.analysis.phaseplane.fig12_curve): the analysis need not read those logs again
     curves: dict[str, Any] = field(default_factory=dict)
 
 
@@ -643,7 +644,7 @@ class StudyReport:
     analysis: Path | None = None
     log_bytes_estimate: int = 0
     finished: int = 0  # drivers finished in all, after this call
-    #: Fig. 12's curves from the sessions this call ran (bbw_sim.analysis.sessions.KnownCurves)
+    #: Fig. 12's curves from the sessions this call ran (bbw_sim.analysis.phaseplane.KnownCurves)
     curves: dict[tuple[str, str], Any] = field(default_factory=dict)
     curves_bytes: int = 0
 
@@ -695,8 +696,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
         raise UserError(f"--drivers {drivers}: at most {MAX_STUDY_DRIVERS} drivers in one study")
     if chunk_size < 1:
         raise UserError(f"--chunk-size {chunk_size}: a chunk holds at least 1 driver")
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    workers = cpus if workers is None else workers
+    workers = usable_cpus() if workers is None else workers
     if workers < 1:
         raise UserError(f"--workers {workers}: at least 1")
     if dask is not None and dask != "local" and not DASK_ADDRESS.fullmatch(dask):

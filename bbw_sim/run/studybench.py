@@ -31,6 +31,7 @@ from typing import Any, Callable, Sequence
 
 from .. import console
 from ..errors import EXIT_USER_ERROR, UserError
+from ..rt.procstat import usable_cpus
 from ..trial import SimConfig, TrialSpec, load_config
 
 #: Issue 12's target: this many drivers through the whole protocol ...
@@ -165,7 +166,7 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
     from .study import study
 
     cfg = load_config()
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cpus = usable_cpus()
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     console.info(f"bench-study: {cpus} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the start "
                  f"(a busy machine is slower: these are this machine's figures now, not a timed test)")
