@@ -30,6 +30,7 @@ import html
 import io
 import json
 import math
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +39,6 @@ from typing import Any, Iterable
 
 from ..errors import LogError, UserError
 from ..io.triallog import read_rows, rows_file
-from ..rt.procstat import usable_cpus
 from .phaseplane import KnownCurves, curve_key, fig12_curve, trial_phase_plane
 from .table1 import CSV_COLUMNS, TABLE1_MODELS, csv_rows, markdown, table1
 
@@ -124,7 +124,8 @@ def _png(fig: Any) -> bytes:
 
 
 #: Threads reading the emergency trials' logs for Fig. 12 (pyarrow releases the GIL): one per core.
-_READERS = usable_cpus()
+# (rt.procstat.usable_cpus is the same count, but analysis may not import rt: tests/test_architecture.py)
+_READERS = max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def _fig12_curve(t: dict, known: KnownCurves | None = None) -> tuple[Any, str | None]:
