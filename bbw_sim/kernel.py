@@ -7,12 +7,21 @@ the module keeps the plain Python function, which is what the real-time loop and
 per-tick caller run (a call into compiled code from Python costs a few microseconds of
 argument conversion, more than most of these functions take).
 
-:func:`compiled` returns the same function compiled by ``numba.njit(cache=True, nogil=True)``: a copy of
+:func:`compiled` returns the same function compiled by ``numba.njit(cache=True, nogil=True,
+error_model="numpy")``: a copy of
 its code whose global names of other kernels are bound to *their* compiled forms, so a
 compiled function calls compiled functions all the way down.  A whole trial in simulated
 time (:mod:`bbw_sim.trial.fastloop`) runs as one such call.  So ``bbw-sim trial``, the study
 and the real-time loop step the same source, and a test holds the two forms to 1e-9
 (tests/test_kernel.py).
+
+``error_model="numpy"``: a float division by zero gives inf or nan (IEEE 754) instead of raising
+ZeroDivisionError, so numba emits no test and branch before each division; a whole compiled trial
+runs about a quarter faster (20 trials: 270 to 196 ms, 2026-12-14) and every value is the same bit
+for bit (120 trials of Models 1-5 in the four situations).  The kernels guard the divisions that can
+meet a zero (a gap of zero, a lead car at rest) and the schema bounds the configuration's divisors;
+were one still to divide by zero, the plain form would raise while the compiled form carried on with
+inf or nan, and the test of the two forms would tell them apart.
 
 Set ``BBW_SIM_JIT=0`` to run everything in plain Python (no numba needed); numba compiles a
 kernel on its first use and caches the machine code (:func:`cache_dir`).
@@ -35,6 +44,8 @@ _KERNELS: dict[str, Callable[..., Any]] = {}
 _COMPILED: dict[str, Any] = {}
 #: environment variable that turns compilation off ("0")
 JIT_ENV = "BBW_SIM_JIT"
+#: how compiled kernels treat a float division by zero: IEEE 754's inf/nan, no check (module docstring)
+ERROR_MODEL = "numpy"
 
 
 def kernel(fn: F) -> F:
@@ -100,7 +111,8 @@ def _compile_all() -> None:
         g = dict(fn.__globals__)
         copy = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
         copy.__qualname__, copy.__module__, copy.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
-        made[key] = numba.njit(cache=True, nogil=True)(copy)  # nogil: a thread closes the last trial meanwhile
+        # nogil: a thread closes the last trial meanwhile; error_model: see the module's docstring
+        made[key] = numba.njit(cache=True, nogil=True, error_model=ERROR_MODEL)(copy)
         copies.append((copy, fn))
     # bind every global name that refers to a kernel (a function or a module attribute) to its compiled form
     by_fn = {id(_KERNELS[k]): made[k] for k in _KERNELS}
