@@ -504,9 +504,12 @@ def _run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
             _request_stop(left)
             ex.shutdown(wait=True, cancel_futures=True)  # Ctrl-C: the running drivers end their trial
             raise
-        ex.shutdown(wait=True, cancel_futures=True)
         left = [j for j in left if j not in reported]
-        if not broken or not left or stop:
+        if not broken:  # every future is done: the idle workers exit (0.5 s) while the analysis runs
+            ex.shutdown(wait=False)
+            return
+        ex.shutdown(wait=True, cancel_futures=True)
+        if not left or stop:
             return
         console.warn(f"a worker process died; the chunks not finished (drivers "
                      f"{', '.join(d.label for j in left for d in j.drivers)}) run again in a new pool")
