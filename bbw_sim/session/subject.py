@@ -230,6 +230,9 @@ class RoadJudge:
     rng: np.random.Generator
     _force: list[np.ndarray] = field(default_factory=list, repr=False)
     _decel: list[np.ndarray] = field(default_factory=list, repr=False)
+    #: the references learned so far (cue name, bins -> reference), made once per practice set: every
+    #: experiment trial reads the same ones (two nanmedians of the stack a trial, 0.6 ms, otherwise)
+    _refs: dict[tuple[str, int], np.ndarray] = field(default_factory=dict, repr=False)
 
     def _sigma(self, weber: float) -> float:
         return math.log1p(weber)
@@ -242,6 +245,7 @@ class RoadJudge:
         p = self.params
         self._force.append(self._perceived(evidence.force_n, p.stiffness_weber_fraction))
         self._decel.append(self._perceived(evidence.decel_m_s2, p.decel_weber_fraction))
+        self._refs.clear()
 
     @staticmethod
     def _reference(trials: list[np.ndarray], nb: int, rule: str) -> np.ndarray:
@@ -268,7 +272,9 @@ class RoadJudge:
         for name, trials, rule, values, weights, weber in (
                 ("force", self._force, "median", evidence.force_n, evidence.force_s, p.stiffness_weber_fraction),
                 ("decel", self._decel, "midrange", evidence.decel_m_s2, evidence.decel_s, p.decel_weber_fraction)):
-            ref = self._reference(trials, nb, rule)
+            ref = self._refs.get((name, nb))
+            if ref is None:
+                ref = self._refs[(name, nb)] = self._reference(trials, nb, rule)
             e = _log_evidence(np.asarray(values, float), np.asarray(weights, float), stroke, ref)
             out[name] = 0.0 if e is None else e / self._sigma(weber) + float(self.rng.standard_normal())
         out["pulsation"] = evidence.pulsation_ratio * math.exp(
