@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import shutil
+import sys
 import textwrap
 
 import numpy as np
@@ -96,3 +97,66 @@ def test_an_analysis_never_overwrites(sessions, tmp_path):
         analyze([sessions], tmp_path / "a")
     with pytest.raises(UserError, match="no session"):
         analyze([tmp_path / "a"], tmp_path / "b")
+
+
+def _no_child_left() -> bool:
+    import os
+
+    try:
+        os.waitpid(-1, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="drawn_beside forks on Linux only")
+def test_a_figure_drawn_beside_is_the_figure_drawn_here(monkeypatch):
+    """Fig. 12 is drawn in a forked copy of the process: the bytes that come back are those drawn in
+    the process itself, and no copy is left behind."""
+    import io
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from bbw_sim.analysis import sessions as S
+
+    monkeypatch.setattr(S, "_READERS", 2)  # a second core, as drawn_beside wants, on any machine
+    fig, ax = plt.subplots()
+    ax.plot(np.linspace(0, 1, 500), np.sin(np.linspace(0, 30, 500)))
+    parent = os.getpid()
+    pids: list[int] = []
+
+    def draw() -> bytes:
+        pids.append(os.getpid())  # (seen by the process that appends: here only when drawn here)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        return buf.getvalue()
+
+    here = draw()
+    pids.clear()
+    get = S.drawn_beside(draw)
+    assert get() == here
+    assert pids == []  # not drawn in this process: in the copy
+    assert _no_child_left()
+    plt.close(fig)
+    assert parent == os.getpid()
+
+
+def test_a_copy_that_fails_is_drawn_here_instead(monkeypatch):
+    import os
+
+    from bbw_sim.analysis import sessions as S
+
+    monkeypatch.setattr(S, "_READERS", 2)
+    parent = os.getpid()
+
+    def draw() -> bytes:
+        if os.getpid() != parent:
+            raise RuntimeError("the copy fails")
+        return b"drawn here"
+
+    assert S.drawn_beside(draw)() == b"drawn here"
+    assert _no_child_left()

@@ -31,10 +31,11 @@ import io
 import json
 import math
 import os
+import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 
 from ..errors import LogError, UserError
@@ -128,6 +129,45 @@ def _png(fig: Any) -> bytes:
 _READERS = max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+def drawn_beside(draw: Callable[[], bytes]) -> Callable[[], bytes]:
+    """Start ``draw`` (it returns a figure's PNG bytes) in a forked copy of this process, which draws on
+    another core while this one goes on; returns the function that waits for the bytes (and draws them
+    here after all if the copy failed).  Matplotlib's Agg drawing holds the GIL (two threads take as
+    long as one), and a fresh process would spend longer importing matplotlib than drawing: a fork
+    has the figure already built.  Linux only, and only with a second core (elsewhere a fork of a
+    process using matplotlib is not safe); otherwise it draws at once."""
+    if sys.platform != "linux" or _READERS < 2:
+        data = draw()
+        return lambda: data
+    r, w = os.pipe()
+    try:
+        pid = os.fork()
+    except OSError:
+        os.close(r)
+        os.close(w)
+        data = draw()
+        return lambda: data
+    if pid == 0:  # the copy: draw, hand the bytes over, and leave at once (none of the parent's clean-up)
+        code = 1
+        try:
+            os.close(r)
+            data = draw()
+            with os.fdopen(w, "wb") as f:
+                f.write(data)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+
+    def result() -> bytes:
+        with os.fdopen(r, "rb") as f:
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+        return data if os.waitstatus_to_exitcode(status) == 0 else draw()
+
+    return result
+
+
 def _fig12_curve(t: dict, known: KnownCurves | None = None) -> tuple[Any, str | None]:
     """One emergency trial's phase plane for Fig. 12 (:func:`fig12_curve`), or the problem that kept
     its log from being read."""
@@ -188,8 +228,17 @@ def figures(a: Analysed, known: KnownCurves | None = None) -> tuple[dict[str, by
     axes[0].legend(loc="upper left")
     fig.suptitle("Fig. 12: phase planes of the emergency trials, brake onset to stop")
     fig.tight_layout()
-    out["fig12_phase_planes.png"] = _png(fig)
-    plt.close(fig)
+    fig12 = drawn_beside(lambda: _png(fig))  # the longest to draw (0.6 s): beside Figs. 13-14
+    try:
+        _other_figures(a, plt, out)
+    finally:
+        png12 = fig12()  # waited for whatever happens (no copy left behind)
+        plt.close(fig)
+    return {"fig12_phase_planes.png": png12, **out}, problems
+
+
+def _other_figures(a: Analysed, plt: Any, out: dict[str, bytes]) -> None:
+    """Figs. 13 and 14 into ``out``."""
     for name, key, title in (("fig13_road_awareness.png", "road_score", "Fig. 13: road condition awareness"),
                              ("fig14_situation_adaptation.png", "adaptation_score", "Fig. 14: situation adaptation")):
         fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -207,7 +256,6 @@ def figures(a: Analysed, known: KnownCurves | None = None) -> tuple[dict[str, by
         fig.tight_layout()
         out[name] = _png(fig)
         plt.close(fig)
-    return out, problems
 
 
 def analyze(paths: Iterable[str | Path], out: str | Path, known: KnownCurves | None = None) -> tuple[Path, Analysed]:
