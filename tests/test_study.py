@@ -293,3 +293,19 @@ def test_a_study_too_large_for_its_disk_is_refused_before_it_starts(short, small
 def test_another_study_in_the_same_folder_is_refused(inproc, short):
     p = bbw(*study_args(inproc, short, 2, "--workers", "1", "--seed", "6"))
     assert p.returncode == 2 and "holds another study" in p.stderr, p.stderr
+
+
+def test_the_study_benchmark_prints_its_figures(short, tmp_path):
+    """make bench-study (small here): it runs to the end and prints each figure the README quotes;
+    the values are this machine's and never asserted."""
+    from bbw_sim.rt.procstat import usable_cpus
+
+    p = subprocess.run([sys.executable, "-m", "bbw_sim.run.studybench", "--drivers", "2", "--one-core-drivers", "1",
+                        "--protocol", str(short), "--keep", str(tmp_path / "bench")], capture_output=True, text=True,
+                       timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT, env={**os.environ, "COLUMNS": "200"})
+    assert p.returncode == 0, p.stderr
+    text = p.stdout + p.stderr
+    for figure in ("one trial alone: trial-steps/s", "study on one core", f"study on {usable_cpus()} cores",
+                   "2-driver study: wall time", "CPU per trial-step: core"):
+        assert figure in text, (figure, text[-2000:])
+    assert (tmp_path / "bench" / "all-cores" / "analysis" / "report.html").is_file()

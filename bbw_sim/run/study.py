@@ -291,7 +291,7 @@ class DriverResult:
     status: str  # done, skipped, stopped, error
     trials: int = 0
     steps: int = 0  # trial-steps (control ticks) logged by this run
-    cpu_s: float = 0.0  # s, CPU time of the thread that ran the session
+    cpu_s: float = 0.0  # s, CPU time of the process while it ran the session (its thread and the closing one)
     wall_s: float = 0.0
     host: str = ""
     error: str = ""
@@ -350,7 +350,7 @@ def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
     if status is None and root.exists():
         shutil.rmtree(root)  # begun, but no session.json yet: nothing of it counts
     before = logged_rows(ses)[1] if status is not None else 0
-    wall0, cpu0 = time.monotonic(), time.thread_time()
+    wall0, cpu0 = time.monotonic(), time.process_time()  # the process's: the session and its closing thread
     curves: dict[str, Any] = {}
 
     def keep_curve(row: dict[str, Any], pp: Any) -> None:
@@ -368,7 +368,7 @@ def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
     os.replace(root / f"sub-{d.label}", target)  # the driver is finished from here on
     fsync_folder(target.parent)
     shutil.rmtree(root, ignore_errors=True)
-    return DriverResult(d.label, "done", trials, rows - before, time.thread_time() - cpu0,
+    return DriverResult(d.label, "done", trials, rows - before, time.process_time() - cpu0,
                         time.monotonic() - wall0, host, curves=curves)
 
 

@@ -12,7 +12,8 @@ machine is slower, and nothing here is a timed test):
 3. **one driver's session under cProfile**: the share of each part (core tick, log rows,
    log close with fsync and SHA-256, read-back, judgement, phase plane, the rest), and the
    analysis of the one-core study under cProfile (logs read for Fig. 12, plotting, statistics);
-4. **the study on one core** (``--one-core-drivers`` drivers, in-process) and **on every
+4. **the study on one core** (``--one-core-drivers`` drivers, in-process, the process held to
+   one CPU: the session and the thread closing its trials share it) and **on every
    core** (``--drivers`` drivers, one worker process per core): trial-steps per second and
    the wall time, against the target of issue 12 (16 drivers in 20 s on 2 cores).
 """
@@ -72,10 +73,23 @@ ANALYSIS_PARTS: dict[tuple[str, str], str] = {
 
 
 def _timed(f: Callable[[], Any]) -> tuple[Any, float, float]:
-    """(f(), wall s, CPU s of this thread)."""
-    w0, c0 = time.perf_counter(), time.thread_time()
+    """(f(), wall s, CPU s of this process: pyarrow encodes a Parquet log in threads of its own, which this
+    thread's CPU time would leave out; nothing else runs in the process meanwhile)."""
+    w0, c0 = time.perf_counter(), time.process_time()
     r = f()
-    return r, time.perf_counter() - w0, time.thread_time() - c0
+    return r, time.perf_counter() - w0, time.process_time() - c0
+
+
+def _on_one_cpu(f: Callable[[], Any]) -> Any:
+    """f() with this thread, and the threads it starts, held to one CPU (Linux; elsewhere as it is)."""
+    if not hasattr(os, "sched_setaffinity"):
+        return f()
+    before = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(before)})
+    try:
+        return f()
+    finally:
+        os.sched_setaffinity(0, before)
 
 
 def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict[str, float]:
@@ -93,6 +107,7 @@ def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict
                      row_format=row_format)
     for k, situation in enumerate(SITUATIONS):
         spec = TrialSpec(BENCH_MODEL, situation, BENCH_SEED + k, BENCH_DRIVER)
+        run_trial(cfg, spec)  # untimed: the first trials of a process also pay for fresh memory (page faults)
         r, _w, c = _timed(lambda: run_trial(cfg, spec))
         core_cpu += c
         _r, _w, c = _timed(lambda: run_trial(cfg, spec, compiled=False))
@@ -193,8 +208,8 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
         console.figures_table(f"one driver's {protocol} session under cProfile: {steps:,} trial-steps in {total:.1f} s "
                               f"(the profiler slows small calls most: read the shares, not the seconds)",
                               _pct(parts, total))
-        r1 = study(cfg, drivers=one_core_drivers, seed=BENCH_SEED, out=root / "one-core", protocol=protocol, workers=1,
-                   quiet=True)
+        r1 = _on_one_cpu(lambda: study(cfg, drivers=one_core_drivers, seed=BENCH_SEED, out=root / "one-core",
+                                       protocol=protocol, workers=1, quiet=True))
         aparts, atotal = profile_analysis(root / "one-core" / "sessions", root / "analysis-profile")
         console.figures_table(f"the analysis of the {one_core_drivers}-driver study under cProfile ({atotal:.1f} s)",
                               _pct(aparts, atotal))
@@ -210,7 +225,8 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
     verdict = "met" if scaled <= TARGET_WALL_S else f"missed: {scaled / TARGET_WALL_S:.1f}x the target"
     console.figures_table("the study", [
         ("one trial alone: trial-steps/s", f"{one['steps_per_s']:,.0f}", "", ""),
-        (f"study on one core ({one_core_drivers} drivers, in-process): trial-steps/s", f"{one_rate:,.0f}", "", ""),
+        (f"study on one core ({one_core_drivers} drivers, in-process, held to one CPU): trial-steps/s",
+         f"{one_rate:,.0f}", "", ""),
         (f"study on {cpus} cores ({drivers} drivers, {cpus} worker processes): trial-steps/s", f"{all_rate:,.0f}",
          "", ""),
         (f"  speed-up over one core", f"{all_rate / one_rate:.2f}x", f"{cpus}x", ""),
