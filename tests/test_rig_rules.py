@@ -26,6 +26,8 @@ SETTLE_TICKS = 300
 ATTACK_TICKS = 300
 ATTACK_TORQUE_NM = -150.0  # what the issue's attacker commanded (pulls the pedal to the floor)
 FLOOD_PER_TICK = 5  # 5 kHz of random payloads
+HARD_BRAKING_NM = 65.0  # N*m, the rig's torque once the simulated driver brakes hard (model 4, emergency)
+STALL_PAST_WATCHDOG_TICKS = 7  # the simulator stalls longer than the rig's 5 ms watchdog
 
 
 def settled() -> Pair:
@@ -625,3 +627,60 @@ def test_the_simulator_watchdog_runs_from_the_receive_time():
     # the commands of ticks 21..24 (age <= 5 ms) carry enable=1, from tick 25 (5.9 ms) on enable=0
     layout = load_protocol(CFG, node=NODE_RIG).layout("MotorCommand")
     assert [bool(layout.unpack(m.data)[0].enable) for m in sent] == [True] * 4 + [False] * 5
+
+
+def test_a_rig_that_reads_the_re_arm_a_period_late_slews_up_without_a_torque_mismatch():
+    """Seen on a loaded CI machine: the simulator stalls, the rig's watchdog latches, the simulator
+    re-arms it, and the rig reads the handshake's first enable=1 frame a period late.  Its torque then
+    climbs from zero by one slew step a period (20, 40, 60 N*m) one step behind the commands (40, 60,
+    68 N*m): that is the rig's slew limit at work, not a foreign command, and the trial goes on.  What
+    the rig applies is read from the rig."""
+    from bbw_sim.trial import TrialSpec
+
+    p = Pair(TrialSpec(4, "emergency-dry", 0))
+    commands = p.rig_proto.receiver()
+
+    def tick(**kw) -> None:
+        if p.k % CFG.display_every == 0:
+            p.to_rig.append(p.sim.cue())  # the rig's simulated driver sees the lead car, and brakes
+        p.tick(**kw)
+
+    while not p.applied or p.applied[-1] < HARD_BRAKING_NM:
+        tick()
+        assert p.k < 30_000 and p.sim.fault is None
+    for _ in range(STALL_PAST_WATCHDOG_TICKS):
+        tick(sim_runs=False)
+    assert p.rig.latched and p.applied[-1] == 0.0
+    disabled = False
+    for _ in range(60):  # the re-arm handshake: enable=0 frames, then enable=1
+        tick()
+        enable = commands.decode(p.sent[-1]).enable
+        disabled = disabled or not enable
+        if disabled and enable:
+            tick(rig_runs=False)  # the first enable=1 frame is read a period late
+            break
+    else:
+        raise AssertionError("no re-arm handshake")
+    start = len(p.applied)
+    for _ in range(40):
+        tick()
+    assert p.sim.fatal is None, p.sim.fatal_detail
+    climb = p.applied[start:]
+    step = CFG.controller.max_slew_nm_per_s * DT
+    assert max(climb) > HARD_BRAKING_NM - step, "the torque is back"
+    assert all(b - a <= step + 1e-9 for a, b in zip(climb, climb[1:])), "by slew steps"
+
+
+def test_a_rig_applying_twice_the_command_is_caught_on_a_ramp_too():
+    """The slew allowance above does not hide a rig that applies what it was not told: from rest, a
+    rig reading the command at twice its scale climbs past the command, and the simulator stops."""
+    from bbw_sim.trial import TrialSpec
+
+    p = Pair(TrialSpec(4, "emergency-dry", 0))
+    encode = p.rig_proto.encode_motor_feedback
+    p.rig_proto.encode_motor_feedback = lambda t, c, s: encode(2.0 * t, c, s)
+    while p.sim.fault is None and p.k < 30_000:
+        if p.k % CFG.display_every == 0:
+            p.to_rig.append(p.sim.cue())
+        p.tick()
+    assert p.sim.fault == "torque_mismatch"

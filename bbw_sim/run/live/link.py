@@ -19,8 +19,8 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   between consecutive PedalStates is ``implausible_stroke``;
 * the session: once armed, MotorFeedback must echo this simulator's session
   (``rig_session``) and the torque it reports applying must be the one
-  commanded in the MotorCommand it names (``torque_mismatch``, after
-  :data:`TORQUE_MISMATCH_TICKS` ticks in a row).
+  commanded in the MotorCommand it names, or one slew step on its way there
+  (``torque_mismatch``, after :data:`TORQUE_MISMATCH_TICKS` ticks in a row).
 
 Those are :data:`FATAL` reasons: torque zero at once and the run aborted.  The
 others -- ``pedal_state_watchdog``, ``estop``, ``rig_fault`` -- zero the torque
@@ -45,7 +45,7 @@ REARM_DISABLE_FRAMES = 2  # enable=0 frames of the re-arm handshake (then enable
 #: N*m, MotorFeedback may differ from the command it names by this much (the DBC's 0.01 N*m
 #: resolution, twice, and float rounding; the rig's slew equals the controller's).
 TORQUE_MATCH_NM = 0.5
-#: Ticks in a row of a mismatch before it is a fault (a re-arm's first frames slew from zero).
+#: Ticks in a row of a mismatch before it is a fault (a lost or late MotorFeedback).
 TORQUE_MISMATCH_TICKS = 3
 
 #: What :meth:`SimulatorLink.receive` returns for the bus's echo of a frame we sent.
@@ -116,6 +116,10 @@ class SimulatorLink:
                                  {proto.frame_id(n): proto.period_s(n) for n in self.rx.frame_names})
         self._contiguous_s = RESYNC_GAP_PERIODS * cfg.dt  # PedalStates closer than this are consecutive
         self._mismatch = 0
+        # N*m, how far the rig's torque may move in one of its periods: its slew limit, which is the
+        # controller's (plant.yaml, hw/README.md); the torque it reported last
+        self._slew_step_nm = cfg.controller.max_slew_nm_per_s * cfg.dt
+        self._last_applied = 0.0
         self._sent_torque = [0.0] * COUNTER_MODULO  # MotorCommand counter -> torque sent (0 if enable=0)
         self._sent_enable = [False] * COUNTER_MODULO  # MotorCommand counter -> enable=1 sent
         self._idle_feedback = 0  # MotorFeedbacks in a row naming an enable=1 command the rig does not apply
@@ -135,6 +139,18 @@ class SimulatorLink:
         self._operator_ok = False
         self._mismatch = 0
         self._idle_feedback = 0
+
+    def _slewing(self, before: float, applied: float, expected: float) -> bool:
+        """The rig's torque on its way to the command as its slew limit moves it (rule R7): one whole slew
+        step from the torque it reported last toward ``expected``, which is more than a step away.
+        After a re-arm the rig starts from zero, and may do so a period after this side's command
+        starts from zero (the enable=1 frame read a tick late under load): it then applies 20, 40,
+        60 N*m for commands of 40, 60, 68 N*m, which is no foreign command.  A rig applying anything
+        else (twice the command, a forged torque, a torque that stays put) is a mismatch."""
+        if abs(expected - before) <= self._slew_step_nm:
+            return False  # within a step: the rig would have reached it
+        toward = before + math.copysign(self._slew_step_nm, expected - before)
+        return abs(applied - toward) <= TORQUE_MATCH_NM
 
     def operator_rearm(self) -> None:
         """The operator has checked the rig and asks for torque back (a key on the terminal)."""
@@ -206,7 +222,10 @@ class SimulatorLink:
                     self._fatal("rig_session", f"the rig is locked to session {f.session}, not ours "
                                                f"({self.proto.session}): another simulator controls it")
                 expected = self._sent_torque[f.command_counter]
-                if f.torque_applied_nm != 0.0 and abs(f.torque_applied_nm - expected) > TORQUE_MATCH_NM:
+                applied, before = f.torque_applied_nm, self._last_applied
+                self._last_applied = applied
+                if (applied != 0.0 and abs(applied - expected) > TORQUE_MATCH_NM
+                        and not self._slewing(before, applied, expected)):
                     self._mismatch += 1
                     if self._mismatch >= TORQUE_MISMATCH_TICKS:
                         self._fatal("torque_mismatch",
