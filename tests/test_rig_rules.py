@@ -8,6 +8,7 @@ The same attacks run on the CI bus between processes in tests/test_rig_attacks.p
 from __future__ import annotations
 
 import random
+from typing import Any
 
 import can
 import pytest
@@ -629,12 +630,10 @@ def test_the_simulator_watchdog_runs_from_the_receive_time():
     assert [bool(layout.unpack(m.data)[0].enable) for m in sent] == [True] * 4 + [False] * 5
 
 
-def test_a_rig_that_reads_the_re_arm_a_period_late_slews_up_without_a_torque_mismatch():
-    """Seen on a loaded CI machine: the simulator stalls, the rig's watchdog latches, the simulator
-    re-arms it, and the rig reads the handshake's first enable=1 frame a period late.  Its torque then
-    climbs from zero by one slew step a period (20, 40, 60 N*m) one step behind the commands (40, 60,
-    68 N*m): that is the rig's slew limit at work, not a foreign command, and the trial goes on.  What
-    the rig applies is read from the rig."""
+def _re_armed_a_period_late() -> tuple[Pair, Any]:
+    """A hard-braking trial in which the simulator stalls past the rig's watchdog and re-arms it, and
+    the rig reads the handshake's first enable=1 frame a period late (as seen on a loaded CI machine).
+    Returns the pair and its tick (the rig's simulated driver sees the lead car through VisualCue)."""
     from bbw_sim.trial import TrialSpec
 
     p = Pair(TrialSpec(4, "emergency-dry", 0))
@@ -642,7 +641,7 @@ def test_a_rig_that_reads_the_re_arm_a_period_late_slews_up_without_a_torque_mis
 
     def tick(**kw) -> None:
         if p.k % CFG.display_every == 0:
-            p.to_rig.append(p.sim.cue())  # the rig's simulated driver sees the lead car, and brakes
+            p.to_rig.append(p.sim.cue())
         p.tick(**kw)
 
     while not p.applied or p.applied[-1] < HARD_BRAKING_NM:
@@ -658,17 +657,45 @@ def test_a_rig_that_reads_the_re_arm_a_period_late_slews_up_without_a_torque_mis
         disabled = disabled or not enable
         if disabled and enable:
             tick(rig_runs=False)  # the first enable=1 frame is read a period late
-            break
-    else:
-        raise AssertionError("no re-arm handshake")
-    start = len(p.applied)
-    for _ in range(40):
-        tick()
+            return p, tick
+    raise AssertionError("no re-arm handshake")
+
+
+def _climbs_back(p: Pair, start: int) -> None:
     assert p.sim.fatal is None, p.sim.fatal_detail
     climb = p.applied[start:]
     step = CFG.controller.max_slew_nm_per_s * DT
     assert max(climb) > HARD_BRAKING_NM - step, "the torque is back"
     assert all(b - a <= step + 1e-9 for a, b in zip(climb, climb[1:])), "by slew steps"
+
+
+def test_a_rig_that_reads_the_re_arm_a_period_late_slews_up_without_a_torque_mismatch():
+    """Its torque then climbs from zero by one slew step a period (20, 40, 60 N*m) one step behind the
+    commands (40, 60, 68 N*m): the rig's slew limit at work, not a foreign command, and the trial goes
+    on.  What the rig applies is read from the rig."""
+    p, tick = _re_armed_a_period_late()
+    start = len(p.applied)
+    for _ in range(40):
+        tick()
+    _climbs_back(p, start)
+
+
+@pytest.mark.parametrize("steps_first", [1, 2, 3])
+def test_a_rig_that_holds_mid_climb_is_no_torque_mismatch(steps_first):
+    """The same climb, and then the rig misses a period three times: each next period reads two commands
+    and holds its torque (R1b) where the climb had got to, naming the command it was climbing toward.
+    Held is not applying something else: the trial goes on."""
+    p, tick = _re_armed_a_period_late()
+    start = len(p.applied)
+    for _ in range(steps_first):
+        tick()
+    for _ in range(3):
+        tick(rig_runs=False)
+        tick()
+    for _ in range(30):
+        tick()
+    assert p.rig.guard.held_ticks >= 3
+    _climbs_back(p, start)
 
 
 def test_a_rig_applying_twice_the_command_is_caught_on_a_ramp_too():

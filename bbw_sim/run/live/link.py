@@ -19,8 +19,9 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   between consecutive PedalStates is ``implausible_stroke``;
 * the session: once armed, MotorFeedback must echo this simulator's session
   (``rig_session``) and the torque it reports applying must be the one
-  commanded in the MotorCommand it names, or one slew step on its way there
-  (``torque_mismatch``, after :data:`TORQUE_MISMATCH_TICKS` ticks in a row).
+  commanded in the MotorCommand it names, one slew step on its way there, or
+  held where it was (``torque_mismatch``, after :data:`TORQUE_MISMATCH_TICKS`
+  ticks in a row).
 
 Those are :data:`FATAL` reasons: torque zero at once and the run aborted.  The
 others -- ``pedal_state_watchdog``, ``estop``, ``rig_fault`` -- zero the torque
@@ -120,6 +121,7 @@ class SimulatorLink:
         # controller's (plant.yaml, hw/README.md); the torque it reported last
         self._slew_step_nm = cfg.controller.max_slew_nm_per_s * cfg.dt
         self._last_applied = 0.0
+        self._last_consistent = True  # the last MotorFeedback's torque was one we can account for
         self._sent_torque = [0.0] * COUNTER_MODULO  # MotorCommand counter -> torque sent (0 if enable=0)
         self._sent_enable = [False] * COUNTER_MODULO  # MotorCommand counter -> enable=1 sent
         self._idle_feedback = 0  # MotorFeedbacks in a row naming an enable=1 command the rig does not apply
@@ -223,9 +225,14 @@ class SimulatorLink:
                                                f"({self.proto.session}): another simulator controls it")
                 expected = self._sent_torque[f.command_counter]
                 applied, before = f.torque_applied_nm, self._last_applied
-                self._last_applied = applied
-                if (applied != 0.0 and abs(applied - expected) > TORQUE_MATCH_NM
-                        and not self._slewing(before, applied, expected)):
+                # consistent: what we commanded, a slew step on the way there (R7), or, after a consistent
+                # report, the same torque again (R1b: in a tick that read two commands the rig holds its
+                # torque, mid-slew too, and names the command it was slewing toward)
+                consistent = (applied == 0.0 or abs(applied - expected) <= TORQUE_MATCH_NM
+                              or self._slewing(before, applied, expected)
+                              or (self._last_consistent and abs(applied - before) <= TORQUE_MATCH_NM))
+                self._last_applied, self._last_consistent = applied, consistent
+                if not consistent:
                     self._mismatch += 1
                     if self._mismatch >= TORQUE_MISMATCH_TICKS:
                         self._fatal("torque_mismatch",
