@@ -48,14 +48,16 @@ def start_trial(rig: Path, out: Path, env: dict | None = None) -> subprocess.Pop
     args = ["trial", "--rig", str(rig), "--with-plant", "--model", "4", "--situation", "emergency-wet",
             "--out", str(out), "--display", "off", "--quiet"]
     return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, **(env or {})})
+                            env={**os.environ, **(env or {})}, start_new_session=True)  # its own group: see finish
 
 
 def finish(proc: subprocess.Popen) -> tuple[str, str]:
     try:
         return proc.communicate(timeout=TRIAL_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        # the whole group: killing the ci-bus wrapper alone leaves the trial and its log writer holding
+        # the pipes, and this test would hang in communicate() until pytest's timeout says nothing useful
+        os.killpg(proc.pid, signal.SIGKILL)
         out, err = proc.communicate()
         raise AssertionError(f"the trial did not end within {TRIAL_TIMEOUT_S} s: {err}")
 
@@ -150,7 +152,7 @@ def test_a_stopped_log_writer_aborts_the_trial_with_the_motor_off(bus, tmp_path)
             except ProcessLookupError:
                 pass
         if trial.poll() is None:
-            trial.kill()
+            os.killpg(trial.pid, signal.SIGKILL)
             trial.communicate()
     lines = our_lines(err)
     assert trial.returncode == 2, f"[{which}] exit {trial.returncode}: {err}"
@@ -192,7 +194,7 @@ def test_a_full_disk_aborts_the_trial_in_one_line_and_keeps_the_rows(bus, small_
         _, err = finish(trial)
     finally:
         if trial.poll() is None:
-            trial.kill()
+            os.killpg(trial.pid, signal.SIGKILL)
             trial.communicate()
     lines = our_lines(err)
     assert trial.returncode == 2, f"[{which}] exit {trial.returncode}: {err}"
