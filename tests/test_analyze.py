@@ -109,10 +109,9 @@ def _no_child_left() -> bool:
     return False
 
 
-@pytest.mark.skipif(sys.platform != "linux", reason="drawn_beside forks on Linux only")
 def test_a_figure_drawn_beside_is_the_figure_drawn_here(monkeypatch):
-    """Fig. 12 is drawn in a forked copy of the process: the bytes that come back are those drawn in
-    the process itself, and no copy is left behind."""
+    """Fig. 12 is drawn in a forked copy of the process (on Linux; elsewhere here, at once): the bytes
+    that come back are those drawn in the process itself, and no copy is left behind."""
     import io
     import os
 
@@ -139,7 +138,8 @@ def test_a_figure_drawn_beside_is_the_figure_drawn_here(monkeypatch):
     pids.clear()
     get = S.drawn_beside(draw)
     assert get() == here
-    assert pids == []  # not drawn in this process: in the copy
+    # on Linux not drawn in this process but in the copy; elsewhere drawn here (no fork)
+    assert pids == ([] if sys.platform == "linux" else [parent])
     assert _no_child_left()
     plt.close(fig)
     assert parent == os.getpid()

@@ -147,8 +147,8 @@ class SimulatorLink:
         step from the torque it reported last toward ``expected``, which is more than a step away.
         After a re-arm the rig starts from zero, and may do so a period after this side's command
         starts from zero (the enable=1 frame read a tick late under load): it then applies 20, 40,
-        60 N*m for commands of 40, 60, 68 N*m, which is no foreign command.  A rig applying anything
-        else (twice the command, a forged torque, a torque that stays put) is a mismatch."""
+        60 N*m for commands of 40, 60, 68 N*m, which is no foreign command.  Twice the command, a forged
+        torque or a torque that stays put is not slewing (a held torque is judged by the caller)."""
         if abs(expected - before) <= self._slew_step_nm:
             return False  # within a step: the rig would have reached it
         toward = before + math.copysign(self._slew_step_nm, expected - before)
