@@ -473,8 +473,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from .run.study import run_study
+    from .run.study import run_study, start_workers
     from .trial import load_config
+
+    start_workers(args.workers, args.dask)  # they warm up while the config and the protocol are read
 
     cfg = load_config(args.config_dir, args.scenario, None)
     return run_study(cfg, drivers=args.drivers, seed=args.seed, out=args.out, protocol=args.protocol, vary=args.vary,

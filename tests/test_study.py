@@ -47,6 +47,7 @@ SHORT_TRIALS = 5
 SEED = "5"
 RUN_TIMEOUT_S = 900  # s, a generous bound on one study command (the machine is busy); never an assertion
 POLL_S = 0.02  # s, how often a test looks at the study's folders while it runs
+WORKER_EXIT_S = 60  # s, a generous bound on a pool worker's death after its study's (never an assertion)
 VERDICTS = {AGREES, SAME_DIRECTION, DIFFERS, NA}
 REL_TOL = 1e-9  # issue 12: a study's trial equals the trial run alone to this, relative
 
@@ -179,9 +180,32 @@ def _children(pid: int) -> list[int]:
     return out
 
 
-def _is_pool_worker(pid: int) -> bool:
+def _cmdline(pid: int) -> bytes:
     try:
-        return b"spawn_main" in open(f"/proc/{pid}/cmdline", "rb").read()
+        return open(f"/proc/{pid}/cmdline", "rb").read()
+    except OSError:
+        return b""
+
+
+def _parent(pid: int) -> int:
+    return int(open(f"/proc/{pid}/stat", "rb").read().rsplit(b")", 1)[1].split()[1])
+
+
+def _pool_workers(pid: int) -> list[int]:
+    """The study's pool worker processes: its spawned children, or the children of its worker server."""
+    out: list[int] = []
+    for c in _children(pid):
+        if b"spawn_main" in _cmdline(c):
+            out.append(c)
+        elif b"multiprocessing.forkserver" in _cmdline(c):
+            out += _children(c)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie has ended)."""
+    try:
+        return open(f"/proc/{pid}/stat", "rb").read().rsplit(b")", 1)[1].split()[0] != b"Z"
     except OSError:
         return False
 
@@ -205,9 +229,15 @@ def test_kill_9_mid_study_then_the_same_command_resumes_without_redoing_finished
                 break
             time.sleep(POLL_S)
         assert proc.poll() is None, "the study ended before it could be killed"
+        workers = _pool_workers(proc.pid)
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
+    assert workers, "no pool worker seen"
+    end = time.monotonic() + WORKER_EXIT_S  # no worker outlives the study's process (it would go on writing)
+    while time.monotonic() < end and any(_alive(w) for w in workers):
+        time.sleep(POLL_S)
+    assert not [w for w in workers if _alive(w)], "a pool worker outlived the study"
     finished = {lb: {n: _stamp(ses(out, lb) / n) for n in ("session.json", "summary.csv")}
                 for lb in labels if (ses(out, lb) / "session.json").exists()}
     assert 0 < len(finished) < len(labels)
@@ -228,14 +258,15 @@ def test_a_worker_process_that_dies_has_its_chunk_run_again(inproc, short, tmp_p
     out = tmp_path / "study"
     proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", *study_args(out, short, 2, "--workers", "2")],
                             cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    killed = None
+    killed = server = None
     try:
         end = time.monotonic() + RUN_TIMEOUT_S
         while time.monotonic() < end and proc.poll() is None and killed is None:
             if any((out / ".staging").glob("*/sub-*/ses-01/trial-*/trial.complete.json")):
-                workers = [c for c in _children(proc.pid) if _is_pool_worker(c)]
+                workers = _pool_workers(proc.pid)
                 if workers:
                     killed = workers[0]
+                    server = _cmdline(_parent(killed))
                     os.kill(killed, signal.SIGKILL)
             time.sleep(POLL_S)
         stdout, stderr = proc.communicate(timeout=RUN_TIMEOUT_S)
@@ -244,6 +275,8 @@ def test_a_worker_process_that_dies_has_its_chunk_run_again(inproc, short, tmp_p
             proc.kill()
             proc.wait()
     assert killed is not None, "no worker process to kill"
+    if sys.platform.startswith("linux"):  # forked from the warmed-up server (bbw_sim.run.studyworkers), not spawned
+        assert b"multiprocessing.forkserver" in server, server
     assert proc.returncode == 0, stderr
     assert "a worker process died" in stderr
     for label in ("001", "002"):
@@ -309,3 +342,17 @@ def test_the_study_benchmark_prints_its_figures(short, tmp_path):
                    "2-driver study: wall time", "CPU per trial-step: core"):
         assert figure in text, (figure, text[-2000:])
     assert (tmp_path / "bench" / "all-cores" / "analysis" / "report.html").is_file()
+
+
+def test_workers_come_from_the_server_only_while_the_environment_is_the_one_it_started_with(monkeypatch):
+    from bbw_sim.run import studyworkers
+
+    studyworkers.start()
+    if not sys.platform.startswith("linux"):  # the worker server is Linux's; elsewhere workers are spawned
+        assert studyworkers.context().get_start_method() == "spawn"
+        return
+    assert studyworkers.context().get_start_method() == "forkserver"
+    monkeypatch.setenv("BBW_SIM_JIT", "0")  # a worker forked from the server would not see this
+    assert studyworkers.context().get_start_method() == "spawn"
+    monkeypatch.undo()
+    assert studyworkers.context().get_start_method() == "forkserver"

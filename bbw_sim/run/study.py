@@ -75,6 +75,7 @@ from ..models.population import MAX_DRIVER_INDEX, draw_driver
 from ..rt.procstat import usable_cpus
 from ..session.protocol import load_protocol, plan, resolve_protocol
 from ..trial import COLUMNS, SimConfig
+from . import studyworkers
 
 STUDY_JSON, STUDY_EVENTS, PROTOCOL_COPY, VARY_COPY = "study.json", "study.jsonl", "protocol.yaml", "vary.yaml"
 SESSIONS, ANALYSIS, STAGING = "sessions", "analysis", ".staging"
@@ -110,7 +111,6 @@ DASK_RETRIES = 2
 KNOWN_CURVES_MAX_BYTES = 512 * MB  # B
 MAX_POOL_RESTARTS = 3  # a pool whose worker process died is rebuilt this many times, then the study stops
 DASK_ADDRESS = re.compile(r"(?:tcp|tls|ucx|inproc)://\S+")
-PR_SET_PDEATHSIG = 1  # linux/prctl.h: a worker process gets a signal when the study's process dies
 EXIT_STOPPED = 130  # a signal stopped the study (resumable), as a session
 
 
@@ -372,6 +372,25 @@ def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
                         time.monotonic() - wall0, host, curves=curves)
 
 
+@contextlib.contextmanager
+def _small_pages() -> Iterator[None]:
+    """numpy asks the kernel for transparent huge pages for every array of 4 MB or more (madvise:
+    ``NUMPY_MADVISE_HUGEPAGE``).  A trial's column array is 12.5 MB (60 s at 1 kHz, 26 columns), of
+    which a 17 s trial writes 3.6 MB spread over the whole span (one stretch per column), so every trial
+    has the kernel zero the whole span afresh, 2 MB at a time.  perf of the 16-driver study: the
+    kernel's clear_page took 2.9 % of all CPU samples, 1.1 % with this off.  The drivers run with it
+    off; numpy's setting is restored after (this process may be a test's, or a Dask worker's)."""
+    from numpy._core import multiarray
+
+    setter = getattr(multiarray, "_set_madvise_hugepage", None)
+    before = setter(False) if setter is not None else None
+    try:
+        yield
+    finally:
+        if setter is not None:
+            setter(before)
+
+
 def run_chunk(job: ChunkJob) -> list[DriverResult]:
     """Run a chunk's drivers one after the other (in a worker process, a Dask worker's thread or this
     process).  A user error (a full disk, a folder the worker cannot see) is a result, not an exception:
@@ -387,7 +406,7 @@ def run_chunk(job: ChunkJob) -> list[DriverResult]:
                              error=f"worker {socket.gethostname()} does not see the study's --out {out} (its token "
                                    f"is not there): on a cluster --out must be a folder every worker mounts at "
                                    f"the same path") for d in job.drivers]
-    with _one_chunk_at_a_time(), quiet_output():  # in that order: the lock first, in a Dask thread
+    with _one_chunk_at_a_time(), quiet_output(), _small_pages():  # in that order: the lock first, in a Dask thread
         for d in job.drivers:
             if (out / STOP_FILE).exists():
                 results.append(DriverResult(d.label, "stopped", host=socket.gethostname()))
@@ -403,21 +422,13 @@ def run_chunk(job: ChunkJob) -> list[DriverResult]:
 
 
 # ---------------------------------------------------------------------------------------------- where chunks run
-def _die_with_parent() -> None:
-    """A pool's worker process ends when the study's process dies (kill -9 included), so no orphan
-    goes on writing a driver that a resumed study runs again.  Linux only; elsewhere nothing."""
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):
-        return
-
-
 def _pool_worker_init(parent: int) -> None:
-    _die_with_parent()
-    if os.getppid() != parent:  # the study died before the line above
+    """A pool's worker process ends when the study's process dies (kill -9 included), so no orphan
+    goes on writing a driver that a resumed study runs again: it dies with its parent, which is the
+    study's process or the worker server (itself dying with the study's process)."""
+    parent = studyworkers.server_pid() or parent
+    studyworkers.die_with_parent()
+    if os.getppid() != parent:  # the parent died before the line above
         os._exit(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches a session through its own handler
 
@@ -446,7 +457,8 @@ _PREFETCH: list[threading.Thread] = []
 
 def _prefetch_analysis() -> None:
     """Import what the analysis needs (matplotlib, scipy.stats: about 1 s) in a thread of this process,
-    once, while the last drivers run and a core would idle; the analysis then starts at once."""
+    once, while a core would idle (the workers' server warming up, or the last driver running on the
+    other core); the analysis then starts at once."""
     if _PREFETCH:
         return
 
@@ -470,12 +482,13 @@ def _prefetch_analysis() -> None:
 def _run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
     """The chunks on ``workers`` processes of this machine.  A worker process that dies breaks the pool:
     a new one runs the chunks not yet reported (their drivers resume), up to MAX_POOL_RESTARTS times."""
-    import multiprocessing
-
     left = list(jobs)
     for _attempt in range(MAX_POOL_RESTARTS + 1):
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=_pool_worker_init, initargs=(os.getpid(),))
+        ctx = studyworkers.context()
+        if ctx.get_start_method() == "forkserver":
+            _prefetch_analysis()  # the first submit waits for the server's warm-up (on one core): this core is free
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_worker_init,
+                                 initargs=(os.getpid(),))
         futures: dict[Future, ChunkJob] = {ex.submit(run_chunk, j): j for j in left}
         reported: list[ChunkJob] = []
         broken = stop = False
@@ -686,6 +699,13 @@ def _open_study(out: Path, manifest: dict[str, Any]) -> tuple[dict[str, Any], bo
     return manifest | {"started": _now(), "status": STATUS_RUNNING}, False
 
 
+def start_workers(workers: int | None, dask: str | None) -> None:
+    """Start the server the pool's worker processes are forked from (:mod:`.studyworkers`) if the study
+    will have a pool (no Dask, more than one worker), as early as can be: it warms up on a core of its own."""
+    if dask is None and (usable_cpus() if workers is None else workers) > 1:
+        studyworkers.start()
+
+
 def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
           vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
           quiet: bool = False, analyse: bool = True, row_format: str = DEFAULT_ROW_FORMAT) -> StudyReport:
@@ -702,6 +722,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     workers = usable_cpus() if workers is None else workers
     if workers < 1:
         raise UserError(f"--workers {workers}: at least 1")
+    start_workers(workers, dask)  # (the CLI has started them already) they warm up during the set-up below
     if dask is not None and dask != "local" and not DASK_ADDRESS.fullmatch(dask):
         raise UserError(f"--dask {dask!r}: 'local' (a LocalCluster on this machine) or a scheduler address such as "
                         f"tcp://HOST:8786")
