@@ -356,3 +356,26 @@ def test_workers_come_from_the_server_only_while_the_environment_is_the_one_it_s
     assert studyworkers.context().get_start_method() == "spawn"
     monkeypatch.undo()
     assert studyworkers.context().get_start_method() == "forkserver"
+
+
+CRASHING_SERVER = textwrap.dedent("""\
+    import sys
+    from bbw_sim.run import studyworkers
+    from bbw_sim.cli import main
+
+    studyworkers.PRELOAD = "crashing_preload"  # the server dies while it warms up, as in a crash loading a cache
+    sys.exit(main(sys.argv[1:]))
+""")
+
+
+def test_a_workers_server_that_dies_warming_up_leaves_the_workers_to_start_on_their_own(inproc, short, tmp_path):
+    (tmp_path / "crashing_preload.py").write_text("import os\nos._exit(1)\n")
+    out = tmp_path / "study"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO_ROOT)])}
+    p = subprocess.run([sys.executable, "-c", CRASHING_SERVER, *study_args(out, short, 2, "--workers", "2")],
+                       capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT, env=env)
+    assert p.returncode == 0, p.stderr
+    if sys.platform.startswith("linux"):  # (elsewhere there is no server: spawned workers from the start)
+        assert "the workers' server failed" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    for label in ("001", "002"):
+        assert (ses(out, label) / "summary.csv").read_bytes() == (ses(inproc, label) / "summary.csv").read_bytes()

@@ -489,7 +489,17 @@ def _run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
             _prefetch_analysis()  # the first submit waits for the server's warm-up (on one core): this core is free
         ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_worker_init,
                                  initargs=(os.getpid(),))
-        futures: dict[Future, ChunkJob] = {ex.submit(run_chunk, j): j for j in left}
+        try:
+            futures: dict[Future, ChunkJob] = {ex.submit(run_chunk, j): j for j in left}
+        except (OSError, EOFError) as exc:  # (a submit forks the workers) the server died before it could
+            if ctx.get_start_method() != "forkserver":
+                raise
+            ex.shutdown(wait=True, cancel_futures=True)
+            studyworkers.failed()
+            console.warn(f"the workers' server failed ({type(exc).__name__}: {exc}); the workers start on their own")
+            ex = ProcessPoolExecutor(max_workers=workers, mp_context=studyworkers.context(),
+                                     initializer=_pool_worker_init, initargs=(os.getpid(),))
+            futures = {ex.submit(run_chunk, j): j for j in left}
         reported: list[ChunkJob] = []
         broken = stop = False
         try:

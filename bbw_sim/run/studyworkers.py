@@ -37,6 +37,7 @@ PR_SET_PDEATHSIG = 1  # linux/prctl.h: the signal a process gets when its parent
 
 _lock = threading.Lock()
 _server_env: dict[str, str] | None = None  # os.environ when this process started the server
+_failed = False  # the server could not fork a worker: spawn from now on
 
 
 def die_with_parent() -> bool:
@@ -59,7 +60,7 @@ def start() -> None:
     """Start the server (if it is not running) so that it warms up while this process goes on; only
     from the main thread, on Linux."""
     global _server_env
-    if not available() or threading.current_thread() is not threading.main_thread():
+    if _failed or not available() or threading.current_thread() is not threading.main_thread():
         return
     from multiprocessing import forkserver
 
@@ -73,7 +74,7 @@ def start() -> None:
 def context() -> Any:
     """The context the study's pool makes its workers with."""
     with _lock:
-        same = _server_env is not None and _server_env == dict(os.environ)
+        same = not _failed and _server_env is not None and _server_env == dict(os.environ)
     if same and threading.current_thread() is threading.main_thread():
         start()  # again, should the server have died: it is then started afresh, with this environment
         return multiprocessing.get_context("forkserver")
@@ -84,3 +85,11 @@ def server_pid() -> int | None:
     """In a worker forked from the server: the server's process id; else None."""
     mod = sys.modules.get(PRELOAD)
     return getattr(mod, "SERVER_PID", None)
+
+
+def failed() -> None:
+    """The server could not fork a worker (it died while warming up, say a crash loading numba's
+    cache): this process's pools spawn their workers from now on."""
+    global _failed
+    with _lock:
+        _failed = True
