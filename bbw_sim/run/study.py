@@ -479,27 +479,35 @@ def _prefetch_analysis() -> None:
     t.start()
 
 
+def _submitted(ctx: Any, workers: int, jobs: Sequence[ChunkJob]) -> tuple[ProcessPoolExecutor, dict[Future, ChunkJob]]:
+    """A pool of ``workers`` processes made with ``ctx``, and its futures of ``jobs``; a pool whose workers
+    could not be made is shut down before the error propagates."""
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_worker_init,
+                             initargs=(os.getpid(),))
+    try:
+        return ex, {ex.submit(run_chunk, j): j for j in jobs}
+    except BaseException:
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+
+
 def _run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
     """The chunks on ``workers`` processes of this machine.  A worker process that dies breaks the pool:
     a new one runs the chunks not yet reported (their drivers resume), up to MAX_POOL_RESTARTS times."""
     left = list(jobs)
     for _attempt in range(MAX_POOL_RESTARTS + 1):
         ctx = studyworkers.context()
-        if ctx.get_start_method() == "forkserver":
+        forked = ctx.get_start_method() == "forkserver"
+        if forked:
             _prefetch_analysis()  # the first submit waits for the server's warm-up (on one core): this core is free
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_worker_init,
-                                 initargs=(os.getpid(),))
         try:
-            futures: dict[Future, ChunkJob] = {ex.submit(run_chunk, j): j for j in left}
+            ex, futures = _submitted(ctx, workers, left)
         except (OSError, EOFError) as exc:  # (a submit forks the workers) the server died before it could
-            if ctx.get_start_method() != "forkserver":
+            if not forked:
                 raise
-            ex.shutdown(wait=True, cancel_futures=True)
             studyworkers.failed()
             console.warn(f"the workers' server failed ({type(exc).__name__}: {exc}); the workers start on their own")
-            ex = ProcessPoolExecutor(max_workers=workers, mp_context=studyworkers.context(),
-                                     initializer=_pool_worker_init, initargs=(os.getpid(),))
-            futures = {ex.submit(run_chunk, j): j for j in left}
+            ex, futures = _submitted(studyworkers.context(), workers, left)
         reported: list[ChunkJob] = []
         broken = stop = False
         try:

@@ -40,16 +40,15 @@ _server_env: dict[str, str] | None = None  # os.environ when this process starte
 _failed = False  # the server could not fork a worker: spawn from now on
 
 
-def die_with_parent() -> bool:
-    """This process gets SIGKILL when the thread that made it ends (Linux; elsewhere nothing):
-    True if that is now so."""
+def die_with_parent() -> None:
+    """This process gets SIGKILL when the thread that made it ends (Linux; elsewhere nothing)."""
     try:
         import ctypes
 
         libc = ctypes.CDLL(None, use_errno=True)
-        return libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
     except (OSError, AttributeError):
-        return False
+        return
 
 
 def available() -> bool:
