@@ -53,15 +53,22 @@ class Burckhardt(NamedTuple):
 @kernel
 def tyre_mu(c: Burckhardt, slip: float) -> float:
     """Burckhardt's mu(slip), odd in slip."""
-    a = slip if slip >= 0.0 else -slip
-    if a > 1.0:
-        a = 1.0
-    m = c.c1 * (1.0 - math.exp(-c.c2 * a)) - c.c3 * a
-    return m if slip >= 0.0 else -m
+    return tyre_mu_slope(c, slip)[0]
 
 
 @kernel
 def tyre_dmu_dslip(c: Burckhardt, slip: float) -> float:
     """d mu / d slip (even in slip)."""
-    a = min(abs(slip), 1.0)
-    return c.c1 * c.c2 * math.exp(-c.c2 * a) - c.c3
+    return tyre_mu_slope(c, slip)[1]
+
+
+@kernel
+def tyre_mu_slope(c: Burckhardt, slip: float) -> tuple[float, float]:
+    """(mu(slip), d mu / d slip) with one exp for both: the wheel's sub-step needs both at the same slip (a
+    libm call in the 1 kHz tick costs more than the arithmetic around it)."""
+    a = slip if slip >= 0.0 else -slip
+    if a > 1.0:
+        a = 1.0
+    e = math.exp(-c.c2 * a)
+    m = c.c1 * (1.0 - e) - c.c3 * a
+    return (m if slip >= 0.0 else -m), c.c1 * c.c2 * e - c.c3

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 from ..config import VehicleConfig
 from ..kernel import kernel
-from .tyre import Burckhardt, tyre_dmu_dslip, tyre_mu
+from .tyre import Burckhardt, tyre_mu_slope
 
 
 class WheelState(NamedTuple):
@@ -90,13 +90,14 @@ def step_wheel(
         if den < vmin:
             den = vmin
         lam = (v - rw) / den
-        f = tyre_mu(tyre, lam) * mg
+        mu, dmu = tyre_mu_slope(tyre, lam)
+        f = mu * mg
         fv = -f / m  # eq. 11, body
         fw = (r * f + drive_torque_nm - brake_torque_nm) / inertia  # eq. 11, wheel
         # linearly implicit Euler on (v, w): (1 - h J) dy = h f(y), with the slip mode's
         # Jacobian J from a = dF/dv = M g mu'(lam) / den (and dF/dw = -r a); only the
         # stabilising part (mu' > 0) is taken implicitly.
-        a = mg * tyre_dmu_dslip(tyre, lam) / den
+        a = mg * dmu / den
         if a < 0.0:
             a = 0.0
         ham = h * a / m
