@@ -4,7 +4,7 @@ Two bodies on the stroke axis (x positive = pedal pressed):
 
 * the pedal: pad and arm mass plus the motor's rotor inertia reflected to the
   pad (J / L^2, L the lever arm); the motor torque pushes it back towards rest
-  (force = torque / L); Coulomb friction (smoothed by tanh), viscous friction;
+  (force = torque / L); Coulomb friction (smoothed: F_c u / sqrt(1 + u^2), u = v / v_s), viscous friction;
   stiff rubber end stops at 0 and at the maximum stroke;
 * the foot: the leg mass driven by the equilibrium-point leg force
   (:mod:`bbw_sim.models.leg`), touching the pad through a compliant,
@@ -82,7 +82,12 @@ def plant_step(c: PedalPlant, s: PlantState, motor_torque_nm: float, x0: float, 
     for _ in range(c.substeps):
         fl = leg_force(leg, x0, xd0, xf, vf)
         fc = contact_force(leg, xf - xp, vf - vp)
-        f = fc + f_motor - c.coulomb_n * math.tanh(vp / c.smoothing_m_s) - c.viscous_n_s_per_m * vp
+        # Coulomb friction F_c sign(v), regularised as F_c u / sqrt(1 + u^2) with u = v / v_s: like
+        # F_c tanh(u) (which it replaced in 0.6), slope F_c / v_s at rest and +-F_c far from it (within
+        # 0.15 N of tanh's at F_c = 2 N); but no libm call: tanh, five times a tick, was a third of a
+        # compiled trial (610 to 400 ns a tick, measured 2026-12-15)
+        u = vp / c.smoothing_m_s
+        f = fc + f_motor - c.coulomb_n * u / math.sqrt(1.0 + u * u) - c.viscous_n_s_per_m * vp
         if xp < 0.0:
             f -= c.stop_k * xp + c.stop_b * vp
         elif xp > c.max_stroke_m:

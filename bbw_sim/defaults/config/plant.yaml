@@ -10,6 +10,6 @@ watchdog_s: 0.005                # s, no MotorCommand for this long: the plant d
 torque_limit_nm: 150.0           # N*m, the drive's push limit: whatever MotorCommand arrives, the plant applies at most this (equal to controller.yaml's max_torque_nm; our choice)
 pull_limit_nm: 2.5               # N*m, the drive's pull limit toward the floor (equal to controller.yaml's max_pull_torque_nm; our choice)
 max_slew_nm_per_s: 20000.0       # N*m/s, the drive's torque slew limit (equal to controller.yaml's, so an in-limit command is applied exactly)
-friction_smoothing_m_s: 0.002    # m/s, Coulomb friction is F_c*tanh(v/this): no stick-slip chatter at rest (our choice)
+friction_smoothing_m_s: 0.002    # m/s, v_s: Coulomb friction is F_c*u/sqrt(1+u^2), u = v/v_s: no stick-slip chatter at rest (our choice)
 substeps: 5                      # integration sub-steps per 1 ms tick (contact and end stops are stiff; our choice)
 loop_cpu: 1                      # the CPU the plant's 1 kHz loop is pinned to (the simulator takes 0; our choice)
