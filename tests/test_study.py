@@ -358,6 +358,33 @@ def test_workers_come_from_the_server_only_while_the_environment_is_the_one_it_s
     assert studyworkers.context().get_start_method() == "forkserver"
 
 
+GC_IN_A_WORKER = textwrap.dedent("""\
+    import gc
+    from concurrent.futures import ProcessPoolExecutor
+    from bbw_sim.run import studyworkers
+
+    studyworkers.start()
+    ctx = studyworkers.context()
+    with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+        print(ctx.get_start_method(), pool.submit(gc.isenabled).result(), pool.submit(gc.get_freeze_count).result())
+""")
+
+
+def test_a_worker_forked_from_the_server_has_the_cycle_collector_on():
+    """The server warms up with Python's cycle collector off (studyworkers_preload); a worker runs drivers for as
+    long as the study lasts and must collect its garbage.  Asked of a real worker, over the pool, in a process of
+    its own (here the server would have pytest's environment of another test, and the pool would spawn)."""
+    p = subprocess.run([sys.executable, "-c", GC_IN_A_WORKER], capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+                       cwd=REPO_ROOT)
+    assert p.returncode == 0, p.stderr
+    method, enabled, frozen = p.stdout.split()
+    if not sys.platform.startswith("linux"):  # no server elsewhere: spawned workers, never warmed up
+        assert method == "spawn"
+        return
+    assert (method, enabled) == ("forkserver", "True")
+    assert int(frozen) > 0  # and the warm-up's objects are the server's, frozen: shared with the worker, not copied
+
+
 CRASHING_SERVER = textwrap.dedent("""\
     import sys
     from bbw_sim.run import studyworkers

@@ -36,8 +36,15 @@ def _warm() -> None:
     run_compiled(SimCore(cfg, spec), PlantCore(cfg, spec), 1)  # loads the compiled trial from numba's cache
 
 
+# No collections while warming up: the imports make some 270 000 objects and almost no garbage (1 500
+# objects left for the cycle collector), yet its passes over them took 15 % of the warm-up (1.52 to 1.29 s,
+# median of eight each, 2026-12-15).  Python's documentation for gc.freeze gives this recipe for a process
+# that forks: disable early, freeze before the fork, enable for the children.
+gc.disable()
 try:
     _warm()
 except Exception:  # noqa: BLE001 - only a head start
     pass
-gc.freeze()  # what is loaded stays shared: a worker's collections do not write to (so copy) its pages
+finally:
+    gc.freeze()  # what is loaded stays shared: a worker's collections do not write to (so copy) its pages
+    gc.enable()  # for the workers (they make and drop objects for as long as the study runs)
