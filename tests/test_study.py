@@ -187,8 +187,13 @@ def _cmdline(pid: int) -> bytes:
         return b""
 
 
+def _stat(pid: int) -> list[bytes]:
+    """/proc/PID/stat's fields after the command name (which may hold spaces and parentheses): state, ppid, ..."""
+    return open(f"/proc/{pid}/stat", "rb").read().rsplit(b")", 1)[1].split()
+
+
 def _parent(pid: int) -> int:
-    return int(open(f"/proc/{pid}/stat", "rb").read().rsplit(b")", 1)[1].split()[1])
+    return int(_stat(pid)[1])
 
 
 def _pool_workers(pid: int) -> list[int]:
@@ -205,7 +210,7 @@ def _pool_workers(pid: int) -> list[int]:
 def _alive(pid: int) -> bool:
     """True while ``pid`` runs (a zombie has ended)."""
     try:
-        return open(f"/proc/{pid}/stat", "rb").read().rsplit(b")", 1)[1].split()[0] != b"Z"
+        return _stat(pid)[0] != b"Z"
     except OSError:
         return False
 
