@@ -120,6 +120,17 @@ def _feel_options(parser: argparse.ArgumentParser, required: bool) -> None:
                              "sensor); auto (default): pad for real-time rig logs with a pad force, else pedal")
 
 
+def _injections(text: str):
+    """--inject KIND[=VALUE]@T[,...]: the virtual rig's faults on purpose (bbw_sim.rig.faults)."""
+    from .errors import UserError
+    from .rig.faults import parse_injections
+
+    try:
+        return parse_injections(text)
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def _text(text: str) -> str:
     """A name or path that is not empty (an empty --rig would mean the current folder)."""
     if not text.strip():
@@ -177,6 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--stats", type=_path, default=None, help="write round-trip and timing figures (JSON) here")
     pl.add_argument("--no-fifo", action="store_true", help="do not ask for SCHED_FIFO")
     pl.add_argument("--exit-with-parent", action="store_true", help="stop when the process that started it dies")
+    pl.add_argument("--inject", type=_injections, default=(), metavar="KIND[=VALUE]@T[,...]",
+                    help="make the rig fail on purpose at trial time T s: torque-stuck, torque-inverted, "
+                         "pedal-drop[=N|=Dms], pedal-delay=N|Dms, stroke-freeze, stroke-jump=Xmm, force-offset=FN, "
+                         "feedback-drop[=N|=Dms], estop (hw/README.md, 'Faults on purpose')")
 
     b = sub.add_parser("bench", help="run the loop against the plant and print timing figures")
     b.add_argument("--rig", type=_text, required=True, help="rig config (a rig YAML, or ci / ci-vcan)")
@@ -337,7 +352,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     spec = TrialSpec(args.model, next(iter(cfg.scenario.situations)), args.seed, args.driver)
     spec.validate(cfg)
     return run_plant(cfg, spec, cfg.files["rig"], seconds=args.seconds, log_dir=args.log_dir, stats_path=args.stats,
-                     fifo=not args.no_fifo, exit_with_parent=args.exit_with_parent)
+                     fifo=not args.no_fifo, exit_with_parent=args.exit_with_parent, injections=args.inject)
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

@@ -15,14 +15,14 @@ DT = CFG.dt
 
 
 class Pair:
-    def __init__(self, spec: TrialSpec | None = None, cfg=CFG, latency_ticks: int = 0) -> None:
+    def __init__(self, spec: TrialSpec | None = None, cfg=CFG, latency_ticks: int = 0, injections=()) -> None:
         spec = spec or TrialSpec(2, "gentle-dry", 0)
         self.sim_proto = load_protocol(cfg)
         self.sim_proto.session = new_session()
         self.sim = SimulatorLink(cfg, spec, self.sim_proto)
         self.sim.armed = True
         self.rig_proto = load_protocol(cfg, node=NODE_RIG)
-        self.rig = VirtualRig(cfg, spec, self.rig_proto)
+        self.rig = VirtualRig(cfg, spec, self.rig_proto, injections)
         self.k = 0
         self.applied: list[float] = []
         self.sent: list = []  # the simulator's MotorCommands
@@ -47,9 +47,10 @@ class Pair:
             m.timestamp = m.timestamp or now
             self.rig.receive(m, now, now)
         self.to_rig.clear()
-        state, fb, _ = self.rig.step(now, now)
-        state.timestamp = fb.timestamp = now
-        frames = [state, fb]
+        state, fb, self.row = self.rig.step(now, now)
+        frames = [m for m in (state, fb) if m is not None]  # an injected fault may keep either back
+        for m in frames:
+            m.timestamp = now
         for code, detail in self.rig.events.onsets:
             frames.append(self.rig_proto.encode_fault(code, True, detail))
         for code in self.rig.events.cleared:

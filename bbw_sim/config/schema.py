@@ -387,6 +387,15 @@ WATCHDOG_MAX_S = 0.02
 #: beyond that the check catches nothing).
 STROKE_RATE_MIN_M_S = 0.5
 STROKE_RATE_MAX_M_S = 20.0
+#: s, how long the rig's applied torque may trail the commands (its drive's response and its
+#: firmware's period).  Our choice: at most 20 ms, the watchdogs' upper bound: a drive slower than
+#: that cannot render a 10 Hz ABS pulsation, and a longer allowance would hide a stuck drive longer.
+TORQUE_LAG_MAX_S = 0.02
+#: N*m, how far the torque a rig reports may be from what the commands allow.  Our choice: at
+#: least 0.02 N*m (twice the DBC's 0.01 N*m resolution) and at most 10 N*m (40 N at the pad with
+#: the 0.25 m arm): a wider band would let a drive stuck at a subject-sized force pass.
+TORQUE_TOLERANCE_MIN_NM = 0.02
+TORQUE_TOLERANCE_MAX_NM = 10.0
 
 LeverArmM = Annotated[float, Field(ge=LEVER_ARM_MIN_M, le=LEVER_ARM_MAX_M, allow_inf_nan=False)]
 TorqueLimitNm = Annotated[float, Field(gt=0, le=TORQUE_LIMIT_MAX_NM, allow_inf_nan=False)]
@@ -395,6 +404,9 @@ SlewNmPerS = Annotated[float, Field(gt=0, le=SLEW_MAX_NM_PER_S, allow_inf_nan=Fa
 CutoffHz = Annotated[float, Field(gt=0, le=VELOCITY_CUTOFF_MAX_HZ, allow_inf_nan=False)]
 WatchdogS = Annotated[float, Field(ge=WATCHDOG_MIN_S, le=WATCHDOG_MAX_S, allow_inf_nan=False)]
 StrokeRateMS = Annotated[float, Field(ge=STROKE_RATE_MIN_M_S, le=STROKE_RATE_MAX_M_S, allow_inf_nan=False)]
+TorqueLagS = Annotated[float, Field(ge=0.0, le=TORQUE_LAG_MAX_S, allow_inf_nan=False)]
+TorqueToleranceNm = Annotated[float, Field(ge=TORQUE_TOLERANCE_MIN_NM, le=TORQUE_TOLERANCE_MAX_NM,
+                                           allow_inf_nan=False)]
 
 
 def _pull_within_push(pull_nm: float | None, push_nm: float | None, pull_key: str, push_key: str) -> None:
@@ -418,6 +430,8 @@ class ControllerConfig(_Strict):
     velocity_filter_cutoff_hz: CutoffHz
     watchdog_s: WatchdogS
     max_stroke_rate_m_s: StrokeRateMS  # faster between consecutive PedalStates: a fault
+    torque_lag_s: TorqueLagS  # the rig's applied torque may trail the commands by this much
+    torque_tolerance_nm: TorqueToleranceNm  # and be this far from what they allow
 
     @model_validator(mode="after")
     def _asymmetric(self) -> "ControllerConfig":
@@ -436,6 +450,8 @@ class ControllerOverride(_Strict):
     velocity_filter_cutoff_hz: CutoffHz | None = None
     watchdog_s: WatchdogS | None = None
     max_stroke_rate_m_s: StrokeRateMS | None = None
+    torque_lag_s: TorqueLagS | None = None
+    torque_tolerance_nm: TorqueToleranceNm | None = None
 
     @model_validator(mode="after")
     def _asymmetric(self) -> "ControllerOverride":

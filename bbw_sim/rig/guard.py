@@ -201,6 +201,12 @@ class CommandGuard:
             # R6: the session locked at the latch's first second_sender: a sender with it may be the forger
             self.refused_session = self.session
 
+    def trip(self, code: FaultCode, detail: int = 0) -> None:
+        """A fault the rig finds itself (its E-stop, an over-temperature): latched like the rules' own
+        faults, announced once per latch, and already in force in the tick's :meth:`step` that follows.
+        Call it every tick while the cause lasts: a tick that raised a fault never re-arms (R6)."""
+        self._trip(code, detail)
+
     def step(self, now: float) -> float:
         """Apply R2-R7 to this tick's frames; returns the torque to apply (N*m)."""
         lim = self.limits

@@ -19,6 +19,9 @@ every 1 ms
      applied, the command and session it answers), RigFault at each fault's
      onset, every 100 ms while latched and once when released, RigStatus at 10 Hz.
 
+Faults made on purpose (``--inject``, :mod:`.faults`) act on steps 2-4: the torque the drive
+applies, what the sensors report, which frames leave and when.
+
 The plant measures the loop's round trip: each MotorCommand echoes the
 counter of the PedalState it answers; the plant knows when it sent that state.
 """
@@ -43,12 +46,17 @@ from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
 from ..trial import PlantCore, SimConfig, TrialSpec
 from .bus import drain, load_protocol, open_bus
+from .faults import FaultInjector, Injection
 from .guard import RIG_SENT_FRAMES, CommandGuard, GuardEvents, RigLimits
 from .protocol import COUNTER_MODULO, NODE_RIG, FaultCode, MotorCommand, VisualCue
 from .protocol.senders import EchoMemory
 
+#: The plant's log: the truth beside what the rig reports (``pedal_stroke_m`` and ``pad_force_n`` are the
+#: mechanics', ``reported_*`` what PedalState carries), and the injected faults active
+#: (:data:`bbw_sim.rig.faults.BITS`, summed)
 PLANT_COLUMNS = ("t_s", "torque_applied_nm", "torque_commanded_nm", "command_age_s", "pedal_stroke_m",
-                 "pad_force_n", "cns_command_m", "watchdog_fault")
+                 "pad_force_n", "cns_command_m", "watchdog_fault", "reported_stroke_m", "reported_force_n",
+                 "injected")
 # The PedalState ranges, the fault repeat period and the RigStatus period are the DBC's
 # (proto.signal_range, proto.period_s): never retyped here.
 MOTOR_TEMPERATURE_C = 40.0  # degC, the virtual motor's (constant) temperature
@@ -73,7 +81,7 @@ class VirtualRig:
     :class:`~.guard.CommandGuard`'s; this adds the mechanics, the VisualCue the
     driver sees and the round-trip measurement."""
 
-    def __init__(self, cfg: SimConfig, spec: TrialSpec, proto: Any) -> None:
+    def __init__(self, cfg: SimConfig, spec: TrialSpec, proto: Any, injections: tuple[Injection, ...] = ()) -> None:
         self.cfg = cfg
         self.spec = spec
         self.proto = proto
@@ -90,6 +98,8 @@ class VirtualRig:
         self.rt = np.full(RT_CAPACITY, np.nan)
         self.n_rt = 0
         self.trial_t0: float | None = None
+        self.first_t0: float | None = None  # the first trial's start: the injected faults' clock
+        self.faults_injected = FaultInjector(injections, cfg.dt)
         self.phase = Phase.IDLE
         self.pending_counter = 0
         self.events = GuardEvents()
@@ -134,16 +144,25 @@ class VirtualRig:
             phase = Phase(int(f.phase))
             if phase is Phase.FOLLOWING and self.phase not in (Phase.FOLLOWING, Phase.BRAKING):
                 self.trial_t0 = t  # a trial starts: the driver's clock starts
+                if self.first_t0 is None:
+                    self.first_t0 = t
                 self.core = PlantCore(self.cfg, self.spec)
             self.phase = phase
             if self.trial_t0 is not None and phase in (Phase.FOLLOWING, Phase.BRAKING, Phase.STOPPED):
                 self.core.see(t - self.trial_t0, f.visual_angle_rad, f.speed_m_s)
 
     def step(self, now: float, t: float) -> tuple[Any, Any, tuple]:
-        """The guard's torque, the mechanics; returns (PedalState, MotorFeedback, log row).
-        What the guard decided this tick is in :attr:`events` (RigFault onsets and clears)."""
+        """The guard's torque, the mechanics; returns (PedalState, MotorFeedback, log row), either frame
+        None when an injected fault keeps it back (the PedalState may be one an earlier tick made: its
+        counter is :attr:`pending_counter`).  What the guard decided this tick is in :attr:`events`
+        (RigFault onsets and clears)."""
         g = self.guard
-        self.torque_nm = g.step(now)
+        inj = self.faults_injected
+        inj.advance(t - self.first_t0 if self.first_t0 is not None else None)
+        estop = inj.estop
+        if estop:
+            g.trip(FaultCode.ESTOP)  # the rig's own E-stop: latched while it is pressed (rig rule 7)
+        self.torque_nm = inj.torque(g.step(now))
         self.events = g.take_events()
         cmd = g.last_cmd
         age = now - g.last_t
@@ -152,32 +171,35 @@ class VirtualRig:
         s = self.core.state
         f_lo, f_hi = self.force_range_n
         x_lo, x_hi = self.stroke_range_m
-        force = min(max(s.contact_force_n, f_lo), f_hi)
-        x = min(max(stroke, x_lo), x_hi)
+        x_reported, f_reported = inj.sensors(stroke, s.contact_force_n)
+        force = min(max(f_reported, f_lo), f_hi)
+        x = min(max(x_reported, x_lo), x_hi)
         end_stop = stroke <= 0.0 or stroke >= self.cfg.pedal.max_stroke_m
         counter = self.proto.next_counter("PedalState")
         # fault: the rig holds torque off because of a fault (latched, or commands stale);
-        # motor_enabled: the drive applies the command (hw/README.md)
-        msg = self.proto.encode_pedal_state(x, force, rig_ok=True, end_stop=end_stop,
+        # motor_enabled: the drive applies the command; rig_ok: it can apply torque at all (hw/README.md)
+        msg = self.proto.encode_pedal_state(x, force, rig_ok=not estop, end_stop=end_stop, estop_pressed=estop,
                                             motor_enabled=g.applying, fault=g.fault_active)
         fb = self.proto.encode_motor_feedback(self.torque_nm, g.applied_counter, g.session or 0)
-        self.pending_counter = counter
+        states = inj.pedal_state(msg, counter)
+        msg, self.pending_counter = states[-1] if states else (None, counter)
+        fbs = inj.feedback(fb)
         row = (t, self.torque_nm, cmd.torque_nm if cmd is not None else math.nan,
                age if math.isfinite(age) else math.nan, stroke, s.contact_force_n, self.core.x0_m,
-               1.0 if g.watchdog else 0.0)
-        return msg, fb, row
+               1.0 if g.watchdog else 0.0, x, force, float(inj.bits))
+        return msg, (fbs[0] if fbs else None), row
 
 
 def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: float | None = None,
               log_dir: str | Path | None = None, stats_path: str | Path | None = None,
-              fifo: bool = True, exit_with_parent: bool = False) -> int:
+              fifo: bool = True, exit_with_parent: bool = False, injections: tuple[Injection, ...] = ()) -> int:
     rig = cfg.rig
     proto = load_protocol(cfg, node=NODE_RIG)
     plant_ids = proto.receiver().frame_ids
     bus_ids = plant_ids | frozenset(proto.frame_id(n) for n in RIG_SENT_FRAMES)  # ours too: a forgery is a fault
     rate = cfg.control_rate_hz
     bus = open_bus(rig, source=rig_path, receive_ids=bus_ids)
-    plant = VirtualRig(cfg, spec, proto)
+    plant = VirtualRig(cfg, spec, proto, injections)
     log = RealtimeLog(log_dir, stem="plant", columns=PLANT_COLUMNS) if log_dir else None
     clock = MonotonicClock()
     sched = RateScheduler(clock, rate,
@@ -202,9 +224,11 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
         for msg in drain(bus):
             plant.receive(msg, now, t)
         frame, feedback, row = plant.step(now, t)
-        send(frame)
-        plant.sent(plant.pending_counter, time.time())
-        send(feedback)
+        if frame is not None:
+            send(frame)
+            plant.sent(plant.pending_counter, time.time())
+        if feedback is not None:
+            send(feedback)
         ev = plant.events
         for code, detail in ev.onsets:  # RigFault at onset ...
             send(proto.encode_fault(code, True, detail))
@@ -248,6 +272,7 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
                 "held_ticks": guard.held_ticks,
                 "faults": [c.name.lower() for c in guard.faults],
                 "frames": plant.rx.counts.as_dict(),
+                "injected": [{"kind": kind, "onset_t_s": t_s} for kind, t_s in plant.faults_injected.onsets],
                 "timing": sched.stats().summary(),
                 "setup": list(sched.setup_lines) + list(sched.setup_warnings),
             }

@@ -9,5 +9,7 @@ bus:
 # controller:                    # this rig's own values, where they differ from controller.yaml:
 #   lever_arm_m: 0.25            # m, measure yours (motor shaft to pad)
 #   max_torque_nm: 150.0         # N*m, at most the drive's own limit
+#   torque_lag_s: 0.001          # s, how long the drive's applied torque may trail a command (measure it)
+#   torque_tolerance_nm: 0.5     # N*m, how far the torque it reports may be from the commands (its estimate's error)
 loop_cpu: null                    # pin the 1 kHz loop to this CPU (best: one isolated with isolcpus=); null: not pinned
 lock_memory: true                # mlockall: no page faults in the 1 kHz loop (needs root or CAP_IPC_LOCK; a warning otherwise)

@@ -405,7 +405,7 @@ class LiveDriver:
         previous_saved = self.log.trial_index == 0 or self.log.settled(self.log.trial_index - 1)
         healthy = last is not None and now - link.last_t <= link.watchdog_s and not latched \
             and not link.rig_fault and missing is None and fb is not None and fb.session == self.proto.session \
-            and previous_saved
+            and link.feedback_fresh(now) and previous_saved
         self.armed_ticks = self.armed_ticks + 1 if healthy else 0
         if rearm and self.k_arm % 2:
             # the re-arm handshake with zero torque: enable=0 (the other ticks), then enable=1

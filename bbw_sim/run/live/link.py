@@ -18,14 +18,23 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
 * plausibility: a stroke that moves faster than ``controller.max_stroke_rate_m_s``
   between consecutive PedalStates is ``implausible_stroke``;
 * the session: once armed, MotorFeedback must echo this simulator's session
-  (``rig_session``) and the torque it reports applying must be the one
-  commanded in the MotorCommand it names, one slew step on its way there, or
-  held where it was (``torque_mismatch``, after :data:`TORQUE_MISMATCH_TICKS`
-  ticks in a row).
+  (``rig_session``) and the torque it reports applying must be one the commands
+  allow (:meth:`SimulatorLink._torque_consistent`): within ``controller.torque_tolerance_nm``
+  of the torques commanded over the rig's declared lag (``controller.torque_lag_s``)
+  up to the command it names, one slew step on its way there, or held where it
+  was while it names the same command as before (for at most :data:`HOLD_TICKS`
+  newer commands, unless those stay within the tolerance); otherwise, after
+  :data:`TORQUE_MISMATCH_TICKS` reports in a row, ``torque_mismatch``.  A drive
+  whose torque sticks while the commands move away is caught within
+  ``lag ticks + TORQUE_MISMATCH_TICKS`` reports of the first command beyond the
+  tolerance;
+* the MotorFeedback watchdog: once armed, no MotorFeedback for more than
+  ``controller.watchdog_s`` (from its receive time, like the PedalState's) is
+  ``motor_feedback_watchdog``: a torque nobody reports is a torque nobody checks.
 
-Those are :data:`FATAL` reasons: torque zero at once and the run aborted.  The
-others -- ``pedal_state_watchdog``, ``estop``, ``rig_fault`` -- zero the torque
-while they last.  A rig latched by its watchdog (the simulator stalled) is
+The first group are :data:`FATAL` reasons: torque zero at once and the run aborted.  The
+others -- ``pedal_state_watchdog``, ``motor_feedback_watchdog``, ``estop``, ``rig_fault`` --
+zero the torque while they last.  A rig latched by its watchdog (the simulator stalled) is
 re-armed automatically with the enable=0 / enable=1 handshake; a rig latched
 for any other reason waits for the operator (:meth:`SimulatorLink.operator_rearm`).
 """
@@ -43,11 +52,15 @@ from ...trial import LogRow, SimConfig, SimCore, TrialSpec
 NAN = math.nan
 REARM_WAIT_S = 0.005  # s of enable=1 after a re-arm handshake before the handshake is tried again
 REARM_DISABLE_FRAMES = 2  # enable=0 frames of the re-arm handshake (then enable=1 again)
-#: N*m, MotorFeedback may differ from the command it names by this much (the DBC's 0.01 N*m
-#: resolution, twice, and float rounding; the rig's slew equals the controller's).
-TORQUE_MATCH_NM = 0.5
-#: Ticks in a row of a mismatch before it is a fault (a lost or late MotorFeedback).
+#: MotorFeedbacks in a row whose torque the commands do not allow before it is a fault (hw/README.md,
+#: simulator rule 8: a lost or late report is not yet a rig that does what it was not told).
 TORQUE_MISMATCH_TICKS = 3
+#: A rig that read several commands in one period holds its torque and names the command before them
+#: (rig rule 1b): it may name one command for this many newer ones of ours (the queued ones and one in
+#: flight) while the commands move; longer, a held torque the commands have left is a mismatch.
+HOLD_TICKS = 4
+#: Commands remembered for the torque check: the rig's lag window and the 16 counter values, with room.
+SENT_RING = 128
 
 #: What :meth:`SimulatorLink.receive` returns for the bus's echo of a frame we sent.
 ECHO = object()
@@ -56,7 +69,8 @@ ECHO = object()
 FATAL = frozenset({"foreign_sender", "second_rig_sender", "rig_frames_rejected", "implausible_stroke",
                    "rig_session", "torque_mismatch"})
 #: link fault reason -> the SimFault code the simulator sends while it lasts
-FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL,
+FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "motor_feedback_watchdog": FaultCode.WATCHDOG,
+               "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL,
                "rig_not_applying": FaultCode.INTERNAL, "foreign_sender": FaultCode.SECOND_SENDER,
                "second_rig_sender": FaultCode.SECOND_SENDER, "rig_frames_rejected": FaultCode.BAD_FRAME,
                "implausible_stroke": FaultCode.OUT_OF_RANGE, "rig_session": FaultCode.SECOND_SENDER,
@@ -65,7 +79,7 @@ FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "estop": FaultCode.ES
 #: "Watching a trial live"); fixed, so a plot means the same next year: a new reason gets the next number
 FAULT_NUMBERS = {None: 0, "pedal_state_watchdog": 1, "estop": 2, "rig_fault": 3, "rig_not_applying": 4,
                  "foreign_sender": 5, "second_rig_sender": 6, "rig_frames_rejected": 7, "implausible_stroke": 8,
-                 "rig_session": 9, "torque_mismatch": 10}
+                 "rig_session": 9, "torque_mismatch": 10, "motor_feedback_watchdog": 11}
 
 
 class SimulatorLink:
@@ -117,13 +131,25 @@ class SimulatorLink:
                                  {proto.frame_id(n): proto.period_s(n) for n in self.rx.frame_names})
         self._contiguous_s = RESYNC_GAP_PERIODS * cfg.dt  # PedalStates closer than this are consecutive
         self._mismatch = 0
+        ctl = cfg.controller
         # N*m, how far the rig's torque may move in one of its periods: its slew limit, which is the
         # controller's (plant.yaml, hw/README.md); the torque it reported last
-        self._slew_step_nm = cfg.controller.max_slew_nm_per_s * cfg.dt
+        self._slew_step_nm = ctl.max_slew_nm_per_s * cfg.dt
+        self._tolerance_nm = ctl.torque_tolerance_nm
+        #: commands, the rig's declared lag in our periods: its torque may still be that of a command this
+        #: many before the one it names
+        self.lag_ticks = int(math.ceil(ctl.torque_lag_s * cfg.control_rate_hz - 1e-9))
+        if self.lag_ticks + HOLD_TICKS + COUNTER_MODULO >= SENT_RING:
+            raise ValueError(f"controller.torque_lag_s = {ctl.torque_lag_s:g} s is {self.lag_ticks} periods at "
+                             f"{cfg.control_rate_hz:g} Hz: more than the torque check remembers")
         self._last_applied = 0.0
         self._last_consistent = True  # the last MotorFeedback's torque was one we can account for
-        self._sent_torque = [0.0] * COUNTER_MODULO  # MotorCommand counter -> torque sent (0 if enable=0)
+        self._last_named = -1  # the sequence number of the command the last MotorFeedback named
+        self._seq = 0  # MotorCommands sent so far; each one's sequence number is the count before it
+        self._seq_of = [-1] * COUNTER_MODULO  # MotorCommand counter -> sequence number of its newest use
+        self._sent_torque = [0.0] * SENT_RING  # sequence number % SENT_RING -> torque sent (0 if enable=0)
         self._sent_enable = [False] * COUNTER_MODULO  # MotorCommand counter -> enable=1 sent
+        self.feedback_t = -math.inf  # the newest MotorFeedback's receive time (tick clock), as last_t
         self._idle_feedback = 0  # MotorFeedbacks in a row naming an enable=1 command the rig does not apply
         self.armed = False  # set by the driver when a trial starts: the session checks apply from then
         self.wall0 = math.nan
@@ -142,17 +168,52 @@ class SimulatorLink:
         self._mismatch = 0
         self._idle_feedback = 0
 
-    def _slewing(self, before: float, applied: float, expected: float) -> bool:
-        """The rig's torque on its way to the command as its slew limit moves it (rule R7): one whole slew
-        step from the torque it reported last toward ``expected``, which is more than a step away.
-        After a re-arm the rig starts from zero, and may do so a period after this side's command
-        starts from zero (the enable=1 frame read a tick late under load): it then applies 20, 40,
-        60 N*m for commands of 40, 60, 68 N*m, which is no foreign command.  Twice the command, a forged
-        torque or a torque that stays put is not slewing (a held torque is judged by the caller)."""
-        if abs(expected - before) <= self._slew_step_nm:
-            return False  # within a step: the rig would have reached it
-        toward = before + math.copysign(self._slew_step_nm, expected - before)
-        return abs(applied - toward) <= TORQUE_MATCH_NM
+    def _band(self, first: int, last: int) -> tuple[float, float]:
+        """(lowest, highest) torque commanded by the commands with sequence numbers ``first..last``."""
+        sent = self._sent_torque
+        window = [sent[s % SENT_RING] for s in range(max(0, first), last + 1)]
+        return min(window), max(window)
+
+    def _torque_consistent(self, counter: int, applied: float) -> bool:
+        """Whether the torque a MotorFeedback reports is one the commands allow (simulator rule 8):
+
+        * zero (the safe direction: a rig may always drop its torque; an idle rig is ``rig_not_applying``);
+        * within the tolerance of the torques commanded from ``lag_ticks`` commands before the one it
+          names up to that one (a drive's torque trails its command by its declared lag);
+        * one whole slew step from the torque it reported last toward those commands, when they are more
+          than a step away (rule R7: after a re-arm the rig climbs from zero, and may start a period after
+          our command did: 20, 40, 60 N*m for commands of 40, 60, 68 N*m is no foreign command);
+        * the same torque again, naming the same command as the report before, which was consistent (rule
+          R1b: a period that read two commands holds, mid-climb too).
+
+        A report naming a command more than :data:`HOLD_TICKS` plus the lag older than our newest is judged
+        against the newer commands alone: its torque must be one they all stayed within the tolerance of.
+        So a torque that stays put while the commands move away is caught either way: naming newer
+        commands it must follow them; naming the same one, it may hold only as long as a rule 1b hold lasts."""
+        named = self._seq_of[counter]
+        if named < 0:
+            return applied == 0.0  # a command we never sent
+        tol = self._tolerance_nm
+        if self._seq - 1 - named > HOLD_TICKS + self.lag_ticks:
+            # it names a command older than a hold or the lag explain: only a torque that every newer
+            # command stayed within the tolerance of (or zero) is one we still ask for
+            lo, hi = self._band(named + 1, self._seq - 1)
+            return applied == 0.0 or (applied - tol <= lo and hi <= applied + tol)
+        lo, hi = self._band(named - self.lag_ticks, named)
+        if applied == 0.0 or lo - tol <= applied <= hi + tol:
+            return True
+        before = self._last_applied
+        target = lo if before < lo else hi if before > hi else before
+        if abs(target - before) > self._slew_step_nm:
+            toward = before + math.copysign(self._slew_step_nm, target - before)
+            if abs(applied - toward) <= tol:
+                return True  # slewing toward the commands
+        # held (R1b): the same torque, naming the same command as before
+        return named == self._last_named and self._last_consistent and abs(applied - before) <= tol
+
+    def feedback_fresh(self, now: float) -> bool:
+        """A MotorFeedback has arrived within ``controller.watchdog_s`` of ``now``."""
+        return now - self.feedback_t <= self.watchdog_s
 
     def operator_rearm(self) -> None:
         """The operator has checked the rig and asks for torque back (a key on the terminal)."""
@@ -219,25 +280,25 @@ class SimulatorLink:
                 self.rig_fault_code = None  # released: the next latch brings its own code
         elif t is MotorFeedback:
             self.feedback = f
+            off = self.stamp_offset_s
+            self.feedback_t = now if off is None else min(now, msg.timestamp + off)  # its receive time
             if self.armed:
                 if f.session != self.proto.session and f.session != 0:
                     self._fatal("rig_session", f"the rig is locked to session {f.session}, not ours "
                                                f"({self.proto.session}): another simulator controls it")
-                expected = self._sent_torque[f.command_counter]
-                applied, before = f.torque_applied_nm, self._last_applied
-                # consistent: what we commanded, a slew step on the way there (R7), or, after a consistent
-                # report, the same torque again (R1b: in a tick that read two commands the rig holds its
-                # torque, mid-slew too, and names the command it was slewing toward)
-                consistent = (applied == 0.0 or abs(applied - expected) <= TORQUE_MATCH_NM
-                              or self._slewing(before, applied, expected)
-                              or (self._last_consistent and abs(applied - before) <= TORQUE_MATCH_NM))
-                self._last_applied, self._last_consistent = applied, consistent
+                applied = f.torque_applied_nm
+                consistent = self._torque_consistent(f.command_counter, applied)
+                named = self._seq_of[f.command_counter]
+                self._last_applied, self._last_consistent, self._last_named = applied, consistent, named
                 if not consistent:
                     self._mismatch += 1
                     if self._mismatch >= TORQUE_MISMATCH_TICKS:
+                        lo, hi = self._band(named - self.lag_ticks, named) if named >= 0 else (NAN, NAN)
                         self._fatal("torque_mismatch",
-                                    f"the rig applies {f.torque_applied_nm:+.2f} N*m for command #{f.command_counter}, "
-                                    f"which was {expected:+.2f} N*m (a foreign command, or the rig's DBC differs)")
+                                    f"the rig applies {applied:+.2f} N*m for command #{f.command_counter}, whose "
+                                    f"last {self.lag_ticks + 1} command(s) asked for {lo:+.2f} to {hi:+.2f} N*m, "
+                                    f"{TORQUE_MISMATCH_TICKS} reports in a row (a stuck or inverted drive, a "
+                                    f"foreign command, or a rig whose DBC differs)")
                 else:
                     self._mismatch = 0
                 # the rig names the command it holds: an enable=1 one we sent, yet its PedalState says
@@ -272,6 +333,8 @@ class SimulatorLink:
             reason = self.fatal
         elif last is None or now - self.last_t > self.watchdog_s:
             reason = "pedal_state_watchdog"
+        elif self.armed and not self.feedback_fresh(now):
+            reason = "motor_feedback_watchdog"
         elif estop or self.estop or last.estop_pressed:
             reason = "estop"
         elif last.fault or not last.rig_ok:
@@ -343,16 +406,20 @@ class SimulatorLink:
         """Encode a MotorCommand and remember what it asked for (the MotorFeedback check)."""
         c = self.proto.next_counter("MotorCommand")
         msg = self.proto.encode_motor_command(torque_nm, enable, pedal_counter)
-        self._sent_torque[c] = torque_nm if enable else 0.0
-        self._sent_enable[c] = bool(enable)
+        self._remember(c, torque_nm if enable else 0.0, bool(enable))
         return msg
 
     def disable(self) -> Any:
         """The disable frame (torque 0, enable 0), remembered like any command."""
-        c = self.proto.next_counter("MotorCommand")
-        self._sent_torque[c] = 0.0
-        self._sent_enable[c] = False
+        self._remember(self.proto.next_counter("MotorCommand"), 0.0, False)
         return self.proto.disable_frame()
+
+    def _remember(self, counter: int, torque_nm: float, enable: bool) -> None:
+        seq = self._seq
+        self._sent_torque[seq % SENT_RING] = torque_nm
+        self._seq_of[counter] = seq
+        self._seq = seq + 1
+        self._sent_enable[counter] = enable
 
     def cue(self) -> Any:
         angle, speed, phase = self.sim.cue()
