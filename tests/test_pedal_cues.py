@@ -16,7 +16,6 @@ import pytest
 
 from bbw_sim.models.brake import BrakeChain, BrakeState
 from bbw_sim.models.impedance import ControllerState, ImpedanceController
-from bbw_sim.models.pedal_feel import Biquad
 from bbw_sim.models.systems import brake_system
 from bbw_sim.models.tyre import Burckhardt
 from bbw_sim.models.vehicle import WheelParams, WheelState, step_wheel
@@ -26,6 +25,21 @@ from bbw_sim.trial import TrialSpec
 SITUATION, SEED = "emergency-wet", 1
 MIN_CYCLES = 10  # an emergency stop on a wet road cycles the ABS tens of times (~10 Hz for seconds)
 N_WINDOWS = 4  # the ABS cycle speeds up as the car slows: compare frequencies window by window
+# Model 5's filter (config/pedal.yaml vibration_filter): "second-order Butterworth low-pass", -32 dB at
+# the slowest ABS cycle of an emergency stop
+BUTTER_ORDER = 2
+ABS_SLOWEST_HZ = 6.5
+# The controller and scipy run the same recursion in float64 from the same design, so they differ by
+# rounding only: measured 2e-14 of the peak input (tick by tick) and 1e-12 (gain).  1e-9 leaves room
+# for an equivalent evaluation order (a compiled kernel may fuse multiply-adds) and is still 1e5
+# below what a 0.1 % change of the cutoff or of Q does (1e-4 of the peak, 1e-3 of the gain).
+ROUNDING_OF_PEAK = 1e-9
+GAIN_RTOL = 1e-9
+SETTLE_TAUS = 40  # the sine drive's start-up transient, e^-40 = 4e-18 of it left: below rounding
+FIT_PERIODS = 8  # the steady-state amplitude from a least-squares sine fit over this many periods
+LOCK_PA = 5.0e6  # Pa, P_lock of the sine drive (any: the overlay G (-dP/dt) / P_lock is linear in P)
+SWING = 0.2  # the wheel pressure swings +-20 % about P_lock (any, likewise)
+HELD_STROKE_M = 0.05  # m, the stroke at the controllers (any: the overlay does not depend on it)
 
 
 @pytest.fixture(scope="module")
@@ -162,33 +176,72 @@ def test_models_without_vibration_have_none(cfg, trials, model):
     assert np.all(c["vibration_n"] == 0.0)
 
 
+def _model_controllers(cfg):
+    """The controllers of Models 2 (the pulsation as is) and 5 (the pulsation low-passed), as the
+    trial builds them from the config."""
+    return {m: ImpedanceController.from_config(brake_system(cfg.models, cfg.pedal, m, cfg.control_rate_hz),
+                                               cfg.controller, cfg.dt) for m in (2, 5)}
+
+
 def test_model5_is_model2_through_the_butterworth_low_pass(cfg):
     """Open loop, one ABS stop (full pedal, wet road, the real brake chain) fed to the controllers of
     Models 2 and 5 at a held stroke: Model 5's overlay is Model 2's through the configured
-    second-order Butterworth low-pass, tick by tick."""
+    second-order Butterworth low-pass, tick by tick, as scipy.signal designs and runs it
+    (``butter`` of order 2 at cutoff_hz for the control rate, ``lfilter``)."""
+    from scipy import signal
+
     dt, road = cfg.dt, "wet"
     tyre = Burckhardt.from_config(cfg.vehicle.surfaces[road])
     wp = WheelParams.from_config(cfg.vehicle)
     chain = BrakeChain.from_config(cfg.brake, dt, abs_enabled=True)
-    ctrl = {m: ImpedanceController.from_config(brake_system(cfg.models, cfg.pedal, m, cfg.control_rate_hz),
-                                               cfg.controller, dt) for m in (2, 5)}
+    ctrl = _model_controllers(cfg)
     cs = {m: ControllerState() for m in ctrl}
     w, b = WheelState.rolling(100 / 3.6, wp.radius_m), BrakeState()
     vib = {2: [], 5: []}
     k = 0
     while w.v_m_s > 0.0 and k < 60_000:
         for m in ctrl:
-            cs[m], out = ctrl[m].step(cs[m], 0.05, k * dt, b.abs_active, False, True,
+            cs[m], out = ctrl[m].step(cs[m], HELD_STROKE_M, k * dt, b.abs_active, False, True,
                                       b.wheel_pressure_pa, b.lock_pressure_pa)
             vib[m].append(out.vibration_n)
         b = chain.step(b, 0.10, w.slip, w.v_m_s)
         w = step_wheel(wp, tyre, w, b.brake_torque_nm, 0.0, dt)
         k += 1
     assert b.abs_cycles >= MIN_CYCLES
-    lp = Biquad.butter_lowpass(cfg.pedal.vibration_filter.cutoff_hz, cfg.control_rate_hz)
-    z, want = (0.0, 0.0), []
-    for u in vib[2]:
-        y, z = lp.step(z, u)
-        want.append(y)
-    np.testing.assert_allclose(vib[5], want, rtol=1e-12, atol=1e-12)
     assert np.ptp(vib[2]) > 0.0
+    num, den = signal.butter(BUTTER_ORDER, cfg.pedal.vibration_filter.cutoff_hz, btype="low",
+                             fs=cfg.control_rate_hz)
+    want = signal.lfilter(num, den, vib[2])
+    peak = np.max(np.abs(vib[2]))
+    np.testing.assert_allclose(vib[5], want, rtol=0.0, atol=ROUNDING_OF_PEAK * peak)
+
+
+@pytest.mark.parametrize("at", ["cutoff", "slowest ABS cycle"])
+def test_model5_filter_gain_is_the_butterworth_magnitude(cfg, at):
+    """The controllers of Models 2 and 5 driven by a wheel pressure that swings sinusoidally at f
+    (ABS active): in the steady state Model 5's overlay is Model 2's scaled by the magnitude of the
+    digital Butterworth low-pass of order n = 2 (bilinear, cutoff pre-warped, as scipy designs it),
+    |H(f)|^2 = 1 / (1 + (tan(pi f / fs) / tan(pi fc / fs))^(2n)): 1/sqrt(2) at the cutoff whatever
+    n, and -32.5 dB at the slowest ABS cycle, which only n = 2 at fc gives.  The overlay is linear
+    in the pressure, so the swing's size does not matter."""
+    fc, fs, dt = cfg.pedal.vibration_filter.cutoff_hz, cfg.control_rate_hz, cfg.dt
+    f = fc if at == "cutoff" else ABS_SLOWEST_HZ
+    ctrl = _model_controllers(cfg)
+    cs = {m: ControllerState() for m in ctrl}
+    # the transient decays as exp(-t / tau), tau = 1 / (zeta 2 pi fc), zeta = 1/sqrt(2) (the poles)
+    n_settle = round(SETTLE_TAUS / (2.0 * math.pi * fc / math.sqrt(2.0)) * fs)
+    n_fit = round(FIT_PERIODS / f * fs)
+    vib = {m: np.empty(n_settle + n_fit) for m in ctrl}
+    for k in range(n_settle + n_fit):
+        p = LOCK_PA * (1.0 + SWING * math.sin(2.0 * math.pi * f * k * dt))
+        for m in ctrl:
+            cs[m], out = ctrl[m].step(cs[m], HELD_STROKE_M, k * dt, True, False, True, p, LOCK_PA)
+            vib[m][k] = out.vibration_n
+    wt = 2.0 * math.pi * f * dt * np.arange(n_settle, n_settle + n_fit)
+    basis = np.column_stack([np.sin(wt), np.cos(wt)])
+    amp = {m: np.hypot(*np.linalg.lstsq(basis, vib[m][n_settle:], rcond=None)[0]) for m in ctrl}
+    if at == "cutoff":
+        want = 1.0 / math.sqrt(2.0)
+    else:
+        want = 1.0 / math.sqrt(1.0 + (math.tan(math.pi * f / fs) / math.tan(math.pi * fc / fs)) ** (2 * BUTTER_ORDER))
+    assert amp[5] / amp[2] == pytest.approx(want, rel=GAIN_RTOL)
