@@ -37,7 +37,7 @@ import pytest
 from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import REPO_ROOT  # noqa: E402
+from conftest import REPO_ROOT, _skip_or_fail  # noqa: E402
 from bbw_sim.analysis.table1 import compare, mean_ci, p_from_summary  # noqa: E402
 
 SEED_TEXT = REPO_ROOT.parent / "shared" / "seed" / "000_ddef34382b8e7a22.txt"
@@ -135,19 +135,32 @@ def consistent(cell: tuple, n_dry: int = N_PER_ROAD, n_wet: int = N_PER_ROAD) ->
 
 
 # ------------------------------------------------------------------ the transcription
+def _excerpt() -> tuple[str, str]:
+    """(Table 1, the quoted p values) of the excerpt."""
+    excerpt = EXCERPT.read_text(encoding="utf-8")
+    table = excerpt[excerpt.index("=== table\n") + len("=== table\n"):excerpt.index("=== quotes\n")]
+    return table, excerpt[excerpt.index("=== quotes\n"):]
+
+
+def test_the_excerpt_is_the_papers_text_verbatim():
+    """The excerpt's Table 1 and quoted p values are in the paper's text as they stand.  The seed
+    lies beside the repository, here and in CI; under CI=true a missing seed fails this check,
+    elsewhere it skips, saying where it looked."""
+    if not SEED_TEXT.is_file():
+        _skip_or_fail(f"the paper's text is not at {SEED_TEXT}: cannot check the excerpt against it")
+    text = SEED_TEXT.read_text(encoding="utf-8")
+    table, quotes = _excerpt()
+    assert table.rstrip() in text
+    for q in quotes.splitlines()[1:]:
+        assert q in text.replace("p= ", "p="), q
+
+
 def test_the_cells_are_transcribed_from_the_paper_as_the_project_quotes_them():
     from bbw_sim.analysis.table1 import PAPER_TABLE1
 
     assert {(m, q): v for m, cells in PAPER_TABLE1.items() for q, v in cells.items()} == {
         k: (v[0], v[1], v[2], v[3], v[5]) for k, v in TABLE1.items()}
-    excerpt = EXCERPT.read_text(encoding="utf-8")
-    table = excerpt[excerpt.index("=== table\n") + len("=== table\n"):excerpt.index("=== quotes\n")]
-    quotes = excerpt[excerpt.index("=== quotes\n"):]
-    if SEED_TEXT.is_file():  # the excerpt is the paper's text, verbatim (the seed is beside the repo here)
-        text = SEED_TEXT.read_text(encoding="utf-8")
-        assert table.rstrip() in text
-        for q in quotes.splitlines()[1:]:
-            assert q in text.replace("p= ", "p="), q
+    table, quotes = _excerpt()
     rows = re.findall(r"Model (\d)\s+((?:[\d.]+±[\d.]+\s+){6})\s*Mean difference.*?\n\s*((?:[\d.]+\s+){5}[\d.]+)",
                       table, re.S)
     assert len(rows) == 3
