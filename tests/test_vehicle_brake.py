@@ -13,6 +13,14 @@ from bbw_sim.trial import VehicleWorld
 
 FULL_STROKE_M = 0.10
 V0 = 100 / 3.6
+# m, float64 rounding of a locked stop's sum over 10^4-10^5 sub-steps: against the exact sum at most
+# 5e-10 m measured (snow, 298 m); this allows 20 times that, and is a quarter of the smallest h^2 a / 8
+# (snow: 4e-8 m)
+ROUNDING_M = 1e-8
+# The ABS cycle frequency, one over the mean time between dump onsets: the paper's "around 10 Hz"
+# (sec. 4.1.2) read as 10 Hz +- 25 %.  Measured from 100 km/h: 10.6-10.9 Hz dry (held 80-100 mm),
+# 8.5 Hz wet (40-100 mm), so 1.6 Hz below the top and 0.95 Hz above the bottom.
+ABS_HZ = (7.5, 12.5)
 
 
 def full_pedal_stop(cfg, road, abs_enabled, stroke=FULL_STROKE_M, deeper_at_s=None, deeper_m=None):
@@ -37,22 +45,29 @@ def full_pedal_stop(cfg, road, abs_enabled, stroke=FULL_STROKE_M, deeper_at_s=No
 
 @pytest.mark.parametrize("road", ["dry", "wet", "wet_asphalt", "snow"])
 def test_model1_locked_wheel_stopping_distance(cfg, road):
-    """Model 1, full pedal: the wheel locks, and from then on the car stops in v^2 / (2 mu(1) g)."""
+    """Model 1, full pedal: the wheel locks, and from then on the car stops in v^2 / (2 mu(1) g),
+    less what the integration itself loses: at the locked tyre's constant deceleration a = mu(1) g
+    the position takes each sub-step's new speed (x += h v_k+1, h = dt / wheel_substeps), so from
+    v_L it travels sum_k h (v_L - k h a) = v_L^2 / (2 a) - v_L h / 2 + h^2 a phi (1 - phi) / 2, phi
+    in [0, 1] the last sub-step's fraction: short of the closed form by v_L h / 2 (6.5-6.9 mm from
+    26-28 m/s at h = 0.5 ms), less at most h^2 a / 8, and nothing else."""
     tyre, r = full_pedal_stop(cfg, road, abs_enabled=False)
     locked = np.nonzero(r[:, 2] == 0.0)[0]
     assert locked.size, "the wheel never locked"
     i = locked[0]
     assert np.all(r[i:, 2] == 0.0), "a locked wheel (no ABS, full pedal) must stay locked"
-    v_lock, x_lock = r[i, 1], r[i, 3]
-    predicted = v_lock**2 / (2 * tyre.mu_locked * cfg.vehicle.gravity_m_s2)
-    measured = r[-1, 3] - x_lock
     assert r[-1, 1] == 0.0
-    assert measured == pytest.approx(predicted, rel=0.03)
+    v_lock, x_lock = r[i, 1], r[i, 3]
+    a = tyre.mu_locked * cfg.vehicle.gravity_m_s2
+    h = cfg.dt / WheelParams.from_config(cfg.vehicle).substeps
+    error = (r[-1, 3] - x_lock) - v_lock**2 / (2 * a)
+    lo, hi = -v_lock * h / 2, -v_lock * h / 2 + h * h * a / 8
+    assert lo - ROUNDING_M <= error <= hi + ROUNDING_M, (error, lo, hi)
 
 
 @pytest.mark.parametrize("road", ["dry", "wet"])
 def test_abs_never_stays_locked_and_cycles_near_10hz(cfg, road):
-    """With ABS and full pedal: no lock above the ABS cut-off speed; cycles at 5-15 Hz (paper: ~10 Hz)."""
+    """With ABS and full pedal: no lock above the ABS cut-off speed; cycles at about 10 Hz (paper)."""
     tyre, r = full_pedal_stop(cfg, road, abs_enabled=True)
     t, v, w, dumping = r[:, 0], r[:, 1], r[:, 2], r[:, 5]
     above = v > cfg.brake.abs.min_speed_m_s
@@ -65,7 +80,7 @@ def test_abs_never_stays_locked_and_cycles_near_10hz(cfg, road):
     starts = t[1:][(dumping[1:] > 0) & (dumping[:-1] == 0)]
     assert len(starts) >= 5
     freq = 1.0 / np.mean(np.diff(starts))
-    assert 5.0 <= freq <= 15.0, f"ABS cycles at {freq:.1f} Hz on {road}"
+    assert ABS_HZ[0] <= freq <= ABS_HZ[1], f"ABS cycles at {freq:.1f} Hz on {road}"
 
 
 def _abs_figures(cfg, tyre, r):
@@ -89,7 +104,7 @@ def test_abs_holds_90_percent_of_peak_friction_at_about_10hz_at_any_stroke(cfg, 
         tyre, r = full_pedal_stop(cfg, road, abs_enabled=True, stroke=stroke)
         eff, freq = _abs_figures(cfg, tyre, r)
         assert eff >= 0.90, f"{road}, {stroke * 1000:.0f} mm: {eff:.1%} of mu_peak g"
-        assert 7.0 <= freq <= 13.0, f"{road}, {stroke * 1000:.0f} mm: ABS cycles at {freq:.1f} Hz"
+        assert ABS_HZ[0] <= freq <= ABS_HZ[1], f"{road}, {stroke * 1000:.0f} mm: ABS cycles at {freq:.1f} Hz"
 
 
 @pytest.mark.parametrize("road,stroke", [("wet", 0.04), ("wet", 0.05), ("wet", 0.07)])
