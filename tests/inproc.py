@@ -25,6 +25,7 @@ class Pair:
         self.rig = VirtualRig(cfg, spec, self.rig_proto, injections)
         self.k = 0
         self.applied: list[float] = []
+        self.rows: list[tuple] = []  # the rig's log rows (bbw_sim.rig.plant.PLANT_COLUMNS), one a tick it ran
         self.sent: list = []  # the simulator's MotorCommands
         self.to_rig: list = []  # extra frames for the rig in the next tick (an attacker)
         self.to_sim: list = []  # extra frames for the simulator in the next tick
@@ -47,7 +48,8 @@ class Pair:
             m.timestamp = m.timestamp or now
             self.rig.receive(m, now, now)
         self.to_rig.clear()
-        state, fb, self.row = self.rig.step(now, now)
+        state, fb, row = self.rig.step(now, now)
+        self.rows.append(row)  # the plant's log row of this tick (PLANT_COLUMNS)
         frames = [m for m in (state, fb) if m is not None]  # an injected fault may keep either back
         for m in frames:
             m.timestamp = now

@@ -72,6 +72,8 @@ BOUNDS = [
     (ControllerConfig, "controller", "max_stroke_rate_m_s", 0.5, 20.0, 0.49, 20.01, {}),
     (ControllerConfig, "controller", "torque_lag_s", 0.0, 0.02, -0.001, 0.0201, {}),
     (ControllerConfig, "controller", "torque_tolerance_nm", 0.02, 10.0, 0.019, 10.01, {}),
+    (ControllerConfig, "controller", "force_margin_n", 2.0, 100.0, 1.99, 100.01, {}),
+    (ControllerConfig, "controller", "end_stop_margin_m", 0.001, 0.03, 0.00099, 0.0301, {}),
     (TimingConfig, "timing", "control_rate_hz", 100.0, 5000.0, 99.0, 5001.0, {"display_rate_hz": 10.0}),
     (TimingConfig, "timing", "display_rate_hz", 5.0, 120.0, 4.9, 121.0, {"control_rate_hz": 1200.0}),
     (PlantConfig, "plant", "watchdog_s", 0.002, 0.02, 0.0019, 0.0201, {}),

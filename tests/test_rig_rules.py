@@ -404,7 +404,7 @@ def test_a_rig_locked_to_another_session_is_fatal():
 
 def test_fatal_reasons_are_the_documented_ones():
     assert FATAL == {"foreign_sender", "second_rig_sender", "rig_frames_rejected", "implausible_stroke",
-                     "rig_session", "torque_mismatch"}
+                     "implausible_force", "rig_session", "torque_mismatch"}
 
 
 def test_rig_frames_lost_on_the_way_are_no_second_sender():

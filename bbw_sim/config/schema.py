@@ -404,9 +404,19 @@ SlewNmPerS = Annotated[float, Field(gt=0, le=SLEW_MAX_NM_PER_S, allow_inf_nan=Fa
 CutoffHz = Annotated[float, Field(gt=0, le=VELOCITY_CUTOFF_MAX_HZ, allow_inf_nan=False)]
 WatchdogS = Annotated[float, Field(ge=WATCHDOG_MIN_S, le=WATCHDOG_MAX_S, allow_inf_nan=False)]
 StrokeRateMS = Annotated[float, Field(ge=STROKE_RATE_MIN_M_S, le=STROKE_RATE_MAX_M_S, allow_inf_nan=False)]
+#: N, the pad-force plausibility margin (a foot cannot pull the pad; at its rest stop the pedal cannot
+#: hold more foot force than the motor pushes back with).  Our choice: 2-100 N: below 2 N a load
+#: cell's drift trips it, above 100 N it catches nothing a subject does.
+FORCE_MARGIN_MIN_N = 2.0
+FORCE_MARGIN_MAX_N = 100.0
+#: m, how far from either end of the stroke the rig may report an end stop.  Our choice: 1-30 mm.
+END_STOP_MARGIN_MIN_M = 0.001
+END_STOP_MARGIN_MAX_M = 0.03
 TorqueLagS = Annotated[float, Field(ge=0.0, le=TORQUE_LAG_MAX_S, allow_inf_nan=False)]
 TorqueToleranceNm = Annotated[float, Field(ge=TORQUE_TOLERANCE_MIN_NM, le=TORQUE_TOLERANCE_MAX_NM,
                                            allow_inf_nan=False)]
+ForceMarginN = Annotated[float, Field(ge=FORCE_MARGIN_MIN_N, le=FORCE_MARGIN_MAX_N, allow_inf_nan=False)]
+EndStopMarginM = Annotated[float, Field(ge=END_STOP_MARGIN_MIN_M, le=END_STOP_MARGIN_MAX_M, allow_inf_nan=False)]
 
 
 def _pull_within_push(pull_nm: float | None, push_nm: float | None, pull_key: str, push_key: str) -> None:
@@ -432,6 +442,8 @@ class ControllerConfig(_Strict):
     max_stroke_rate_m_s: StrokeRateMS  # faster between consecutive PedalStates: a fault
     torque_lag_s: TorqueLagS  # the rig's applied torque may trail the commands by this much
     torque_tolerance_nm: TorqueToleranceNm  # and be this far from what they allow
+    force_margin_n: ForceMarginN  # the pad force's plausibility margin (PedalState with force_valid)
+    end_stop_margin_m: EndStopMarginM  # an end stop reported this far from both ends of the stroke: a fault
 
     @model_validator(mode="after")
     def _asymmetric(self) -> "ControllerConfig":
@@ -452,6 +464,8 @@ class ControllerOverride(_Strict):
     max_stroke_rate_m_s: StrokeRateMS | None = None
     torque_lag_s: TorqueLagS | None = None
     torque_tolerance_nm: TorqueToleranceNm | None = None
+    force_margin_n: ForceMarginN | None = None
+    end_stop_margin_m: EndStopMarginM | None = None
 
     @model_validator(mode="after")
     def _asymmetric(self) -> "ControllerOverride":

@@ -18,3 +18,10 @@ max_stroke_rate_m_s: 5.0         # m/s, a PedalState whose stroke changes faster
 # more than the tolerance away from it for longer than the lag.  Set your rig's measured values.
 torque_lag_s: 0.001              # s, the drive's torque settles within one 1 ms period (our choice: a current loop of 1-3 kHz bandwidth has a time constant of 0.05-0.16 ms)
 torque_tolerance_nm: 0.5         # N*m, 2 N at the pad (our choice: the virtual rig reports exactly what it applies, to the DBC's 0.01 N*m; a real drive's torque estimate is noisier, set yours)
+# The PedalState's plausibility against itself (simulator rule 8): for PEDAL_STATE_ODD_FRAMES frames in
+# a row, an end stop reported mid-travel, a pad force below -force_margin_n (a foot cannot pull the
+# pad), or, at the rest stop, a pad force more than force_margin_n above what the motor pushes back
+# with (the applied torque over the lever arm: more foot force would have moved the pedal) is a
+# sensor that no longer says what the pedal does (a frozen stroke, a force sensor's offset): a fault.
+force_margin_n: 20.0             # N (our choice; measured on the virtual plant, 240 simulated trials: the pad force at the rest stop exceeded the push for at most 2 frames in a row, by up to 32.6 N on an emergency's impact; over 3 in a row it stayed 8.6 N below it)
+end_stop_margin_m: 0.01          # m, 10 mm from the stroke's ends (0 and pedal.yaml max_stroke_m; our choice)

@@ -28,11 +28,18 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   whose torque sticks while the commands move away is caught within
   ``lag ticks + TORQUE_MISMATCH_TICKS`` reports of the first command beyond the
   tolerance;
+* the PedalState's plausibility (``implausible_stroke``, ``implausible_force``): for
+  :data:`PEDAL_STATE_ODD_FRAMES` frames in a row, an end stop reported more than
+  ``controller.end_stop_margin_m`` from both ends of the stroke, a pad force below
+  ``-controller.force_margin_n``, or at the rest stop a pad force more than the margin above
+  the motor's push (the reported torque over the lever arm: a foot pressing harder would have
+  moved the pedal off the stop).  Each is a sensor that no longer says what the pedal does: a
+  frozen stroke shows once the pedal reaches a stop, a force offset once it is back at rest;
 * the MotorFeedback watchdog: once armed, no MotorFeedback for more than
   ``controller.watchdog_s`` (from its receive time, like the PedalState's) is
   ``motor_feedback_watchdog``: a torque nobody reports is a torque nobody checks.
 
-The first group are :data:`FATAL` reasons: torque zero at once and the run aborted.  The
+The reasons before the watchdog are :data:`FATAL`: torque zero at once and the run aborted.  The
 others -- ``pedal_state_watchdog``, ``motor_feedback_watchdog``, ``estop``, ``rig_fault`` --
 zero the torque while they last.  A rig latched by its watchdog (the simulator stalled) is
 re-armed automatically with the enable=0 / enable=1 handshake; a rig latched
@@ -59,6 +66,9 @@ TORQUE_MISMATCH_TICKS = 3
 #: (rig rule 1b): it may name one command for this many newer ones of ours (the queued ones and one in
 #: flight) while the commands move; longer, a held torque the commands have left is a mismatch.
 HOLD_TICKS = 4
+#: PedalStates in a row that contradict themselves before it is a fault: an impact of the foot at the
+#: rest stop lasts one or two (the sampled contact force runs ahead of the stroke)
+PEDAL_STATE_ODD_FRAMES = 5
 #: Commands remembered for the torque check: the rig's lag window and the 16 counter values, with room.
 SENT_RING = 128
 
@@ -67,19 +77,20 @@ ECHO = object()
 
 #: Reasons that abort the run at once (someone else on the bus, or a rig that does what we did not ask).
 FATAL = frozenset({"foreign_sender", "second_rig_sender", "rig_frames_rejected", "implausible_stroke",
-                   "rig_session", "torque_mismatch"})
+                   "implausible_force", "rig_session", "torque_mismatch"})
 #: link fault reason -> the SimFault code the simulator sends while it lasts
 FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "motor_feedback_watchdog": FaultCode.WATCHDOG,
                "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL,
                "rig_not_applying": FaultCode.INTERNAL, "foreign_sender": FaultCode.SECOND_SENDER,
                "second_rig_sender": FaultCode.SECOND_SENDER, "rig_frames_rejected": FaultCode.BAD_FRAME,
                "implausible_stroke": FaultCode.OUT_OF_RANGE, "rig_session": FaultCode.SECOND_SENDER,
-               "torque_mismatch": FaultCode.TORQUE_MISMATCH}
+               "torque_mismatch": FaultCode.TORQUE_MISMATCH, "implausible_force": FaultCode.OUT_OF_RANGE}
 #: link fault reason -> its number on the experimenter's live monitor and its UDP stream (README,
 #: "Watching a trial live"); fixed, so a plot means the same next year: a new reason gets the next number
 FAULT_NUMBERS = {None: 0, "pedal_state_watchdog": 1, "estop": 2, "rig_fault": 3, "rig_not_applying": 4,
                  "foreign_sender": 5, "second_rig_sender": 6, "rig_frames_rejected": 7, "implausible_stroke": 8,
-                 "rig_session": 9, "torque_mismatch": 10, "motor_feedback_watchdog": 11}
+                 "rig_session": 9, "torque_mismatch": 10, "motor_feedback_watchdog": 11,
+                 "implausible_force": 12}
 
 
 class SimulatorLink:
@@ -150,6 +161,12 @@ class SimulatorLink:
         self._sent_torque = [0.0] * SENT_RING  # sequence number % SENT_RING -> torque sent (0 if enable=0)
         self._sent_enable = [False] * COUNTER_MODULO  # MotorCommand counter -> enable=1 sent
         self.feedback_t = -math.inf  # the newest MotorFeedback's receive time (tick clock), as last_t
+        self._force_margin_n = ctl.force_margin_n
+        self._lever_arm_m = ctl.lever_arm_m
+        self._end_stop_margin_m = ctl.end_stop_margin_m
+        self._max_stroke_m = cfg.pedal.max_stroke_m
+        self._odd_stop = 0  # PedalStates in a row with an end stop mid-travel
+        self._odd_force = 0  # PedalStates in a row with a pad force the pedal cannot have
         self._idle_feedback = 0  # MotorFeedbacks in a row naming an enable=1 command the rig does not apply
         self.armed = False  # set by the driver when a trial starts: the session checks apply from then
         self.wall0 = math.nan
@@ -211,6 +228,31 @@ class SimulatorLink:
         # held (R1b): the same torque, naming the same command as before
         return named == self._last_named and self._last_consistent and abs(applied - before) <= tol
 
+    def _check_pedal_state(self, f: PedalState) -> None:
+        """The PedalState against itself and the torque the rig reports (module docstring)."""
+        x, margin = f.stroke_m, self._end_stop_margin_m
+        odd_stop = bool(f.end_stop) and margin < x < self._max_stroke_m - margin
+        self._odd_stop = self._odd_stop + 1 if odd_stop else 0
+        if self._odd_stop >= PEDAL_STATE_ODD_FRAMES:
+            self._fatal("implausible_stroke",
+                        f"the rig reports an end stop at a stroke of {x * 1000:.1f} mm, {PEDAL_STATE_ODD_FRAMES} "
+                        f"PedalStates in a row: the stroke sensor does not say where the pedal is")
+        force = f.force_n
+        if force is None:  # no force sensor (force_valid = 0)
+            self._odd_force = 0
+            return
+        fb = self.feedback
+        push_n = max(fb.torque_applied_nm, 0.0) / self._lever_arm_m if fb is not None else 0.0
+        at_rest = bool(f.end_stop) and x < self._max_stroke_m / 2
+        odd = force < -self._force_margin_n or (at_rest and force > push_n + self._force_margin_n)
+        self._odd_force = self._odd_force + 1 if odd else 0
+        if self._odd_force >= PEDAL_STATE_ODD_FRAMES:
+            self._fatal("implausible_force",
+                        f"the rig reports a pad force of {force:.1f} N " + (
+                            "(a foot cannot pull the pad)" if force < 0 else
+                            f"with the pedal at its rest stop, where the motor pushes back with {push_n:.1f} N") +
+                        f", {PEDAL_STATE_ODD_FRAMES} PedalStates in a row: a frozen stroke or a force sensor's offset")
+
     def feedback_fresh(self, now: float) -> bool:
         """A MotorFeedback has arrived within ``controller.watchdog_s`` of ``now``."""
         return now - self.feedback_t <= self.watchdog_s
@@ -270,6 +312,7 @@ class SimulatorLink:
                                 f"PedalState stroke jumped {last.stroke_m * 1000:.1f} -> {f.stroke_m * 1000:.1f} mm "
                                 f"in {step} period(s), faster than controller.max_stroke_rate_m_s = "
                                 f"{self.cfg.controller.max_stroke_rate_m_s:g} m/s")
+            self._check_pedal_state(f)
             self.last = f
             off = self.stamp_offset_s
             self.last_t = now if off is None else min(now, msg.timestamp + off)  # its receive time

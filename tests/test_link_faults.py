@@ -1,4 +1,4 @@
-"""The simulator's check of the torque the rig reports (MotorFeedback), against a rig that fails on purpose.
+"""The simulator's link against a rig that fails on purpose, in one process: each ``--inject`` kind.
 
 The simulator's link and the virtual rig run in one process with every frame handed over
 (tests/inproc.py); the rig's faults are the plant's own ``--inject`` kinds (bbw_sim/rig/faults.py).
@@ -13,7 +13,8 @@ import pytest
 
 from bbw_sim.errors import UserError
 from bbw_sim.rig.faults import Injection, parse_injections
-from bbw_sim.run.live.link import HOLD_TICKS, TORQUE_MISMATCH_TICKS
+from bbw_sim.rig.plant import PLANT_COLUMNS
+from bbw_sim.run.live.link import HOLD_TICKS, PEDAL_STATE_ODD_FRAMES, TORQUE_MISMATCH_TICKS
 from bbw_sim.trial import TrialSpec
 
 from inproc import CFG, DT, Pair
@@ -142,6 +143,135 @@ def test_a_hold_longer_than_a_rig_rule_1b_hold_while_the_commands_leave_is_a_mis
             p.to_rig.append(p.sim.cue())
         p.tick()
     assert p.sim.fatal == "torque_mismatch", p.sim.fault_log
+
+
+# --------------------------------------------------------------------------- the sensors
+BEFORE_BRAKING_S = 2.0  # s, trial time with the foot off the pedal at rest (the lead car brakes at 3-8 s)
+FORCE_STEP_N = 50.0  # N, a force sensor's offset step: a quarter of a braking foot's force
+STROKE_STEP_M = 0.02  # m, a stroke sensor's step: a fifth of the stroke, four max_stroke_rate steps
+WATCHDOG_TICKS = int(round(CFG.controller.watchdog_s / DT))
+PLANT = {c: i for i, c in enumerate(PLANT_COLUMNS)}
+
+
+def _odd(row, cfg=CFG) -> bool:
+    """A PedalState the rig made that contradicts itself, from the plant's log (the truth and what it
+    reported): an end stop (the true stroke at either end) with a reported stroke mid-travel, or a
+    reported force the pedal cannot have (negative, or at the rest stop above the motor's push)."""
+    ctl, x_max = cfg.controller, cfg.pedal.max_stroke_m
+    true_x, x, force = row[PLANT["pedal_stroke_m"]], row[PLANT["reported_stroke_m"]], row[PLANT["reported_force_n"]]
+    stop = true_x <= 0.0 or true_x >= x_max
+    push = max(row[PLANT["torque_applied_nm"]], 0.0) / ctl.lever_arm_m
+    return (stop and ctl.end_stop_margin_m < x < x_max - ctl.end_stop_margin_m) or force < -ctl.force_margin_n \
+        or (stop and x < x_max / 2 and force > push + ctl.force_margin_n)
+
+
+@pytest.mark.parametrize("injection, reason", [
+    (Injection("stroke-freeze", BEFORE_BRAKING_S), "implausible_force"),  # frozen at rest: the foot pushes it to the floor
+    (Injection("stroke-freeze", DURING_THE_REACH_S), "implausible_stroke"),  # frozen mid-travel: it hits the floor stop
+    (Injection("force-offset", BEFORE_BRAKING_S, force_n=FORCE_STEP_N), "implausible_force"),
+    (Injection("force-offset", BEFORE_BRAKING_S, force_n=-FORCE_STEP_N), "implausible_force"),
+], ids=lambda v: v.text() if isinstance(v, Injection) else v)
+def test_a_sensor_that_no_longer_says_what_the_pedal_does_is_fatal(injection, reason):
+    """A frozen stroke or a force sensor's offset shows as PedalStates that contradict themselves (judged
+    here from the plant's log: the truth beside what it reported); after PEDAL_STATE_ODD_FRAMES of them in
+    a row the simulator stops: of the commands from the first of that run on, at most
+    PEDAL_STATE_ODD_FRAMES - 1 carry enable=1 (each frame is read before its tick's command)."""
+    p = Pair(EMERGENCY, injections=(injection,))
+    _run(p)
+    assert p.sim.fatal == reason, (p.sim.fault_log, p.sim.fatal_detail)
+    odd = [_odd(row) for row in p.rows]
+    n = PEDAL_STATE_ODD_FRAMES
+    first = next(k for k in range(len(odd)) if all(odd[k:k + n]))  # the first run of n (an impact is 1-2)
+    assert first >= _onset_tick(p, injection.at_s), "contradictions before the fault: the control fails"
+    cmds = _commands(p)
+    enabled_after = [k for k in range(first, len(cmds)) if cmds[k].enable]
+    assert len(enabled_after) <= PEDAL_STATE_ODD_FRAMES - 1, (first, enabled_after)
+    print(f"{injection.text()}: {reason} {p.sim.fatal_detail}; first contradicting frame at tick {first}, "
+          f"{len(enabled_after)} enable=1 commands from it")
+
+
+def test_a_stroke_sensor_step_is_an_implausible_stroke_at_once():
+    p = Pair(EMERGENCY, injections=(Injection("stroke-jump", DURING_THE_REACH_S, stroke_m=STROKE_STEP_M),))
+    _run(p)
+    assert p.sim.fatal == "implausible_stroke"
+    k0 = _onset_tick(p, DURING_THE_REACH_S)
+    cmds = _commands(p)
+    assert not any(c.enable for c in cmds[k0:]), "the command answering the jumped stroke is enable=0"
+
+
+@pytest.mark.parametrize("driver, seed, situation", [(9, 2, "emergency-dry"), (3, 1, "emergency-wet"),
+                                                     (15, 1, "emergency-wet")])
+def test_the_hardest_impacts_at_the_rest_stop_are_no_implausible_force(driver, seed, situation):
+    """The control of the force rule: the simulated drivers whose foot hits the pedal at rest hardest (the
+    contact force runs up to 33 N ahead of the motor's push for a frame or two, more than the 20 N margin:
+    measured over 240 simulated trials) raise no fault."""
+    p = Pair(TrialSpec(4, situation, seed, driver))
+    _run(p)
+    assert p.sim.fault_log == [], p.sim.fault_log
+    assert any(_impact(row) for row in p.rows), "no impact at the rest stop: the control tests nothing"
+    print(f"driver {driver}: the force ran {max(map(_excess, p.rows)):.1f} N ahead of the push at the rest stop")
+
+
+def _excess(row) -> float:
+    """N, how far the pad force runs ahead of the motor's push at the rest stop (-inf away from it)."""
+    if row[PLANT["pedal_stroke_m"]] > 0.0:
+        return -np.inf
+    return row[PLANT["reported_force_n"]] - max(row[PLANT["torque_applied_nm"]], 0.0) / CFG.controller.lever_arm_m
+
+
+def _impact(row) -> bool:
+    return _excess(row) > CFG.controller.force_margin_n
+
+
+# --------------------------------------------------------------------------- the frames
+def test_the_rigs_own_estop_zeroes_the_torque_at_once_and_the_command_follows():
+    p = Pair(EMERGENCY, injections=(Injection("estop", DURING_THE_REACH_S),))
+    _run(p, int(round(DURING_THE_REACH_S / DT)) + 50)
+    k0 = _onset_tick(p, DURING_THE_REACH_S)
+    assert p.applied[k0 - 1] > 40.0 and all(a == 0.0 for a in p.applied[k0:]), "cut in the onset tick"
+    cmds = _commands(p)
+    assert not any(c.enable for c in cmds[k0:]), "the onset tick's PedalState says estop: enable=0 from then"
+    assert p.sim.fault_log == ["estop"]
+
+
+@pytest.mark.parametrize("frames", [WATCHDOG_TICKS - 2, WATCHDOG_TICKS + 3])
+def test_lost_pedal_states_past_the_watchdog_zero_the_torque_until_they_are_back(frames):
+    p = Pair(EMERGENCY, injections=(Injection("pedal-drop", DURING_THE_REACH_S, frames=frames),))
+    _run(p, int(round(DURING_THE_REACH_S / DT)) + 100)
+    k0 = _onset_tick(p, DURING_THE_REACH_S)
+    cmds = _commands(p)
+    off = [k for k in range(k0, len(cmds)) if not cmds[k].enable]
+    if frames <= WATCHDOG_TICKS:
+        assert off == [] and p.sim.fault_log == [], p.sim.fault_log
+        return
+    # the last PedalState came in tick k0 - 1; its age passes the watchdog in the WATCHDOG_TICKS-th
+    # tick after it (both are read at the tick's time: no detection tick in process)
+    assert p.sim.fault_log == ["pedal_state_watchdog"]
+    assert off[0] - (k0 - 1) <= WATCHDOG_TICKS + 1, (off[:3], k0)
+    assert cmds[-1].enable, "torque is back once the PedalStates are"
+
+
+def test_a_pedal_state_delay_past_the_watchdog_stops_the_torque_for_the_trial():
+    """Every PedalState late by twice the watchdog: the gap at the onset is the watchdog; after it the
+    late PedalStates say the motor is off while the MotorFeedbacks, on time, name our enable=1
+    commands: rig_not_applying, kept to the trial's end."""
+    delay_s = 2 * CFG.controller.watchdog_s
+    p = Pair(EMERGENCY, injections=(Injection("pedal-delay", DURING_THE_REACH_S, duration_s=delay_s),))
+    _run(p, int(round(DURING_THE_REACH_S / DT)) + 300)
+    k0 = _onset_tick(p, DURING_THE_REACH_S)
+    assert p.sim.fault_log == ["pedal_state_watchdog", "rig_not_applying"], p.sim.fault_log
+    cmds = _commands(p)
+    on = [k for k in range(k0, len(cmds)) if cmds[k].enable]
+    assert on and max(on) - k0 <= WATCHDOG_TICKS + int(round(delay_s / DT)) + p.sim.not_applying_feedbacks, on
+    assert not cmds[-1].enable
+
+
+def test_a_pedal_state_delay_within_the_watchdog_is_not_seen():
+    """The residual limit hw/README.md states: a transport delay shorter than the watchdog leaves no trace
+    in the frames (counters run on, the stroke is plausible), so the loop renders with the longer delay."""
+    p = Pair(EMERGENCY, injections=(Injection("pedal-delay", DURING_THE_REACH_S, frames=WATCHDOG_TICKS - 2),))
+    _run(p)
+    assert p.sim.fault_log == []
 
 
 # --------------------------------------------------------------------------- the --inject syntax
