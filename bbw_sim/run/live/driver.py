@@ -90,6 +90,30 @@ class RigRefused(RigError):
     """The rig failed a check before arming (protocol version, torque limit, session)."""
 
 
+#: What the timestamps of trial.blf are, written into each trial's ``trial`` event (``frame_stamps``).
+#: A received frame carries the interface's receive stamp (python-can's ``Message.timestamp``): on
+#: SocketCAN and udp_multicast the kernel's, taken as the socket received it (SO_TIMESTAMPNS); a sent
+#: frame the epoch time read just before it was handed to the bus, taken the same way for every one.
+SENT_STAMP = "time.time() just before bus.send (epoch s)"
+KERNEL_STAMP_INTERFACES = frozenset({"socketcan", "udp_multicast"})
+
+
+def frame_stamps(interface: str) -> dict[str, str]:
+    """The ``frame_stamps`` of a trial's ``trial`` event: what the BLF's timestamps are on ``interface``."""
+    received = ("the kernel's receive time of the socket (SO_TIMESTAMPNS, epoch s)" if interface in
+                KERNEL_STAMP_INTERFACES else f"python-can's {interface} interface's receive timestamp")
+    return {"received": received, "sent": SENT_STAMP}
+
+
+def send_logged(bus: Any, msg: Any, log: Any = None) -> None:
+    """Send one frame, and log it in the trial's BLF (when ``log`` is given) with the time just before the
+    send: the one way every sent frame is stamped (:data:`SENT_STAMP`)."""
+    t = time.time()
+    bus.send(msg)
+    if log is not None:
+        log.frame(t, msg, received=False)
+
+
 def send_disable(bus: Any, proto: Any, log: Any = None) -> None:
     """hw/README.md, simulator rule 5: the disable frame first, then SimFault shutdown (each frame
     also into the trial's BLF when ``log`` is given, so the log shows how the run ended)."""
@@ -97,9 +121,7 @@ def send_disable(bus: Any, proto: Any, log: Any = None) -> None:
         frames = [proto.disable_frame() for _ in range(DISABLE_REPEATS)]
         frames.append(proto.encode_fault(FaultCode.SHUTDOWN, True))
         for msg in frames:
-            bus.send(msg)
-            if log is not None:
-                log.frame(time.time(), msg, received=False)
+            send_logged(bus, msg, log)
     except Exception:  # noqa: BLE001 - the bus may be the thing that failed; the rig's watchdog covers it
         return
 
@@ -281,7 +303,8 @@ class LiveDriver:
         self.trials.append(rec)
         self.trial_no = self.trial_base + len(self.trials)
         self.log.event("trial", t_s=0.0, mode="real-time", log_format=LOG_FORMAT, rig=self.cfg.rig.name, bus=self.where,
-                       dbc=str(self.proto.path), dbc_sha256=self.proto.sha256, **rec.metadata)
+                       dbc=str(self.proto.path), dbc_sha256=self.proto.sha256,
+                       frames_file=FRAMES_FILE, frame_stamps=frame_stamps(self.cfg.rig.bus.interface), **rec.metadata)
         self.state = "arm"
         self.armed_ticks = 0
         self.k = 0  # ticks the world has stepped in this trial
@@ -536,8 +559,8 @@ class LiveDriver:
         link.stamp_offset_s = now - time.time()
         for msg in drain(self.bus):
             if link.receive(msg, now) is not ECHO:
-                # every received frame, a foreign one too (the evidence), stamped with the bus's
-                # (kernel) receive time, the clock of every other process on this machine
+                # every received frame, a foreign one too (the evidence), with the interface's receive
+                # stamp (the kernel's on SocketCAN and udp_multicast: frame_stamps)
                 log.frame(msg.timestamp, msg, received=True)
         gap = t - self._last_t
         if gap > self.period * STALL_PERIODS and self.state == "tick":
@@ -552,10 +575,8 @@ class LiveDriver:
         return self.tick(now)
 
     def _send(self, msg: Any, now: float) -> None:
-        self.link.sent(msg)
-        self.bus.send(msg)
-        assert self.log is not None
-        self.log.frame(time.time(), msg, received=False)  # the send time on the bus's (epoch) clock
+        self.link.sent(msg)  # remembered first: the bus may echo it before send returns
+        send_logged(self.bus, msg, self.log)
 
     def _wait_for_rig(self, timeout_s: float, plant: Any) -> None:
         """Send disable frames until the rig's first valid PedalState arrives (or a stop signal);
@@ -571,8 +592,7 @@ class LiveDriver:
                                f"on {self.where}")
             msg = link.disable()
             link.sent(msg)
-            bus.send(msg)
-            log.frame(time.time(), msg, received=False)
+            send_logged(bus, msg, log)
             for msg in drain(bus):
                 got = link.receive(msg, clock.now())
                 if got is not ECHO:
