@@ -12,13 +12,13 @@ velocity_filter_cutoff_hz: 40.0  # Hz, first-order low-pass on the differentiate
 watchdog_s: 0.005                # s, no valid PedalState for this long: zero torque and a fault (issue 3)
 max_stroke_rate_m_s: 5.0         # m/s, a PedalState whose stroke changes faster than this between consecutive frames is implausible (spoofed or a broken sensor): a fault (our choice: over twice the simulated leg's fastest emergency application, 2.2 m/s)
 # The simulator's check of the torque the rig reports applying (MotorFeedback; hw/README.md, simulator
-# rule 8): it must lie within what the commands of the last torque_lag_s allow, give or take
+# rule 9): it must lie within what the commands of the last torque_lag_s allow, give or take
 # torque_tolerance_nm, or be one slew step on its way there; otherwise, three reports in a row, the
 # run stops (torque_mismatch).  A drive stuck at a torque is caught once the commands have moved
 # more than the tolerance away from it for longer than the lag.  Set your rig's measured values.
 torque_lag_s: 0.001              # s, the drive's torque settles within one 1 ms period (our choice: a current loop of 1-3 kHz bandwidth has a time constant of 0.05-0.16 ms)
 torque_tolerance_nm: 0.5         # N*m, 2 N at the pad (our choice: the virtual rig reports exactly what it applies, to the DBC's 0.01 N*m; a real drive's torque estimate is noisier, set yours)
-# The PedalState's plausibility against itself (simulator rule 8): for PEDAL_STATE_ODD_FRAMES frames in
+# The PedalState's plausibility against itself (simulator rule 11): for 5 frames in
 # a row, an end stop reported mid-travel, a pad force below -force_margin_n (a foot cannot pull the
 # pad), or, at the rest stop, a pad force more than force_margin_n above what the motor pushes back
 # with (the applied torque over the lever arm: more foot force would have moved the pedal) is a

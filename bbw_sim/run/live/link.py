@@ -60,7 +60,7 @@ NAN = math.nan
 REARM_WAIT_S = 0.005  # s of enable=1 after a re-arm handshake before the handshake is tried again
 REARM_DISABLE_FRAMES = 2  # enable=0 frames of the re-arm handshake (then enable=1 again)
 #: MotorFeedbacks in a row whose torque the commands do not allow before it is a fault (hw/README.md,
-#: simulator rule 8: a lost or late report is not yet a rig that does what it was not told).
+#: simulator rule 9: a lost or late report is not yet a rig that does what it was not told).
 TORQUE_MISMATCH_TICKS = 3
 #: A rig that read several commands in one period holds its torque and names the command before them
 #: (rig rule 1b): it may name one command for this many newer ones of ours (the queued ones and one in
@@ -192,7 +192,7 @@ class SimulatorLink:
         return min(window), max(window)
 
     def _torque_consistent(self, counter: int, applied: float) -> bool:
-        """Whether the torque a MotorFeedback reports is one the commands allow (simulator rule 8):
+        """Whether the torque a MotorFeedback reports is one the commands allow (simulator rule 9):
 
         * zero (the safe direction: a rig may always drop its torque; an idle rig is ``rig_not_applying``);
         * within the tolerance of the torques commanded from ``lag_ticks`` commands before the one it
