@@ -22,12 +22,13 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   allow (:meth:`SimulatorLink._torque_consistent`): within ``controller.torque_tolerance_nm``
   of the torques commanded over the rig's declared lag (``controller.torque_lag_s``)
   up to the command it names, one slew step on its way there, or held where it
-  was while it names the same command as before (for at most :data:`HOLD_TICKS`
-  newer commands, unless those stay within the tolerance); otherwise, after
+  was while it names the same command as before; a report naming a command more
+  than :data:`HOLD_TICKS` plus the lag older than our newest only if every newer
+  command stayed within the tolerance of it.  Otherwise, after
   :data:`TORQUE_MISMATCH_TICKS` reports in a row, ``torque_mismatch``.  A drive
   whose torque sticks while the commands move away is caught within
-  ``lag ticks + TORQUE_MISMATCH_TICKS`` reports of the first command beyond the
-  tolerance;
+  ``lag ticks + TORQUE_MISMATCH_TICKS - 1`` enable=1 commands after the first
+  command beyond the tolerance;
 * the PedalState's plausibility (``implausible_stroke``, ``implausible_force``): for
   :data:`PEDAL_STATE_ODD_FRAMES` frames in a row, an end stop reported more than
   ``controller.end_stop_margin_m`` from both ends of the stroke, a pad force below
@@ -39,7 +40,7 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   ``controller.watchdog_s`` (from its receive time, like the PedalState's) is
   ``motor_feedback_watchdog``: a torque nobody reports is a torque nobody checks.
 
-The reasons before the watchdog are :data:`FATAL`: torque zero at once and the run aborted.  The
+All but the two watchdogs are :data:`FATAL`: torque zero at once and the run aborted.  The
 others -- ``pedal_state_watchdog``, ``motor_feedback_watchdog``, ``estop``, ``rig_fault`` --
 zero the torque while they last.  A rig latched by its watchdog (the simulator stalled) is
 re-armed automatically with the enable=0 / enable=1 handshake; a rig latched
