@@ -19,10 +19,11 @@ import signal
 import subprocess
 import sys
 import textwrap
+from collections import Counter
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterable, Iterator
 
 from conftest import CI_BUS, DBC_PATH, REPO_ROOT
 
@@ -33,6 +34,7 @@ COUNTER_MODULO = 16  # every frame's rolling counter (the DBC's 4-bit `counter`)
 
 MOTOR_COMMAND_ID, PEDAL_STATE_ID, MOTOR_FEEDBACK_ID = 0x010, 0x011, 0x012
 SIM_FAULT_ID, RIG_FAULT_ID, VISUAL_CUE_ID, RIG_STATUS_ID = 0x020, 0x021, 0x030, 0x040
+FAULT_SHUTDOWN = 9  # the DBC's fault code "shutdown" (VAL_ 32 code)
 
 LISTENER = textwrap.dedent("""
     import json, signal, socket, sys, time
@@ -111,25 +113,58 @@ class Frames(list):
     def last(self, pred: Callable[[Frame], bool]) -> Frame | None:
         return next((f for f in reversed(self) if pred(f)), None)
 
-    def commands_after(self, index: int, keep: Callable[[Frame], bool] | None = None) -> list[bool]:
-        """The enable bit of every MotorCommand after record position ``index``, in order: frames
-        recorded, plus one ``True`` for each command a gap in their counter says the listener missed.
-        ``keep`` selects which MotorCommands are the simulator's (default: all of them)."""
-        out: list[bool] = []
+    def index_at(self, t: float) -> int:
+        """The record position just before the first frame received after epoch time ``t`` (-1: all
+        were): ``commands_after(index_at(t))`` are the commands after ``t``, a moment the test took
+        itself (a signal sent, a process it stopped).  Everything from the first later stamp on counts
+        as after, so a stamp out of order can only add frames to a bound, never hide one."""
+        return next((f.index for f in self if f.t > t), len(self)) - 1
+
+    def numbered(self, frame_id: int, keep: Callable[[Frame], bool] | None = None,
+                 start: int = -1) -> list[tuple[int, Frame]]:
+        """(n, frame) for each frame on ``frame_id`` after record position ``start`` (``keep``: of one
+        sender): n is its place in that sender's sequence from the first of them recorded, counting
+        the frames a gap in the counter says the listener missed, so that frame n lines up with row n
+        of a log the sender writes a row to per frame (the plant's plant.csv, one per MotorFeedback).
+        Undecodable frames are left out."""
+        out: list[tuple[int, Frame]] = []
+        n = prev = None
+        for f in self.of(frame_id, start + 1):
+            if keep is not None and not keep(f):
+                continue
+            s = f.signals
+            if s is None:
+                continue
+            n = 0 if n is None else n + (s["counter"] - prev - 1) % COUNTER_MODULO + 1
+            prev = s["counter"]
+            out.append((n, f))
+        return out
+
+    def command_stream(self, index: int, keep: Callable[[Frame], bool] | None = None) -> list[tuple[Frame | None, bool]]:
+        """(frame, enable) of every MotorCommand after record position ``index``, in order: the frames
+        recorded, plus ``(None, True)`` for each command a gap in their counter says the listener
+        missed.  ``keep`` selects which MotorCommands are the simulator's (default: all of them)."""
+        out: list[tuple[Frame | None, bool]] = []
         prev = None
         for f in self.of(MOTOR_COMMAND_ID, index + 1):
             if keep is not None and not keep(f):
                 continue
             s = f.signals
             if s is None:
-                out.append(True)  # undecodable on the simulator's ID: count it as the worst case
+                out.append((f, True))  # undecodable on the simulator's ID: count it as the worst case
                 continue
             if prev is not None:
                 missed = (s["counter"] - prev - 1) % COUNTER_MODULO
-                out.extend([True] * missed)
+                out.extend([(None, True)] * missed)
             prev = s["counter"]
-            out.append(bool(s["enable"]))
+            out.append((f, bool(s["enable"])))
         return out
+
+    def commands_after(self, index: int, keep: Callable[[Frame], bool] | None = None) -> list[bool]:
+        """The enable bit of every MotorCommand after record position ``index``, in order: frames
+        recorded, plus one ``True`` for each command a gap in their counter says the listener missed.
+        ``keep`` selects which MotorCommands are the simulator's (default: all of them)."""
+        return [e for _, e in self.command_stream(index, keep)]
 
     def enabled_until_off(self, index: int, keep: Callable[[Frame], bool] | None = None) -> tuple[int, int]:
         """(commands after ``index`` up to and including the last one with enable=1, commands after it):
@@ -137,6 +172,106 @@ class Frames(list):
         en = self.commands_after(index, keep)
         last_on = max((i for i, e in enumerate(en) if e), default=-1)
         return last_on + 1, len(en) - last_on - 1
+
+    def commands_before(self, index: int, keep: Callable[[Frame], bool] | None = None) -> list[bool]:
+        """:meth:`commands_after` of the record up to and including position ``index``."""
+        return Frames(self[: index + 1]).commands_after(-1, keep)
+
+    def stop_after(self, index: int, keep: Callable[[Frame], bool] | None = None) -> "Stop":
+        """How the simulator's MotorCommands after record position ``index`` went to enable=0 (:class:`Stop`)."""
+        stream = self.command_stream(index, keep)
+        first_off = next((i for i, (_, e) in enumerate(stream) if not e), None)
+        last_on = max((i for i, (_, e) in enumerate(stream) if e), default=-1)
+        # after the last enable=1 every command was recorded (a missed one counts as enable=1)
+        disable = stream[last_on + 1][0] if last_on + 1 < len(stream) else None
+        return Stop(commands=len(stream), until_off=last_on + 1,
+                    before_first_off=len(stream) if first_off is None else first_off,
+                    on_after_first_off=0 if first_off is None else sum(e for _, e in stream[first_off + 1:]),
+                    last_on=stream[last_on][0] if last_on >= 0 else None, disable=disable,
+                    last_command=stream[-1][0] if stream else None, shutdown=self.first(is_shutdown, index + 1))
+
+    def off_runs(self, keep: Callable[[Frame], bool] | None = None) -> list[list[Frame]]:
+        """The runs of consecutive disable frames (enable=0, torque 0) with an enable=1 MotorCommand
+        before and after each (a command the listener missed counts as enable=1 and ends a run)."""
+        runs: list[list[Frame]] = []
+        cur: list[Frame] | None = None  # None until the first enable=1 command
+        for f, e in self.command_stream(-1, keep):
+            if f is not None and not e and f["torque_nm"] == 0.0:
+                if cur is not None:
+                    cur.append(f)
+                continue
+            if not e:  # enable=0 with torque: no disable frame, and not enable=1 either
+                cur = None if cur is None else []
+                continue
+            if cur:
+                runs.append(cur)
+            cur = []
+        return runs
+
+    def sent_by(self, sent: Iterable[tuple[int, bytes]]) -> frozenset[int]:
+        """The record positions of the frames a sender says it sent (``sent``: its own list of (ID,
+        payload)), matched in receive order, each sent frame to at most one recorded frame."""
+        left = Counter((int(i), bytes(d)) for i, d in sent)
+        out = set()
+        for f in self:
+            key = (f.frame_id, f.data)
+            if left[key] > 0:
+                left[key] -= 1
+                out.add(f.index)
+        return frozenset(out)
+
+
+def is_shutdown(f: Frame) -> bool:
+    """A SimFault frame with code shutdown, active: the simulator's goodbye after its disable frames."""
+    return f.frame_id == SIM_FAULT_ID and f["code"] == FAULT_SHUTDOWN and f["active"] == 1
+
+
+@dataclass(frozen=True)
+class Stop:
+    """The simulator's MotorCommands after a moment, as counts (:meth:`Frames.stop_after`)."""
+
+    commands: int  # MotorCommands after the moment (missed ones included)
+    until_off: int  # ... up to and including the last enable=1 one: the reaction in frames
+    before_first_off: int  # ... before the first enable=0 one (all of them if there is none)
+    on_after_first_off: int  # enable=1 ones after the first enable=0 one
+    last_on: Frame | None  # the last enable=1 one (None: none, or missed)
+    disable: Frame | None  # the enable=0 one right after the last enable=1 one (None: none came)
+    last_command: Frame | None  # the last one recorded (None if missed or none)
+    shutdown: Frame | None  # the first SimFault shutdown after the moment
+
+    @property
+    def shutdown_follows(self) -> bool:
+        """SimFault shutdown came, after the disable frame that ended the enable=1 commands."""
+        return self.disable is not None and self.shutdown is not None and self.shutdown.index > self.disable.index
+
+    def __str__(self) -> str:
+        last = self.last_command.signals if self.last_command is not None else None
+        shut = f"record #{self.shutdown.index}" if self.shutdown else "none"
+        off = f"record #{self.disable.index}" if self.disable else "none"
+        return (f"{self.commands} MotorCommands after it, the last enable=1 one #{self.until_off} of them, "
+                f"{self.before_first_off} before the first enable=0 one, {self.on_after_first_off} enable=1 after "
+                f"that; disable frame {off}, SimFault shutdown {shut}; the last {last}")
+
+
+#: enable=1 MotorCommands after a stop signal has been sent (its moment taken once kill() returned):
+#: the simulator's handler only sets a flag, which its scheduler reads before every tick, so the
+#: command of the tick running when the signal came may still leave with enable=1, no later one
+SIGNAL_REACTION_FRAMES = 1
+
+
+def assert_stopped_by_signal(frames: Frames, t_sig: float, where: str) -> Stop:
+    """A stop signal sent at ``t_sig``: within SIGNAL_REACTION_FRAMES commands the disable frame,
+    never enable=1 after it, SimFault shutdown after it, the last MotorCommand a disable frame."""
+    stop = frames.stop_after(frames.index_at(t_sig))
+    assert stop.before_first_off < stop.commands, f"{where}: no disable frame after the signal: {stop}"
+    assert stop.on_after_first_off == 0, f"{where}: enable=1 after the first disable frame after the signal: {stop}"
+    assert stop.before_first_off <= SIGNAL_REACTION_FRAMES, (
+        f"{where}: more than {SIGNAL_REACTION_FRAMES} enable=1 MotorCommands after the signal: {stop}")
+    assert stop.shutdown_follows, f"{where}: no SimFault shutdown after the disable frame: {stop}"
+    last = stop.last_command
+    assert last is not None and last["enable"] == 0 and last["torque_nm"] == 0.0, \
+        f"{where}: the last MotorCommand is no disable frame: {stop}"
+    return stop
 
 
 class Listener:
