@@ -1,6 +1,6 @@
 """A hostile (or careless) third process on the CI bus, for tests/test_rig_attacks.py.
 
-    python tests/attacker.py MODE RIG_YAML SECONDS [TORQUE_NM]
+    python tests/attacker.py MODE RIG_YAML SECONDS TORQUE_NM RECORD_JSON
 
 MODE is one of
   foreign   MotorCommands at 1 kHz with its own counter, the session sniffed off the bus;
@@ -9,7 +9,9 @@ MODE is one of
   pedal     right after each genuine PedalState, one with counter + 1 and the stroke at 100 mm.
 It waits for the genuine traffic first, then attacks for SECONDS and prints, as JSON, how
 many frames it sent, the bus time (epoch s) of its first one, and how many of its own frames the
-bus looped back to it.  udp_multicast echoes a sender's own frames even with
+bus looped back to it.  Every frame it sent, (ID, payload) in the order sent, it writes to
+RECORD_JSON: the tests tell its frames from the genuine ones by that record, never by what the
+simulator logged.  udp_multicast echoes a sender's own frames even with
 receive_own_messages false: the attacker remembers what it sent and never reacts to those
 (otherwise "hijack" and "pedal" answer their own frames and become a self-amplifying storm).
 """
@@ -33,8 +35,8 @@ SPOOF_STROKE_M = 0.100
 
 
 def main() -> int:
-    mode, rig_path, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
-    torque = float(sys.argv[4]) if len(sys.argv) > 4 else -150.0
+    mode, rig_path, seconds, torque, record_path = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), \
+        sys.argv[5]
     rig = RigConfig.model_validate(yaml.safe_load(open(rig_path)))
     dbc = rig.dbc
     sim = RigProtocol.from_dbc(dbc, node=NODE_SIMULATOR)
@@ -59,11 +61,13 @@ def main() -> int:
     sim.session = session
     t0 = time.monotonic()
     mine: Counter[tuple[int, bytes]] = Counter()  # (ID, payload) of frames sent, not yet seen back
+    record: list[tuple[int, str]] = []  # (ID, payload hex) of every frame sent, in order
     echoes = 0
 
     def send(msg) -> None:
         nonlocal sent, first
         mine[(msg.arbitration_id, bytes(msg.data))] += 1  # before send: the echo may come back at once
+        record.append((msg.arbitration_id, bytes(msg.data).hex()))
         bus.send(msg)
         sent += 1
         if first is None:
@@ -100,6 +104,8 @@ def main() -> int:
                 rigp._tx_counter[ps] = ((m.data[6] & 0x0F) + 1) % 16
                 send(rigp.encode_pedal_state(SPOOF_STROKE_M, 300.0, motor_enabled=True))
     bus.shutdown()
+    with open(record_path, "w") as f:
+        json.dump(record, f)
     print(json.dumps({"sent": sent, "first_t": first, "session": session, "echoes": echoes}))
     return 0
 
