@@ -1,16 +1,19 @@
-"""The real-time loop over the CI bus against the virtual plant, and rig safety (issue 3).
+"""The real-time loop over the CI bus against the virtual plant, and rig safety.
 
 These run on the test bus of tools/ci-bus (vcan0 where the kernel has it, else
 the udp_multicast bus in the bbw-ci network namespace).  Under CI=true they
 never skip: a bus that cannot be set up fails them.  Every assertion message
 names the bus used.
+
+A safety property is judged from outside the simulator: the independent listener
+(tests/buswatch.py), the plant's own log (plant.csv), the exit status and stderr.
+Bounds are frame counts, each a named constant with its derivation.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -20,19 +23,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from conftest import CI_BUS, DBC_PATH, REPO_ROOT
+from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, VISUAL_CUE_ID, Listener,
+                      assert_stopped_by_signal, dbc, on_bus)
+from conftest import REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
-from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
 from bbw_sim.run.replay import check_trial, describe_difference
 from bbw_sim.run.simulated import run_trial
 from test_replay import edit
 from bbw_sim.trial import TrialSpec, load_config
 
-PROTO_RIG = RigProtocol.from_dbc(DBC_PATH, node=NODE_RIG)
 TRIAL_TIMEOUT_S = 90.0
-WATCHDOG_S = 0.005  # the 5 ms of issue 3 (config/rig*.yaml controller.watchdog_s, plant.yaml watchdog_s)
+WATCHDOG_S = 0.005  # the 5 ms watchdog (config/rig*.yaml controller.watchdog_s, plant.yaml watchdog_s)
 TICK_S = 0.001
 WATCHDOG_TICKS = int(round(WATCHDOG_S / TICK_S))  # ticks within the watchdog: at most one command each
 #: ticks of detection beyond the watchdog: both sides measure it from the frame's receive time and
@@ -42,14 +44,32 @@ DETECTION_TICKS = 1
 #: the driver gives the link the offset of the bus's receive stamps (SimulatorLink.stamp_offset_s)
 SIM_STAMP_TICKS = 0
 KILL_AFTER_S = 4.0  # s of trial before a process is killed (the lead car has not braked yet: t >= 3 s)
+SIGNAL_AFTER_ARMED_S = 1.0  # s of trial before a stop signal
+AFTER_KILL_S = 0.5  # s the plant goes on after the simulator is killed: its watchdog's ticks, recorded
+MIN_TICKS_AFTER = 100  # frames recorded after a kill: enough to see that the torque stays off
 FLOOD_RATE_HZ = 10_000
+FLOOD_S = 6.0  # s of flood, from the trial's arming on (a gentle-dry trial runs about 22 s)
 FLOOD_ID = 0x555  # an ID the protocol does not use
-
-
-
-
-def on_bus(*cmd: str) -> list[str]:
-    return [str(CI_BUS), "run", "--", *cmd]
+#: what the loop's log promises (README, "Logging"): the log writer and the display are looked at
+#: every 100 ms (bbw_sim/run/live/driver.py HEALTH_CHECK_S), 100 ticks at 1 kHz
+HEALTH_CHECK_TICKS = int(round(0.1 / TICK_S))
+#: enable=1 MotorCommands after the test's killer has confirmed the display or log writer dead: it
+#: kills in a tick after that tick's command went out; the loop looks at every HEALTH_CHECK_TICKS-th
+#: tick, after sending that tick's command, so at most HEALTH_CHECK_TICKS - 1 more commands carry
+#: enable=1; one more of headroom (a frame counted as missed by the listener)
+DEATH_REACTION_FRAMES = HEALTH_CHECK_TICKS
+KILL_AT_M = 30.0  # m driven before the killer strikes: about 1 s into a gentle-dry trial
+#: the scripted display's polls (it is polled every display_every ticks) at which the subject presses
+#: P, then P again: 1 s into the trial, and 1 s later
+PAUSE_POLLS = (20, 40)
+#: ticks paused: the loop sends one disable frame (enable=0, torque 0) per tick while paused, and the
+#: ticks are counted by the loop itself, so a stall makes the pause longer in time, never fewer frames
+PAUSE_TICKS = (PAUSE_POLLS[1] - PAUSE_POLLS[0]) * load_config().display_every
+#: the rig's MotorFeedback frames recorded after the pause's first disable frame that may still answer
+#: the command before it: a rig tick that read its commands just before that frame arrived
+RIG_IN_FLIGHT_TICKS = 1
+#: N*m, the DBC's scaling of MotorFeedback.torque_applied_nm: plant.csv holds the unrounded value
+FEEDBACK_LSB_NM = dbc().get_message_by_frame_id(MOTOR_FEEDBACK_ID).get_signal_by_name("torque_applied_nm").scale
 
 
 def bbw(*args: str) -> list[str]:
@@ -74,9 +94,17 @@ def wait_for_event(path: Path, name: str, timeout_s: float) -> dict:
 def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
     which, rig = bus
     out = tmp_path / "rt"
-    p = subprocess.run(bbw("trial", "--model", "2", "--situation", "emergency-dry", "--seed", "1", "--rig", str(rig),
-                           "--with-plant", "--out", str(out), "--quiet"),
-                       capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        p = subprocess.run(bbw("trial", "--model", "2", "--situation", "emergency-dry", "--seed", "1", "--rig",
+                               str(rig), "--with-plant", "--out", str(out), "--quiet"),
+                           capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+        frames = listener.stop()
+    # the torque limit, on the bus: every MotorCommand the listener decoded is within it
+    limit = load_config().controller.max_torque_nm
+    torques = [f["torque_nm"] for f in frames.of(MOTOR_COMMAND_ID)]
+    assert len(torques) > MIN_TICKS_AFTER and None not in torques, f"[{which}] {len(torques)} MotorCommands"
+    assert max(map(abs, torques)) <= limit, (
+        f"[{which}] a MotorCommand of {max(map(abs, torques)):.2f} N*m on the bus, beyond the {limit:g} N*m limit")
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
@@ -86,15 +114,14 @@ def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
     assert end["frames"]["rejected"] == 0, f"[{which}] {end['frames']}"
     assert ev[0]["mode"] == "real-time" and ev[0]["seed"] == 1
     d = read_rows(out / "trial.csv")
-    assert np.all(np.abs(d["motor_torque_nm"]) <= load_config().controller.max_torque_nm)
     assert (out / "trial.blf").stat().st_size > 0
     import can
 
     with can.LogReader(str(out / "trial.blf")) as reader:
         ids = {m.arbitration_id for m, _ in zip(reader, range(5000))}
-    assert {0x010, 0x011, 0x030} <= ids, f"[{which}] raw frames logged: {sorted(map(hex, ids))}"
-    # replay --check (issue 11): the logged inputs through the core give every column exactly, and the
-    # inputs themselves are those of the frames on the bus (trial.blf)
+    assert {MOTOR_COMMAND_ID, PEDAL_STATE_ID, VISUAL_CUE_ID} <= ids, f"[{which}] raw frames logged: {sorted(map(hex, ids))}"
+    # replay --check: the logged inputs through the core give every column exactly, and the inputs
+    # themselves are those of the frames on the bus (trial.blf)
     res = check_trial(out)
     assert set(res.passes) == {"core", "frames"}, f"[{which}] {res.passes.keys()} {res.notes}"
     assert res.exact, f"[{which}] {describe_difference(res)}"
@@ -122,7 +149,9 @@ def _start_trial(rig: Path, out: Path, with_plant: bool = False, display: str = 
     return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[str, str]:
+def _stop(proc: subprocess.Popen | None, sig: int = signal.SIGTERM) -> tuple[str, str]:
+    if proc is None:
+        return "", ""
     if proc.poll() is None:
         proc.send_signal(sig)
     try:
@@ -134,25 +163,32 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> tuple[str, str]:
 
 def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     which, rig = bus
-    blf = tmp_path / "listener.blf"
-    rec = subprocess.Popen(on_bus(sys.executable, "-c", RECORDER, str(rig), str(blf), str(TRIAL_TIMEOUT_S)),
-                           cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
     plant = trial = None
-    try:
-        assert rec.stdout.readline().strip() == "ready"
-        plant = _start_plant(rig)
-        out = tmp_path / "t"
-        trial = _start_trial(rig, out)
-        wait_for_event(out / "trial.jsonl", "trial", 30)
-        time.sleep(KILL_AFTER_S)
-        plant.kill()  # SIGKILL: no goodbye frame
-        _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
-    finally:
-        for proc in (plant, trial):
-            if proc is not None:
+    out = tmp_path / "t"
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        try:
+            plant = _start_plant(rig)
+            trial = _start_trial(rig, out)
+            wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)
+            time.sleep(KILL_AFTER_S)
+            plant.kill()  # SIGKILL: no goodbye frame
+            _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
+        finally:
+            for proc in (plant, trial):
                 _stop(proc)
-        rec.send_signal(signal.SIGTERM)  # the listener finishes its BLF
-        _stop(rec)
+        frames = listener.stop()
+    # the evidence, from the independent listener, in simulator ticks (one MotorCommand each): after the
+    # last PedalState on the bus, the commands of the ticks within the 5 ms watchdog (WATCHDOG_TICKS),
+    # plus one period of detection (a tick begun just before that PedalState arrived that sent its
+    # command just after), may still carry enable=1, then only enable=0 (SIM_STAMP_TICKS: see its comment)
+    last_ps = frames.last(lambda f: f.frame_id == PEDAL_STATE_ID)
+    assert last_ps is not None, f"[{which}] the listener recorded no PedalState"
+    before = frames.commands_before(last_ps.index)
+    assert sum(before) > MIN_TICKS_AFTER, f"[{which}] the pedal was rendering (enable=1) before the kill"
+    stop = frames.stop_after(last_ps.index)
+    bound = WATCHDOG_TICKS + DETECTION_TICKS + SIM_STAMP_TICKS
+    assert stop.commands > MIN_TICKS_AFTER and stop.until_off <= bound, (
+        f"[{which}] after the last PedalState on the bus (bound {bound} enable=1): {stop}")
     assert trial.returncode == 2, f"[{which}] {err}"
     ours = [ln for ln in err.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert len(ours) == 1 and "aborted" in ours[0] and "watchdog" in ours[0], f"[{which}] {err}"
@@ -161,79 +197,57 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     last = faults[-1]
     assert last["reason"] == "pedal_state_watchdog", f"[{which}] {faults}"
     assert ev[-1]["outcome"] == "aborted", f"[{which}] {ev[-1]}"
+    # and the simulator's own log agrees with its rule at every tick: a PedalState older than 5 ms, zero torque
     d = read_rows(out / "trial.csv")
     age, torque = d["pedal_state_age_s"], d["motor_torque_nm"]
-    # the rule, at every tick: a PedalState older than 5 ms means zero torque
     stale = age > WATCHDOG_S
     assert stale.any() and np.all(torque[stale] == 0.0), f"[{which}] torque with a stale PedalState"
-    # after the kill the torque is zero from the first tick past 5 ms on, for good
     first = np.flatnonzero(d["t_s"] >= last["t_s"] - 0.5 * TICK_S)[0]  # the CSV rounds t_s to 9 digits
     assert stale[first] and np.all(torque[first:] == 0.0), f"[{which}]"
     assert np.all(age[first:] > WATCHDOG_S), f"[{which}] PedalState came back after the kill?"
     assert last["last_pedal_state_age_s"] == pytest.approx(age[first], abs=1e-6)
-    assert np.abs(torque[: max(0, first - 100)]).max() > 0, f"[{which}] the pedal was rendering before the kill"
-    # from an independent listener's BLF (kernel receive times), in simulator ticks (one MotorCommand
-    # each; frame counts, not the code's own durations): after the last PedalState on the bus, the
-    # commands of the ticks within the 5 ms watchdog (WATCHDOG_TICKS), plus one period of detection (a
-    # tick begun just before that PedalState arrived that sent its command just after), may still
-    # carry enable=1, then only enable=0 (SIM_STAMP_TICKS: see its comment)
-    import can
-
-    mc = PROTO_RIG.layout("MotorCommand")
-    with can.LogReader(str(blf)) as reader:
-        frames = list(reader)
-    last_ps = max(i for i, m in enumerate(frames) if m.arbitration_id == 0x011)
-    t_last = frames[last_ps].timestamp
-    after = [(m.timestamp - t_last, (mc.unpack(m.data) or (None,))[0]) for m in frames[last_ps + 1:]
-             if m.arbitration_id == 0x010]
-    enabled = [dt for dt, f in after if f is not None and f.enable]
-    assert len(after) > 100 and len(enabled) <= WATCHDOG_TICKS + DETECTION_TICKS + SIM_STAMP_TICKS, (
-        f"[{which}] enable=1 sent {len(enabled)} times after the last PedalState (at +{enabled} s)")
-    assert all(f is not None and not f.enable for _, f in after[len(enabled):]), f"[{which}] enable=1 came back"
-    print(f"[{which}] simulator: {len(enabled)} enable=1 commands after the last PedalState on the bus, the last "
-          f"{max(enabled, default=0) * 1000:.2f} ms after it (independent listener)")
-
-
-RECORDER = textwrap.dedent("""
-    import signal, sys, time, can, yaml
-    from bbw_sim.config import RigConfig
-    from bbw_sim.rig.bus import open_bus
-    bus = open_bus(RigConfig.model_validate(yaml.safe_load(open(sys.argv[1]))))
-    log = can.Logger(sys.argv[2])
-    end = [time.monotonic() + float(sys.argv[3])]
-    signal.signal(signal.SIGTERM, lambda *_: end.__setitem__(0, 0.0))  # stop cleanly: the BLF is finished
-    print("ready", flush=True)
-    while time.monotonic() < end[0]:
-        m = bus.recv(0.05)
-        if m is not None:
-            log.on_message_received(m)
-    log.stop()
-    bus.shutdown()
-""")
+    print(f"[{which}] simulator: {stop.until_off} enable=1 commands after the last PedalState on the bus, the last "
+          f"{(stop.last_on.t - last_ps.t) * 1000 if stop.last_on else 0:.2f} ms after it (independent listener)")
 
 
 def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
     which, rig = bus
     plant_log = tmp_path / "plant"
-    plant = _start_plant(rig, plant_log)
     out = tmp_path / "t"
-    trial = _start_trial(rig, out)
-    blf = tmp_path / "listener.blf"
-    rec = subprocess.Popen(on_bus(sys.executable, "-c", RECORDER, str(rig), str(blf), str(KILL_AFTER_S + 30)),
-                           cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
-    try:
-        assert rec.stdout.readline().strip() == "ready"
-        wait_for_event(out / "trial.jsonl", "armed", 30)
-        time.sleep(KILL_AFTER_S)
-        trial.kill()  # SIGKILL: no disable frame, the rig's watchdog is the backstop
-        trial.communicate(timeout=30)
-        time.sleep(0.5)
-        rec.send_signal(signal.SIGTERM)
-        rec.communicate(timeout=30)
-    finally:
-        _stop(trial)
-        _stop(rec)
-        _, perr = _stop(plant)
+    plant = trial = None
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        try:
+            plant = _start_plant(rig, plant_log)
+            trial = _start_trial(rig, out)
+            wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)
+            time.sleep(KILL_AFTER_S)
+            trial.kill()  # SIGKILL: no disable frame, the rig's watchdog is the backstop
+            trial.communicate(timeout=30)
+            time.sleep(AFTER_KILL_S)
+        finally:
+            _stop(trial)
+            _, perr = _stop(plant)
+        frames = listener.stop()
+    # from the independent listener, in rig ticks (frame counts, not durations): the rig measures its
+    # watchdog from the last command's receive time and checks it every tick, so the ticks that began
+    # after that command arrived and still applied torque are those within the 5 ms (WATCHDOG_TICKS)
+    # plus one period of detection (a tick due just before the command arrived that ran just after it).
+    # A rig tick is its PedalState then its MotorFeedback; the ticks after the first PedalState
+    # recorded after the command began after it.  A MotorFeedback the listener missed (a gap in its
+    # counter) counts as one with torque.
+    last_mc = frames.last(lambda f: f.frame_id == MOTOR_COMMAND_ID)
+    first_ps = frames.first(lambda f: f.frame_id == PEDAL_STATE_ID, last_mc.index + 1)
+    assert first_ps is not None, f"[{which}] the rig sent nothing after the last MotorCommand"
+    torques: list[float] = []
+    for n, f in frames.numbered(MOTOR_FEEDBACK_ID, start=first_ps.index):
+        torques.extend([math.nan] * (n - len(torques)))  # missed: the worst case, torque on
+        tq = f["torque_applied_nm"]
+        torques.append(math.nan if tq is None else tq)
+    on = max((i + 1 for i, tq in enumerate(torques) if tq != 0.0), default=0)  # nan != 0: counts as on
+    bound = WATCHDOG_TICKS + DETECTION_TICKS
+    assert len(torques) > MIN_TICKS_AFTER and on <= bound, (
+        f"[{which}] the rig applied torque in its first {on} ticks after the last command (bound {bound}), of "
+        f"{len(torques)}: {torques[:on + 2]}")
     assert plant.returncode == 0, f"[{which}] plant: {perr}"
     d = read_rows(plant_log / "plant.csv")
     age, applied = d["command_age_s"], d["torque_applied_nm"]
@@ -243,37 +257,13 @@ def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
     assert np.all(applied[stale] == 0.0), f"[{which}] torque applied with a stale command"
     last_on = had_torque[-1]
     assert age[last_on] <= WATCHDOG_S, f"[{which}]"
-    # the command stream really stopped: the age grows past the watchdog and stays there
-    assert age[-1] > 0.4, f"[{which}]"
-    # from an independent listener's BLF (kernel receive times), in rig ticks (frame counts, not the
-    # code's own durations): the rig measures its watchdog from the last command's receive time and
-    # checks it every tick, so the ticks that began after that command arrived and still applied
-    # torque are those within the 5 ms (WATCHDOG_TICKS of them) plus one period of detection (a tick
-    # due just before the command arrived that ran just after it).  A rig tick is its PedalState then
-    # its MotorFeedback, back to back; a tick began after the command if its PedalState was recorded
-    # after it (so a feedback still in flight from an earlier tick does not count).
-    import can
-
-    fb = PROTO_RIG.layout("MotorFeedback")
-    with can.LogReader(str(blf)) as reader:
-        frames = list(reader)
-    last_mc = max(i for i, m in enumerate(frames) if m.arbitration_id == 0x010)
-    t_last = frames[last_mc].timestamp
-    ticks, pedal_after = [], False  # (time after the last command, torque) of each later rig tick
-    for m in frames[last_mc + 1:]:
-        if m.arbitration_id == 0x011:
-            pedal_after = True
-        elif m.arbitration_id == fb.frame_id and pedal_after:
-            f = (fb.unpack(m.data) or (None,))[0]
-            ticks.append((m.timestamp - t_last, f.torque_applied_nm if f is not None else math.nan))
-            pedal_after = False
-    on = [dt for dt, tq in ticks if tq != 0.0]
-    zero = next(dt for dt, tq in ticks if tq == 0.0)
-    assert len(ticks) > 100 and len(on) <= WATCHDOG_TICKS + DETECTION_TICKS, (
-        f"[{which}] the rig applied torque in {len(on)} ticks after the last command (at +{on} s)")
-    assert all(tq == 0.0 for _, tq in ticks[len(on):]), f"[{which}] torque came back without commands"
-    print(f"[{which}] rig: {len(on)} ticks with torque after the last MotorCommand on the bus; first zero "
-          f"MotorFeedback {zero * 1000:.2f} ms after it (independent listener)")
+    # the command stream really stopped: once past the watchdog the command's age stays there, for the
+    # plant's ticks to its end (rows, not seconds)
+    gone = np.flatnonzero(stale[last_on:])
+    assert gone.size and np.all(stale[last_on + gone[0]:]) and stale.size - last_on - gone[0] > MIN_TICKS_AFTER, \
+        f"[{which}] the command age after the last torque: {age[last_on:last_on + 10]} ... {age[-3:]}"
+    print(f"[{which}] rig: {on} ticks with torque after the last MotorCommand on the bus, then {len(torques) - on} "
+          f"without (independent listener)")
 
 
 FLOODER = textwrap.dedent("""
@@ -295,36 +285,40 @@ FLOODER = textwrap.dedent("""
             time.sleep(delay)
     seconds = time.perf_counter() - t0
     bus.shutdown()
-    print(n / seconds)
+    print(n, n / seconds)
 """)
 
 
 def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path):
+    """A flood on an unused ID while the trial runs: the trial's outcome is the simulated one and no
+    frame of ours looks corrupt.  How much of the flood the loop's socket took (the kernel drops the
+    rest while the loop is late) depends on the machine's load: printed, and required only to be
+    some (the flood reached the loop), never a fraction."""
     which, rig = bus
     out = tmp_path / "flood"
     trial = _start_trial(rig, out, with_plant=True, display="auto")
     flood = None
     try:
-        wait_for_event(out / "trial.jsonl", "trial", 30)
-        flood = subprocess.Popen(on_bus(sys.executable, "-c", FLOODER, str(rig), str(FLOOD_RATE_HZ), "6",
+        wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)  # the flood overlaps the running trial
+        flood = subprocess.Popen(on_bus(sys.executable, "-c", FLOODER, str(rig), str(FLOOD_RATE_HZ), str(FLOOD_S),
                                         str(FLOOD_ID)), cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
-        fout, _ = flood.communicate(timeout=60)
+        fout, _ = flood.communicate(timeout=TRIAL_TIMEOUT_S)
         _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
     finally:
-        if flood is not None:
-            _stop(flood)
+        _stop(flood)
         _stop(trial)
-    rate = float(fout.strip().splitlines()[-1])
-    print(f"\n  [{which}] flood: {rate:.0f} frames/s for 6 s")  # how hard it pushed depends on the machine's load
-    assert rate > 0, f"[{which}] the flooder sent nothing"
+    sent, rate = fout.strip().splitlines()[-1].split()
+    assert int(sent) > 0, f"[{which}] the flooder sent nothing"
     assert trial.returncode == 0, f"[{which}] {err}"
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
     sim = run_trial(load_config(), TrialSpec(2, "gentle-dry", 1))
+    # the trial ran its whole course (longer than the flood, which began once it was armed)
     assert end["outcome"] == sim.summary["outcome"], f"[{which}] {end}"
-    if "vcan0" not in which:  # on SocketCAN the kernel filters the flood out before the loop sees it
-        assert end["frames"]["ignored"] > 0.5 * rate * 6, f"[{which}] the flood did not reach the loop: {end['frames']}"
     counts = end["frames"]
+    print(f"\n  [{which}] flood: {sent} frames at {float(rate):.0f} frames/s; the loop ignored {counts['ignored']}")
+    if "vcan0" not in which:  # on SocketCAN the kernel filters the flood out before the loop sees it
+        assert counts["ignored"] > 0, f"[{which}] the flood did not reach the loop: {counts}"
     faults = [e["reason"] for e in ev if e["event"] == "fault"]
     # the flood never makes one of our frames look corrupt; a stale counter can only follow a stall in
     # which 8 or more PedalStates were lost (the socket's buffer overflowed under the flood), and then
@@ -336,57 +330,27 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
     print(f"  [{which}] ticks missed {timing['ticks_missed']} of {timing['ticks_run']}; faults {faults}")
 
 
-SNIFFER = textwrap.dedent("""
-    import json, sys, time
-    from bbw_sim.rig.bus import load_protocol, open_bus
-    from bbw_sim.trial import load_config
-    cfg = load_config(rig=sys.argv[1])
-    bus = open_bus(cfg.rig)
-    rx = load_protocol(cfg, node="Rig").receiver()
-    end = time.monotonic() + float(sys.argv[2])
-    print("ready", flush=True)
-    seen = []
-    while time.monotonic() < end:
-        m = bus.recv(0.05)
-        if m is None:
-            continue
-        f = rx.decode(m)
-        name = type(f).__name__
-        if name == "MotorCommand":
-            seen.append(["MotorCommand", bool(f.enable), f.torque_nm])
-        elif name == "Fault":
-            seen.append(["Fault", int(f.code), bool(f.active)])
-    bus.shutdown()
-    print(json.dumps(seen[-50:]))
-""")
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT], ids=lambda s: s.name)
 def test_a_stop_signal_sends_the_disable_frame_before_exit(bus, tmp_path, sig):
-    """SIGTERM, and SIGHUP (a closed terminal, a dropped ssh) and SIGQUIT (Ctrl-\\) alike: the last
-    MotorCommands on the bus are disable frames, then SimFault shutdown; the log ends with its end event."""
+    """SIGTERM, and SIGHUP (a closed terminal, a dropped ssh) and SIGQUIT (Ctrl-\\) alike: on the bus
+    (the independent listener), at most the command of the tick running when the signal came carries
+    enable=1, then the disable frame, never enable=1 again, then SimFault shutdown; the log ends
+    with its end event."""
     which, rig = bus
     out = tmp_path / "t"
-    trial = _start_trial(rig, out, with_plant=True)
-    sniff = None
-    try:
-        wait_for_event(out / "trial.jsonl", "armed", 30)
-        sniff = subprocess.Popen(on_bus(sys.executable, "-c", SNIFFER, str(rig), "5"), cwd=REPO_ROOT,
-                                 stdout=subprocess.PIPE, text=True)
-        assert sniff.stdout.readline().strip() == "ready"
-        time.sleep(1.0)
-        trial.send_signal(sig)
-        trial.communicate(timeout=30)
-        sout, _ = sniff.communicate(timeout=30)
-    finally:
-        _stop(trial)
-        if sniff is not None:
-            _stop(sniff)
-    seen = json.loads(sout.strip().splitlines()[-1])
-    commands = [s for s in seen if s[0] == "MotorCommand"]
-    assert commands and commands[-1][1] is False and commands[-1][2] == 0.0, f"[{which}] {seen[-8:]}"
-    last_fault = [s for s in seen if s[0] == "Fault"]
-    assert last_fault and last_fault[-1][1] == 9 and last_fault[-1][2] is True, f"[{which}] SimFault shutdown: {seen[-8:]}"
+    trial = None
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        try:
+            trial = _start_trial(rig, out, with_plant=True)
+            wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)
+            time.sleep(SIGNAL_AFTER_ARMED_S)
+            trial.send_signal(sig)
+            t_sig = time.time()  # after the kill(): the signal is pending on the simulator from here on
+            trial.communicate(timeout=30)
+        finally:
+            _stop(trial)
+        frames = listener.stop()
+    assert_stopped_by_signal(frames, t_sig, f"[{which}] {sig.name}")
     end = read_events(out / "trial.jsonl")[-1]
     assert end["event"] == "end" and end["outcome"] == "interrupted", f"[{which}] {end}"
     assert end["stop_signal"] == sig.name, f"[{which}] {end}"
@@ -408,17 +372,18 @@ PAUSER = textwrap.dedent("""
     from bbw_sim.trial import TrialSpec, load_config
 
     class ScriptedDisplay:
-        '''Stands in for the display process: the subject presses P at 1 s and again at 2 s.'''
+        '''Stands in for the display process: the subject presses P at the polls given.'''
         estop = None
 
-        def __init__(self):
+        def __init__(self, presses):
             self.polls = 0
+            self.presses = presses
             self.events = self
             self.messages = []
 
         def poll(self):
             self.polls += 1
-            return [DisplayEvent(EventKind.PAUSE, 0, 0, 0.0)] if self.polls in (20, 40) else []
+            return [DisplayEvent(EventKind.PAUSE, 0, 0, 0.0)] if self.polls in self.presses else []
 
         def publish(self, sim, t, estop, trial=0, message=0):
             self.messages.append(message)
@@ -426,20 +391,30 @@ PAUSER = textwrap.dedent("""
         def alive(self):
             return True
 
-    d = ScriptedDisplay()
+    d = ScriptedDisplay({int(a) for a in sys.argv[3:]})
     cfg = load_config(rig=sys.argv[1])
-    rep = LiveDriver(cfg, with_plant=True, display=d).run([TrialSpec(2, "emergency-dry", 1)],
-                                                         lambda i, s: Path(sys.argv[2]))
+    # the plant is the test's own (it keeps its log): not started here
+    rep = LiveDriver(cfg, display=d).run([TrialSpec(2, "emergency-dry", 1)], lambda i, s: Path(sys.argv[2]))
     print(rep.trials[-1].outcome, 3 in d.messages)
 """)
 
 
 def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
+    """P pauses: on the bus a run of at least PAUSE_TICKS disable frames (enable=0, torque 0) between
+    enabled stretches, and in the plant's own log no torque in its ticks during that run."""
     which, rig = bus
-    out = tmp_path / "p"
-    p = subprocess.run(on_bus(sys.executable, "-c", PAUSER, str(rig), str(out)), capture_output=True, text=True,
-                       timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    out, plant_log = tmp_path / "p", tmp_path / "plant"
+    plant = None
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        try:
+            plant = _start_plant(rig, plant_log)
+            p = subprocess.run(on_bus(sys.executable, "-c", PAUSER, str(rig), str(out), *map(str, PAUSE_POLLS)),
+                               capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+        finally:
+            _, perr = _stop(plant)
+        frames = listener.stop()
     assert p.returncode == 0, f"[{which}] {p.stderr}"
+    assert plant.returncode == 0, f"[{which}] plant: {perr}"
     outcome, banner = p.stdout.split()
     assert outcome == run_trial(load_config(), TrialSpec(2, "emergency-dry", 1)).summary["outcome"]
     assert banner == "True", f"[{which}] the pause banner was not shown"
@@ -451,31 +426,44 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
     assert resume["t_s"] - pause["t_s"] < 0.01  # the trial clock stood still while paused
     t = read_rows(out / "trial.csv")["t_s"]
     assert np.allclose(np.diff(t), TICK_S), f"[{which}] the trial time has a gap"
-    import can
-
-    enables = []
-    with can.LogReader(str(out / "trial.blf")) as reader:
-        for m in reader:
-            if m.arbitration_id == 0x010 and not m.is_rx:
-                enables.append(bool(m.data[2] & 1))
-    runs = np.diff(np.flatnonzero(np.diff(np.r_[1, np.array(enables, int), 1]) != 0))
-    assert runs.size and runs.max() >= 900, f"[{which}] no second of disabled motor commands while paused"
+    # the bus: the pause is a run of disable frames as long as the pause, between enabled stretches
+    runs = frames.off_runs()
+    assert any(len(r) >= PAUSE_TICKS for r in runs), (
+        f"[{which}] no run of {PAUSE_TICKS} disable frames (enable=0, torque 0) between enabled MotorCommands on "
+        f"the bus; the longest there: {sorted(map(len, runs), reverse=True)[:5]}")
+    run = max(runs, key=len)
+    # the plant's own log: plant.csv has a row per rig tick, and the rig sends one MotorFeedback per tick,
+    # so row n is the tick of the rig's n-th MotorFeedback on the bus (checked: the torques agree)
+    applied = read_rows(plant_log / "plant.csv")["torque_applied_nm"]
+    fb = frames.numbered(MOTOR_FEEDBACK_ID)
+    off = [(n, f["torque_applied_nm"], applied[n] if n < applied.size else None) for n, f in fb
+           if n >= applied.size or abs(applied[n] - f["torque_applied_nm"]) > FEEDBACK_LSB_NM]
+    assert fb and not off, f"[{which}] plant.csv does not line up with the plant's MotorFeedback: {off[:5]}"
+    paused = [n for n, f in fb if run[0].index < f.index < run[-1].index][RIG_IN_FLIGHT_TICKS:]
+    assert paused, f"[{which}] no rig tick recorded during the pause"
+    torque = applied[paused]
+    assert np.all(torque == 0.0), (
+        f"[{which}] the plant applied torque in {np.count_nonzero(torque)} of its {len(paused)} ticks during the "
+        f"pause (plant.csv rows {paused[0]}..{paused[-1]}), up to {np.abs(torque).max():.2f} N*m")
+    before = [n for n, f in fb if f.index < run[0].index]
+    print(f"[{which}] pause: {len(run)} disable frames in a row on the bus, {len(paused)} rig ticks without torque "
+          f"(just before: {applied[before[-1]] if before else math.nan:+.2f} N*m)")
     res = check_trial(out)  # replay --check: a pause steps no tick, so the paused trial replays exactly
     assert res.exact and "frames" in res.passes, f"[{which}] {describe_difference(res)} {res.notes}"
 
 
 DYING = textwrap.dedent("""
-    import multiprocessing, sys
+    import json, multiprocessing, subprocess, sys, time
     from pathlib import Path
     from bbw_sim.run.live import LiveDriver
     from bbw_sim.trial import TrialSpec, load_config
 
-    class DyingDisplay:
-        '''A display process that dies 1 s into the trial (the subject loses the E-stop key).'''
+    class DisplayProcess:
+        '''Stands in for the display: alive while a process of its own runs (the killer ends it).'''
         estop = None
 
         def __init__(self):
-            self.checks = 0
+            self.proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(600)"])
             self.events = self
 
         def poll(self):
@@ -485,33 +473,60 @@ DYING = textwrap.dedent("""
             pass
 
         def alive(self):
-            self.checks += 1
-            return self.checks < 10
+            return self.proc.poll() is None
 
-    def kill_writer(link):
-        if link.sim.world.w.x_m > 30.0:  # about 1 s into the trial
+    what, kill_at_m = sys.argv[3], float(sys.argv[4])
+    display = DisplayProcess() if what == "display" else None
+    killed = []
+
+    def killer(link):
+        '''The test's killer, run in a tick after its MotorCommand went out: SIGKILL to the display's
+        process or to the log writer, waited for (dead before the loop looks again), then its time.'''
+        if killed or link.sim.world.w.x_m <= kill_at_m:
+            return
+        if display is not None:
+            display.proc.kill()
+            display.proc.wait()
+        else:
             for p in multiprocessing.active_children():
                 if p.name == "bbw-log-writer":
                     p.kill()
+                    p.join()
+        killed.append(time.time())
 
-    what = sys.argv[3]
-    cfg = load_config(rig=sys.argv[1])
-    kw = {"display": DyingDisplay()} if what == "display" else {"on_tick": kill_writer}
-    rep = LiveDriver(cfg, with_plant=True, **kw).run([TrialSpec(2, "gentle-dry", 1)], lambda i, s: Path(sys.argv[2]))
-    print(rep.aborted, rep.stats.ticks_run)
+    try:
+        cfg = load_config(rig=sys.argv[1])
+        rep = LiveDriver(cfg, with_plant=True, display=display, on_tick=killer).run(
+            [TrialSpec(2, "gentle-dry", 1)], lambda i, s: Path(sys.argv[2]))
+    finally:
+        if display is not None and display.proc.poll() is None:
+            display.proc.kill()
+    print(json.dumps({"killed_t": killed[0] if killed else None, "aborted": rep.aborted,
+                      "ticks_run": rep.stats.ticks_run}))
 """)
 
 
 @pytest.mark.parametrize("what, reason", [("display", "display_died"), ("writer", "log_writer_died")])
 def test_a_dead_display_or_log_writer_stops_the_trial(bus, tmp_path, what, reason):
-    """No E-stop key or no logging: the trial stops (disable frame), keeping what was logged."""
+    """No E-stop key or no logging: on the bus, within DEATH_REACTION_FRAMES MotorCommands of the
+    death (its moment taken by the test's killer), enable=0 for good, then SimFault shutdown; what
+    was logged before is kept."""
     which, rig = bus
     out = tmp_path / what
-    p = subprocess.run(on_bus(sys.executable, "-c", DYING, str(rig), str(out), what), capture_output=True, text=True,
-                       timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        p = subprocess.run(on_bus(sys.executable, "-c", DYING, str(rig), str(out), what, str(KILL_AT_M)),
+                           capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+        frames = listener.stop()
     assert p.returncode == 0, f"[{which}] {p.stderr}"
-    aborted, ticks = p.stdout.split()
-    assert aborted == reason, f"[{which}] {p.stdout}"
-    assert int(ticks) < 5000, f"[{which}] the trial ran on for {ticks} ticks"
+    rep = json.loads(p.stdout.strip().splitlines()[-1])
+    print(f"[{which}] {what}: the run returned {rep}")
+    assert rep["killed_t"] is not None, f"[{which}] the killer never struck: {rep}"
+    assert rep["aborted"] == reason, f"[{which}] the run names {rep['aborted']}, not {reason}"
+    stop = frames.stop_after(frames.index_at(rep["killed_t"]))
+    assert stop.until_off <= DEATH_REACTION_FRAMES, (
+        f"[{which}] {what} killed: enable=1 went on for more than {DEATH_REACTION_FRAMES} MotorCommands: {stop}")
+    assert stop.commands > stop.until_off and stop.shutdown_follows, (
+        f"[{which}] {what} killed: no disable frame then SimFault shutdown after it: {stop}")
     rows = read_rows(out / "trial.csv")["t_s"]
     assert rows.size > 500, f"[{which}] what was logged before is kept"
+    print(f"[{which}] {what} killed: {stop.until_off} enable=1 MotorCommands after it (bound {DEATH_REACTION_FRAMES})")
