@@ -1,4 +1,4 @@
-"""What a live trial logs, checked against sources outside the simulator (issue 8, audit D7).
+"""What a live trial logs, checked against sources outside the simulator.
 
 One trial of the real CLI on the CI bus against a separate ``bbw-sim plant`` that keeps its own
 log (plant.csv: the torque it applied, as the rig's side), with the simulator stopped (SIGSTOP)
@@ -19,9 +19,10 @@ import time
 
 import numpy as np
 
+from buswatch import MOTOR_FEEDBACK_ID, dbc
 from conftest import DBC_PATH
 from bbw_sim.io.triallog import read_events, read_rows
-from test_rig_exits import bbw, dbc, finish, has_event, popen, wait_for
+from test_rig_exits import bbw, finish, has_event, popen, wait_for
 
 RUN_BEFORE_STOP_S = 1.0  # s of trial before SIGSTOP
 STOP_S = 0.3  # s the simulator is stopped (at least: the test sleeps this long between STOP and CONT)
@@ -30,7 +31,6 @@ MIN_TORQUE_CHANGES = 50  # distinct applied torques the trial must have seen (th
 #: an emergency stop: the driver brakes hard, so the applied torque varies widely
 EMERGENCY_ARGS = ("--model", "2", "--situation", "emergency-dry", "--seed", "1", "--quiet", "--display", "off")
 MIN_PEAK_TORQUE_NM = 0.5  # N*m, the same: the plant pushed back at some point
-FEEDBACK_ID = 0x012
 
 
 def _collapsed(x: np.ndarray) -> np.ndarray:
@@ -89,7 +89,7 @@ def test_the_live_log_has_the_dbc_hash_the_wall_clock_the_applied_torque_and_the
     assert np.diff(t)[k - 1] < 2 * (t[1] - t[0]), f"[{which}] the trial clock jumped with the stall"
     # the applied torque, against the plant's own log
     plant_rows = read_rows(plant_dir / "plant.csv")
-    lsb = dbc().get_message_by_frame_id(FEEDBACK_ID).get_signal_by_name("torque_applied_nm").scale
+    lsb = dbc().get_message_by_frame_id(MOTOR_FEEDBACK_ID).get_signal_by_name("torque_applied_nm").scale
     ours = rows["torque_applied_nm"]
     ours = _collapsed(ours[np.isfinite(ours)])
     theirs = _collapsed(plant_rows["torque_applied_nm"])
