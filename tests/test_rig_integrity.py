@@ -1,8 +1,9 @@
-"""Nothing lost silently, in real time on the CI bus with the plant (issue 8, deliverable 6).
+"""Nothing lost silently, in real time on the CI bus with the plant.
 
 * A stopped (SIGSTOP) log writer aborts the trial: exit 2, one line naming the stalled writer,
-  and the BLF shows the simulator's MotorCommands going to enable=0 after the stall began;
-  no row is lost (the writer is continued on the way out and saves what waited in the ring).
+  and on the bus (the independent listener, tests/buswatch.py) the simulator's MotorCommands go
+  to enable=0 for good within STALL_REACTION_FRAMES of the stop, then SimFault shutdown; no row
+  is lost (the writer is continued on the way out and saves what waited in the ring).
 * A full disk under --out aborts the trial: exit 2, one line, the rows so far readable.
 
 These run on the test bus of tools/ci-bus (as tests/test_rig_loop.py does).  Under CI=true they
@@ -21,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from conftest import CI_BUS, DBC_PATH, REPO_ROOT
+from buswatch import Listener, on_bus
+from conftest import REPO_ROOT
 from bbw_sim.io.diskspace import MARGIN_ENV
 from bbw_sim.io.rtlog import WRITER_PROCESS_NAME
 from bbw_sim.io.triallog import marker_name, read_events, read_rows
@@ -30,18 +32,23 @@ TRIAL_TIMEOUT_S = 90.0
 START_TIMEOUT_S = 30.0  # s, for the trial to log its first rows
 ROWS_BEFORE_STALL = 1500  # rows on disk (1.5 s of trial) before the writer is stopped
 TICK_S = 0.001
-MOTOR_COMMAND_ID = 0x010
 EPOCH_SANITY_S = 86400.0  # s, the BLF's bus timestamps are on the epoch clock (time.time()): within a day of now
-
-
-
-
-
-
+#: what the loop's log promises (README, "Logging"): the writer's heartbeat is looked at every 100 ms
+#: (bbw_sim/run/live/driver.py HEALTH_CHECK_S), and a heartbeat older than 0.5 s is a stalled writer
+#: (bbw_sim/io/rtlog.py WRITER_STALL_S); in loop ticks at 1 kHz:
+HEALTH_CHECK_TICKS = int(round(0.1 / TICK_S))
+WRITER_STALL_TICKS = int(round(0.5 / TICK_S))
+#: the scheduler never runs more ticks than deadlines passed, but a tick up to a period late still runs:
+#: a span of wall time holds at most its length in periods plus two ticks (one at each end)
+SCHEDULER_SLACK_TICKS = 2
+#: enable=1 MotorCommands after the test stopped the writer (its moment taken once kill() returned, so
+#: its heartbeat is no newer): the loop runs at most WRITER_STALL_TICKS (+ the slack) until the
+#: heartbeat is too old, then at most HEALTH_CHECK_TICKS until it looks, sending that tick's command first
+STALL_REACTION_FRAMES = WRITER_STALL_TICKS + HEALTH_CHECK_TICKS + SCHEDULER_SLACK_TICKS
 
 
 def bbw(*args: str) -> list[str]:
-    return [str(CI_BUS), "run", "--", sys.executable, "-m", "bbw_sim.cli", *args]
+    return on_bus(sys.executable, "-m", "bbw_sim.cli", *args)
 
 
 def start_trial(rig: Path, out: Path, env: dict | None = None) -> subprocess.Popen:
@@ -115,70 +122,73 @@ def wait_rows(path: Path, n: int, proc: subprocess.Popen) -> None:
     raise AssertionError(f"fewer than {n} rows in {path} within the time allowed")
 
 
-def motor_commands(blf: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(bus timestamps, enable bits) of the MotorCommands the simulator sent, from its BLF."""
+def blf_last_stamp(blf: Path) -> float:
+    """The timestamp of the last frame in a BLF (printed evidence of its clock, not of safety)."""
     import can
-    import cantools
 
-    db = cantools.database.load_file(str(DBC_PATH))
-    ts, en = [], []
     with can.BLFReader(str(blf)) as reader:
-        for m in reader:
-            if m.arbitration_id == MOTOR_COMMAND_ID and not m.is_rx:
-                ts.append(m.timestamp)
-                en.append(int(db.decode_message(MOTOR_COMMAND_ID, bytes(m.data), decode_choices=False)["enable"]))
-    return np.array(ts), np.array(en)
+        last = None
+        for last in reader:
+            pass
+    assert last is not None, f"{blf} holds no frame"
+    return last.timestamp
 
 
 def test_a_stopped_log_writer_aborts_the_trial_with_the_motor_off(bus, tmp_path):
     which, rig = bus
     out = tmp_path / "t"
-    trial = start_trial(rig, out)
-    writer = None
-    try:
-        wait_rows(out / "trial.csv", ROWS_BEFORE_STALL, trial)
-        writers = descendants_named(trial.pid, WRITER_PROCESS_NAME)
-        assert len(writers) == 1, f"[{which}] log writer processes of the trial: {writers}"
-        writer = writers[0]
-        os.kill(writer, signal.SIGSTOP)
-        stall_began = time.time()  # on the clock of the BLF's bus timestamps; the stop came just before
-        time.sleep(0.2)  # it is stopped: what it wrote before is all there is on disk until it continues
-        before = complete_rows(out / "trial.csv")
-        _, err = finish(trial)
-    finally:
-        if writer is not None:
-            try:
-                os.kill(writer, signal.SIGCONT)  # never leave a stopped process behind
-            except ProcessLookupError:
-                pass
-        if trial.poll() is None:
-            os.killpg(trial.pid, signal.SIGKILL)
-            trial.communicate()
+    trial = writer = None
+    with Listener(rig, tmp_path / "listener.json") as listener:
+        try:
+            trial = start_trial(rig, out)
+            wait_rows(out / "trial.csv", ROWS_BEFORE_STALL, trial)
+            writers = descendants_named(trial.pid, WRITER_PROCESS_NAME)
+            assert len(writers) == 1, f"[{which}] log writer processes of the trial: {writers}"
+            writer = writers[0]
+            os.kill(writer, signal.SIGSTOP)
+            t_stop = time.time()  # the writer is stopped from here on (on the clock of the listener's stamps)
+            before = complete_rows(out / "trial.csv")  # what it wrote before: all there is until it continues
+            _, err = finish(trial)
+        finally:
+            if writer is not None:
+                try:
+                    os.kill(writer, signal.SIGCONT)  # never leave a stopped process behind
+                except ProcessLookupError:
+                    pass
+            if trial is not None and trial.poll() is None:
+                os.killpg(trial.pid, signal.SIGKILL)
+                trial.communicate()
+        frames = listener.stop()
     lines = our_lines(err)
     assert trial.returncode == 2, f"[{which}] exit {trial.returncode}: {err}"
     assert len(lines) == 1 and "Traceback" not in err, f"[{which}] {err}"
     assert "stall" in lines[0] and "writer" in lines[0], f"[{which}] the line names the stalled writer: {lines[0]}"
 
+    # the bus: the pedal was rendering (enable=1) after the writer stopped, so it is the stall that
+    # switched it off, within STALL_REACTION_FRAMES commands, for good, then SimFault shutdown
+    stop = frames.stop_after(frames.index_at(t_stop))
+    assert stop.until_off >= 1, f"[{which}] the motor was off before the writer stopped: not the stall's doing: {stop}"
+    assert stop.until_off <= STALL_REACTION_FRAMES, (
+        f"[{which}] enable=1 for more than {STALL_REACTION_FRAMES} MotorCommands after the writer stopped: {stop}")
+    assert stop.commands > stop.until_off and stop.shutdown_follows, (
+        f"[{which}] no disable frame then SimFault shutdown after the stall: {stop}")
+
+    # nothing was lost: the rows that waited in the ring while the writer was stopped are all there,
+    # one for each trial tick after the stop (each sent one of those enable=1 MotorCommands)
+    d = read_rows(out / "trial.csv")
+    t = d["t_s"]
+    assert np.allclose(np.diff(t), TICK_S), f"[{which}] the trial time has a gap: rows were lost"
+    assert t.size - len(before) >= stop.until_off, (
+        f"[{which}] {t.size - len(before)} rows saved after the stop for {stop.until_off} trial ticks on the bus")
+    # and the log says why
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
     assert end["event"] == "end" and end["outcome"] == "aborted", f"[{which}] {end}"
     assert end["abort_reason"] == "log_writer_stalled", f"[{which}] {end}"
-
-    # nothing was lost: the rows that waited in the ring while the writer was stopped are all there
-    d = read_rows(out / "trial.csv")
-    t = d["t_s"]
-    assert np.allclose(np.diff(t), TICK_S), f"[{which}] the trial time has a gap: rows were lost"
-    assert t.size > len(before), f"[{which}] the rows logged during the stall were saved"
-
-    # the BLF: the pedal was rendering (enable=1), and after the stall began the motor went to enable=0
-    ts, en = motor_commands(out / "trial.blf")
-    assert en.size and en.any(), f"[{which}] no enabled MotorCommand in the BLF"
-    assert abs(ts[-1] - stall_began) < EPOCH_SANITY_S, f"[{which}] the BLF's timestamps are not on the epoch clock"
-    assert np.any(en[(ts > stall_began - 0.1) & (ts < stall_began)] == 1), \
-        f"[{which}] the pedal was rendering (enable=1) when the writer stopped"
-    assert en[-1] == 0, f"[{which}] the last MotorCommand in the BLF is not a disable frame (enable=0)"
-    last_on = np.flatnonzero(en == 1)[-1]  # after it: enable=0 only, for good
-    assert ts[last_on] > stall_began, f"[{which}] the motor went off before the stall began: not the stall's doing"
+    last = blf_last_stamp(out / "trial.blf")
+    assert abs(last - t_stop) < EPOCH_SANITY_S, f"[{which}] the BLF's timestamps are not on the epoch clock"
+    print(f"[{which}] writer stopped: {stop.until_off} enable=1 MotorCommands after it (bound {STALL_REACTION_FRAMES}), "
+          f"{t.size - len(before)} rows saved after it")
     # the marker certifies that the files are whole (the trial's outcome is in its end event): here every
     # row reached the disk once the writer was continued, so a marker, if written, must count them all
     marker = out / marker_name()

@@ -1,11 +1,12 @@
 """A rig latched for a reason other than its watchdog gets torque back only from the operator
-(issue 8, deliverable 5; hw/README.md simulator rule 6), on the CI bus with the plant.
+(hw/README.md simulator rule 6), on the CI bus with the plant.
 
 The plant is latched first by a second sender (a process that locks it to one session, then sends a
 frame of another), and then sees its watchdog fire when that process stops.  A simulator started
 next must not re-arm it by itself: it asks on its terminal, and only Enter gives torque back.
-When the first enable=1 leaves the simulator is read from the BLF's bus times, against the moment
-the test pressed Enter.
+Whether an enable=1 MotorCommand left the simulator before the test pressed Enter is read from the
+independent listener (tests/buswatch.py), started once the plant is latched: the commands it
+recorded up to that moment, a command it missed counted as enable=1, must all be enable=0.
 """
 
 from __future__ import annotations
@@ -15,8 +16,7 @@ import sys
 import textwrap
 import time
 
-import can
-
+from buswatch import Listener
 from conftest import REPO_ROOT
 from bbw_sim.io.triallog import read_events
 from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _stop, bbw, on_bus, wait_for_event  # noqa: F401
@@ -76,29 +76,33 @@ def test_a_latched_rig_waits_for_the_operators_enter(bus, tmp_path):
     trial = None
     try:
         _latch_the_plant(rig)
-        trial = _trial(rig, out, subprocess.PIPE)
-        wait_for_event(out / "trial.jsonl", "operator_wait", 30)
-        time.sleep(WAIT_BEFORE_ENTER_S)
-        t_enter = time.time()
-        trial.stdin.write("\n")
-        trial.stdin.flush()
-        wait_for_event(out / "trial.jsonl", "armed", 30)
-        time.sleep(0.5)
-        _, err = _stop(trial)
+        with Listener(rig, tmp_path / "listener.json") as listener:
+            trial = _trial(rig, out, subprocess.PIPE)
+            wait_for_event(out / "trial.jsonl", "operator_wait", 30)
+            time.sleep(WAIT_BEFORE_ENTER_S)
+            t_enter = time.time()  # taken before Enter: any enable=1 stamped earlier did not wait for it
+            trial.stdin.write("\n")
+            trial.stdin.flush()
+            wait_for_event(out / "trial.jsonl", "armed", 30)
+            time.sleep(0.5)
+            _, err = _stop(trial)
+            frames = listener.stop()
     finally:
         if trial is not None:
             _stop(trial)
         _stop(plant)
+    i_enter = frames.index_at(t_enter)
+    before, after = frames.commands_before(i_enter), frames.commands_after(i_enter)
+    assert before, f"[{which}] the listener recorded no MotorCommand before Enter"
+    assert not any(before), (
+        f"[{which}] {before.count(True)} enable=1 MotorCommands (or missed ones) of {len(before)} before the "
+        f"operator pressed Enter")
+    assert any(after), f"[{which}] torque never came back after Enter"
     assert "press Enter" in err, f"[{which}] the operator was asked: {err}"
     names = [e["event"] for e in read_events(out / "trial.jsonl")]
     assert names.index("operator_wait") < names.index("operator_rearm") < names.index("armed"), f"[{which}] {names}"
     wait = next(e for e in read_events(out / "trial.jsonl") if e["event"] == "operator_wait")
     assert wait["rig_fault"] == "second_sender", f"[{which}] {wait}"
-    with can.LogReader(str(out / "trial.blf")) as reader:
-        frames = list(reader)
-    enabled = [m.timestamp for m in frames if m.arbitration_id == 0x010 and not m.is_rx and m.data[2] & 1]
-    assert enabled, f"[{which}] torque never came back after Enter"
-    assert min(enabled) >= t_enter, f"[{which}] enable=1 {t_enter - min(enabled):.3f} s before the operator pressed Enter"
 
 
 def test_with_no_terminal_a_latched_rig_stops_the_run(bus, tmp_path):
@@ -107,12 +111,14 @@ def test_with_no_terminal_a_latched_rig_stops_the_run(bus, tmp_path):
     out = tmp_path / "t"
     try:
         _latch_the_plant(rig)
-        trial = _trial(rig, out, subprocess.DEVNULL)
-        _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
+        with Listener(rig, tmp_path / "listener.json") as listener:
+            trial = _trial(rig, out, subprocess.DEVNULL)
+            _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
+            frames = listener.stop()
     finally:
         _stop(plant)
+    cmds = frames.commands_after(-1)
+    assert cmds and not any(cmds), f"[{which}] {cmds.count(True)} enable=1 MotorCommands (or missed ones) of {len(cmds)}"
     ours = [ln for ln in err.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert trial.returncode == 2 and len(ours) == 1, f"[{which}] exit {trial.returncode}: {err}"
     assert "second_sender" in ours[0] and "operator" in ours[0], f"[{which}] {ours[0]}"
-    with can.LogReader(str(out / "trial.blf")) as reader:
-        assert not any(m.arbitration_id == 0x010 and not m.is_rx and m.data[2] & 1 for m in reader), f"[{which}]"
