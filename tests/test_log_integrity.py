@@ -1,5 +1,9 @@
-"""Nothing lost silently (issue 8, deliverable 6): torn rows, completion markers, free space,
-a full disk, and the real-time log writer's health (stalled, dead, dropped rows, disk full).
+"""Nothing lost silently: torn rows, completion markers, free space, a full disk, and the
+real-time log writer's health (stalled, dead, dropped rows, disk full).
+
+The writer's health is judged by what it did (rows it took from the ring, rows on disk), never by a
+sleep: a loaded machine may starve the writer for longer than any short sleep, and its heartbeat
+(0.5 s) with it.
 
 The full-disk tests mount a small tmpfs (root only).  Under CI=true they never skip: a tmpfs
 that cannot be mounted fails them.
@@ -238,6 +242,19 @@ def _rows(log: RealtimeLog, n: int, k0: int = 0) -> int:
     return k0 + n
 
 
+def _drained(log: RealtimeLog) -> bool:
+    """The writer has taken every row and frame queued so far out of its rings."""
+    return log.rows.pending == 0 and (log.frames is None or log.frames.pending == 0)
+
+
+def _healthy_once_drained(log: RealtimeLog) -> None:
+    """Once the writer has drained its rings (it ran since the rows were queued), health() comes back
+    None: a stall it reports on a loaded machine is over once it runs again, while a dead writer, a
+    write error or a dropped row stays reported until the hang guard ends the wait."""
+    wait_for(lambda: _drained(log), "the writer drained its rings")
+    wait_for(lambda: log.health() is None, f"health() None again (last: {log.describe()})")
+
+
 def test_a_healthy_writer_reports_none_and_marks_each_trial(tmp_path):
     import can
 
@@ -248,8 +265,8 @@ def test_a_healthy_writer_reports_none_and_marks_each_trial(tmp_path):
         log.event("end", t_s=0.3)
         assert log.next_trial(tmp_path / "t1")
         _rows(log, 200, k)
-        time.sleep(0.1)
-        assert log.health() is None, log.describe()
+        _healthy_once_drained(log)
+        assert log.settled(0), "the first trial is whole on disk once the writer has passed its marker"
     finally:
         log.close()
     assert log.lost is None
@@ -378,7 +395,7 @@ def test_a_full_disk_stops_the_writer_with_one_line_and_keeps_the_rows(small_dis
 
 
 
-# ------------------------------------------------------------------ a trial the loop did not finish (audit D1)
+# ------------------------------------------------------------------ a trial the loop did not finish
 ORPHAN_ROWS = 500  # rows the killed loop logged
 ORPHAN = """
 import os, signal, sys, time
@@ -438,10 +455,12 @@ def test_the_writer_outlives_a_terminals_signals(tmp_path, sig):
     log = RealtimeLog(tmp_path / "t", COLS)
     try:
         k = _rows(log, 100)
-        os.kill(log.proc.pid, sig)
+        os.kill(log.proc.pid, sig)  # pending on the writer from here: it takes no row before it has handled it
         _rows(log, 100, k)
-        time.sleep(0.2)
-        assert log.proc.is_alive() and log.health() is None, log.describe()
+        # the rows queued after the signal were taken out of the ring: the writer ran after the signal
+        wait_for(lambda: _drained(log) or not log.proc.is_alive(), "the writer drained its ring or died")
+        assert log.proc.is_alive(), f"the writer died of {sig.name}: {log.describe()}"
+        _healthy_once_drained(log)
     finally:
         log.close()
     assert log.lost is None and read_marker(tmp_path / "t")["rows"] == 200

@@ -31,8 +31,12 @@ CI_BUS = REPO_ROOT / "tools" / "ci-bus"
 ROUND_TRIP_FRAMES = 300  # MotorCommands sent by the simulator child, at 1 kHz
 STROKE_PER_TORQUE_M_PER_NM = 1e-3  # what the echo rig reports: stroke = torque * this
 READY_TIMEOUT_S = 15.0
-CHILD_TIMEOUT_S = 20.0
-REPLY_TIMEOUT_S = 0.05  # per MotorCommand: generous against the ~0.4 ms p99 round trip
+#: s, per MotorCommand, a hang guard only: the exchanges are in lock step (the next command leaves once
+#: the reply to this one is in), so a late reply is never missing, and only an echo that is gone (or a
+#: reply lost on the bus) waits this long; the first such ends the exchanges
+REPLY_HANG_GUARD_S = 10.0
+#: s, for the whole two-process exchange: the exchanges, and one hang guard for a reply that never comes
+CHILD_TIMEOUT_S = 60.0 + REPLY_HANG_GUARD_S
 UDP_PORT_BASE = 43200  # a private udp_multicast port per test run, so other users of bbw-ci do not interfere
 UDP_PORT_SPAN = 10000
 
@@ -179,14 +183,15 @@ print(json.dumps({"counts": rx.counts.as_dict(), "got_disable": done}), flush=Tr
 SIMULATOR = _COMMON + """
 proto = RigProtocol.from_dbc(DBC, node="Simulator")
 rx = proto.receiver()
-n, k, reply_timeout = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
+n, k, hang_guard = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
 rtt, bad, missing = [], [], 0
 period = 1e-3
 t_next = time.monotonic()
 def exchange(torque, enable):
+    # lock step: wait for this command's reply (the echo answers each command once, in order)
     t0 = time.perf_counter()
     bus.send(proto.encode_motor_command(torque, enable))
-    until = time.monotonic() + reply_timeout
+    until = time.monotonic() + hang_guard
     while time.monotonic() < until:
         msg = bus.recv(max(0.0, until - time.monotonic()))
         st = rx.decode(msg) if msg is not None else None
@@ -199,7 +204,8 @@ try:
         torque = 0.25 * i  # N*m: 0 .. 75
         st = exchange(torque, True)
         if st is None:
-            missing += 1
+            missing = n - i  # the echo is gone: the rest would each wait the hang guard out
+            break
         elif abs(st.stroke_m - torque * k) > 1e-6 or not st.motor_enabled:
             bad.append((i, st.stroke_m, st.motor_enabled))
         t_next += period
@@ -259,7 +265,7 @@ def test_two_process_round_trip_over_the_ci_bus():
         t0 = time.monotonic()
         sim = subprocess.run(
             run + [textwrap.dedent(SIMULATOR), str(ROUND_TRIP_FRAMES), str(STROKE_PER_TORQUE_M_PER_NM),
-                   str(REPLY_TIMEOUT_S)],
+                   str(REPLY_HANG_GUARD_S)],
             cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=CHILD_TIMEOUT_S,
         )
         elapsed = time.monotonic() - t0
