@@ -72,6 +72,7 @@ BOUNDS = [
     (ControllerConfig, "controller", "max_stroke_rate_m_s", 0.5, 20.0, 0.49, 20.01, {}),
     (ControllerConfig, "controller", "torque_lag_s", 0.0, 0.02, -0.001, 0.0201, {}),
     (ControllerConfig, "controller", "torque_tolerance_nm", 0.02, 10.0, 0.019, 10.01, {}),
+    (ControllerConfig, "controller", "hold_tolerance_nm", 0.02, 10.0, 0.019, 10.01, {}),
     (ControllerConfig, "controller", "force_margin_n", 2.0, 100.0, 1.99, 100.01, {}),
     (ControllerConfig, "controller", "end_stop_margin_m", 0.001, 0.03, 0.00099, 0.0301, {}),
     (TimingConfig, "timing", "control_rate_hz", 100.0, 5000.0, 99.0, 5001.0, {"display_rate_hz": 10.0}),

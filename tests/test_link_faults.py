@@ -124,12 +124,17 @@ def test_missing_motor_feedback_zeroes_the_torque_while_it_lasts(frames):
     assert cmds[-1].enable and p.sim.fatal is None, "the trial goes on once MotorFeedback is back"
 
 
-def test_a_hold_longer_than_a_rig_rule_1b_hold_while_the_commands_leave_is_a_mismatch():
-    """A rig that keeps naming one command and its torque while ours move on: a genuine hold (two
-    commands read in one period) lasts a tick or two; one that stays past HOLD_TICKS newer commands
-    while those are more than the tolerance away is a mismatch."""
+HOLD_TOLERANCE_NM = CFG.controller.hold_tolerance_nm
+HOLD_LIMIT_TICKS = 100  # ticks to run a frozen report: the reach moves the commands 10 N*m in about 40
+
+
+def test_a_report_frozen_while_the_commands_leave_is_a_mismatch():
+    """A rig that keeps naming one command and its torque while ours move on (a frozen MotorFeedback):
+    a hold is allowed while our commands stay within the hold tolerance of it; once they have left it
+    by more, each report is a mismatch, and TORQUE_MISMATCH_TICKS of them stop the run."""
     p = Pair(EMERGENCY)
     _run(p, int(round(DURING_THE_REACH_S / DT)))
+    k0 = p.k
     encode = p.rig_proto.encode_motor_feedback
     frozen = {}
 
@@ -138,11 +143,71 @@ def test_a_hold_longer_than_a_rig_rule_1b_hold_while_the_commands_leave_is_a_mis
         return encode(frozen["fb"][0], frozen["fb"][1], session)
 
     p.rig_proto.encode_motor_feedback = held
-    for _ in range(HOLD_TICKS + LAG_TICKS + TORQUE_MISMATCH_TICKS + 5):
+    while p.sim.fatal is None and p.k < k0 + HOLD_LIMIT_TICKS:
         if p.k % CFG.display_every == 0:
             p.to_rig.append(p.sim.cue())
         p.tick()
     assert p.sim.fatal == "torque_mismatch", p.sim.fault_log
+    cmds = _commands(p)
+    torque = frozen["fb"][0]
+    left = next(k for k in range(k0, len(cmds)) if abs(cmds[k].torque_nm - torque) > HOLD_TOLERANCE_NM)
+    stop = next(k for k in range(k0, len(cmds)) if not cmds[k].enable)
+    assert stop - left <= TORQUE_MISMATCH_TICKS + 1, (left, stop)
+    print(f"frozen report {torque:.2f} N*m: the commands left it by {HOLD_TOLERANCE_NM} N*m at tick {left}, "
+          f"disable at tick {stop}")
+
+
+class LatePair(Pair):
+    """A loaded machine's rig: every other command of ours reaches it a period late, so it reads two
+    commands in one period and none in the next, again and again (it holds, rig rule 2, all along)."""
+
+    _late: list = []
+
+    def tick(self, **kw) -> None:
+        self._late, self.to_rig_late = self._late + self.to_rig_late, []  # not before the rig's step
+        super().tick(**kw)
+
+    def _sim_tick(self, now: float, sim_runs: bool, rig_reads: bool = False) -> None:
+        late = rig_reads and self.k % 2 == 1
+        if rig_reads and not late:  # the late one arrives with the next, after the rig's step
+            for m in self._late:
+                self.rig.receive(m, now + DT / 2, now + DT / 2)
+            self._late = []
+        super()._sim_tick(now, sim_runs, rig_reads=rig_reads and not late)
+
+
+#: ticks of the two-and-none pattern: twice the 8-period hold seen on the CI bus under two CPU burners
+LOADED_TICKS = 16
+ABS_SETTLED_TICKS = 200  # ticks after the ABS engages: past its onset's step, in its pulsation
+
+
+def test_a_long_hold_on_a_loaded_machine_is_no_mismatch():
+    """Two commands in one period and none in the next, for LOADED_TICKS periods in the ABS phase: the rig
+    holds its torque all along while the ABS pulsation moves the commands by more than the match tolerance
+    but less than the hold tolerance: no fault.  (A hold the commands leave by more is a mismatch: the
+    frozen-report test above.)"""
+    p = Pair(TrialSpec(2, "emergency-dry", 0))
+    abs_on = None
+    while abs_on is None or p.k < abs_on + ABS_SETTLED_TICKS:
+        assert p.k < TRIAL_TICKS and p.sim.fault is None, p.sim.fault_log
+        if abs_on is None and p.sim.sim.world.s.b.abs_active:
+            abs_on = p.k
+        if p.k % CFG.display_every == 0:
+            p.to_rig.append(p.sim.cue())
+        p.tick()
+    p.__class__ = LatePair  # from now on the machine is loaded
+    start, held0 = p.k, p.rig.guard.held_ticks
+    for _ in range(LOADED_TICKS):
+        if p.k % CFG.display_every == 0:
+            p.to_rig.append(p.sim.cue())
+        p.tick()
+    assert p.sim.fault_log == [], (p.sim.fault_log, p.sim.fatal_detail)
+    assert p.rig.guard.held_ticks - held0 >= LOADED_TICKS // 2 - 1, "the rig read two commands every other period"
+    assert len(set(p.applied[start + 1:])) == 1, "the rig did not hold all along: the test tests nothing"
+    cmds = _commands(p)[start:]
+    moved = max(c.torque_nm for c in cmds) - min(c.torque_nm for c in cmds)
+    assert moved > TOLERANCE_NM, f"the commands moved {moved:.2f} N*m only: the test tests nothing"
+    print(f"held {p.applied[-1]:.2f} N*m for {LOADED_TICKS} ticks while the commands moved {moved:.2f} N*m")
 
 
 # --------------------------------------------------------------------------- the sensors

@@ -56,6 +56,7 @@ RUN_TIMEOUT_S = 120.0  # s, a hang guard for one run (a loaded 2-CPU machine), n
 START_TIMEOUT_S = 60.0
 EXIT_USER_ERROR = 2
 MS_PER_S = 1000.0
+PLANT_ALONE_S = 10.0  # s, a plant on its own: its log fills the 256 KiB disk within about 2 s
 
 
 @dataclass
@@ -373,3 +374,15 @@ def _commands_between(frames: Frames, before: Frame, after: Frame) -> list[bool]
     """The enable bits of the MotorCommands recorded after ``before`` and before ``after``."""
     seg, rest = frames.commands_after(before.index), frames.commands_after(after.index)
     return seg[:len(seg) - len(rest)]
+
+
+def test_a_plant_that_cannot_keep_its_log_stops_in_one_line(bus, small_disk):
+    """The plant's log is evidence: a plant whose log fills its disk stops (torque off) with one line and
+    exit status 2, never a silent exit 0 with an empty plant.csv."""
+    which, rig = bus
+    plant = _popen(_bbw("plant", "--rig", str(rig), "--seconds", str(PLANT_ALONE_S), "--log-dir",
+                        str(small_disk / "plant")))
+    _, err = plant.communicate(timeout=RUN_TIMEOUT_S)
+    ours = [ln for ln in err.strip().splitlines() if ln and not ln.startswith("ci-bus:")]
+    assert plant.returncode == EXIT_USER_ERROR and len(ours) == 1, f"[{which}] exit {plant.returncode}: {err}"
+    assert "plant's log" in ours[0] and "incomplete" in ours[0] and "Traceback" not in err, f"[{which}] {ours}"

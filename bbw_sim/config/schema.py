@@ -442,6 +442,7 @@ class ControllerConfig(_Strict):
     max_stroke_rate_m_s: StrokeRateMS  # faster between consecutive PedalStates: a fault
     torque_lag_s: TorqueLagS  # the rig's applied torque may trail the commands by this much
     torque_tolerance_nm: TorqueToleranceNm  # and be this far from what they allow
+    hold_tolerance_nm: TorqueToleranceNm  # how far the commands may move from a torque the rig holds
     force_margin_n: ForceMarginN  # the pad force's plausibility margin (PedalState with force_valid)
     end_stop_margin_m: EndStopMarginM  # an end stop reported this far from both ends of the stroke: a fault
 
@@ -464,6 +465,7 @@ class ControllerOverride(_Strict):
     max_stroke_rate_m_s: StrokeRateMS | None = None
     torque_lag_s: TorqueLagS | None = None
     torque_tolerance_nm: TorqueToleranceNm | None = None
+    hold_tolerance_nm: TorqueToleranceNm | None = None
     force_margin_n: ForceMarginN | None = None
     end_stop_margin_m: EndStopMarginM | None = None
 

@@ -61,6 +61,7 @@ PLANT_COLUMNS = ("t_s", "torque_applied_nm", "torque_commanded_nm", "command_age
 # (proto.signal_range, proto.period_s): never retyped here.
 MOTOR_TEMPERATURE_C = 40.0  # degC, the virtual motor's (constant) temperature
 RT_CAPACITY = 1 << 20  # round-trip samples kept
+HEALTH_CHECK_S = 0.1  # s, how often the plant checks that its log writer is alive and saving what it is given
 PARENT_CHECK_S = 0.1  # s, how often a --with-plant plant checks that its simulator is still there
 #: Signals that stop the plant cleanly (a closed terminal and Ctrl-\\ too, not only Ctrl-C and kill)
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT)
@@ -211,6 +212,8 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
     k = [0]
     parent = os.getppid()
     parent_check_every = int(rate * PARENT_CHECK_S)
+    health_every = max(1, int(round(HEALTH_CHECK_S * rate)))
+    log_failed: list[str] = []  # the plant's log could not be kept: stop, say so (its log is test evidence)
     guard = plant.guard
 
     def send(msg: Any) -> None:
@@ -240,6 +243,11 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
             send(proto.encode_rig_status(MOTOR_TEMPERATURE_C, 0, 0, plant.torque_limit_nm))
         if log is not None:
             log.row(row)
+            if k[0] % health_every == 0:
+                bad = log.health()  # a stall alone loses nothing (the rows wait in the ring): not a reason
+                if bad is not None and bad != "log_writer_stalled":
+                    log_failed.append(log.describe(bad))
+                    return STOP
         k[0] += 1
         if exit_with_parent and k[0] % parent_check_every == 0 and os.getppid() != parent:
             return STOP  # started by a simulator that has died (--with-plant)
@@ -260,7 +268,10 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
             pass
         bus.shutdown()
         if log is not None:
+            dropped = log.dropped  # the rings are gone after close
             log.close()
+            if not log_failed and (log.lost or dropped):
+                log_failed.append(log.lost or f"{dropped} rows were dropped (the writer fell behind)")
         if stats_path:
             wall = time.perf_counter() - wall0
             rt = plant.rt[: plant.n_rt]
@@ -277,6 +288,9 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
                 "setup": list(sched.setup_lines) + list(sched.setup_warnings),
             }
             write_new(stats_path, json.dumps(stats, default=float, indent=1), "--stats")
+    if log_failed:
+        raise RigError(f"the plant's log in {log_dir} is incomplete: {log_failed[0]} (the plant stopped; "
+                       f"torque off)")
     return 0
 
 

@@ -19,12 +19,12 @@ The simulator's rules (hw/README.md, "Simulator rules"), checked on every frame:
   between consecutive PedalStates is ``implausible_stroke``;
 * the session: once armed, MotorFeedback must echo this simulator's session
   (``rig_session``) and the torque it reports applying must be one the commands
-  allow (:meth:`SimulatorLink._torque_consistent`): within ``controller.torque_tolerance_nm``
+  allow (:meth:`SimulatorLink._torque_verdict`): within ``controller.torque_tolerance_nm``
   of the torques commanded over the rig's declared lag (``controller.torque_lag_s``)
   up to the command it names, one slew step on its way there, or held where it
   was while it names the same command as before; a report naming a command more
   than :data:`HOLD_TICKS` plus the lag older than our newest only if every newer
-  command stayed within the tolerance of it.  Otherwise, after
+  command stayed within ``controller.hold_tolerance_nm`` of it.  Otherwise, after
   :data:`TORQUE_MISMATCH_TICKS` reports in a row, ``torque_mismatch``.  A drive
   whose torque sticks while the commands move away is caught within
   ``lag ticks + TORQUE_MISMATCH_TICKS - 1`` enable=1 commands after the first
@@ -148,6 +148,7 @@ class SimulatorLink:
         # controller's (plant.yaml, hw/README.md); the torque it reported last
         self._slew_step_nm = ctl.max_slew_nm_per_s * cfg.dt
         self._tolerance_nm = ctl.torque_tolerance_nm
+        self._hold_tolerance_nm = ctl.hold_tolerance_nm
         #: commands, the rig's declared lag in our periods: its torque may still be that of a command this
         #: many before the one it names
         self.lag_ticks = int(math.ceil(ctl.torque_lag_s * cfg.control_rate_hz - 1e-9))
@@ -192,42 +193,46 @@ class SimulatorLink:
         window = [sent[s % SENT_RING] for s in range(max(0, first), last + 1)]
         return min(window), max(window)
 
-    def _torque_consistent(self, counter: int, applied: float) -> bool:
-        """Whether the torque a MotorFeedback reports is one the commands allow (simulator rule 9):
+    def _torque_verdict(self, counter: int, applied: float) -> tuple[bool, float, float, str]:
+        """Whether the torque a MotorFeedback reports is one the commands allow (simulator rule 9), with
+        the band of commanded torques it was judged against and what those commands are:
 
         * zero (the safe direction: a rig may always drop its torque; an idle rig is ``rig_not_applying``);
-        * within the tolerance of the torques commanded from ``lag_ticks`` commands before the one it
-          names up to that one (a drive's torque trails its command by its declared lag);
+        * within ``torque_tolerance_nm`` of the torques commanded from ``lag_ticks`` commands before the one
+          it names up to that one (a drive's torque trails its command by its declared lag);
         * one whole slew step from the torque it reported last toward those commands, when they are more
           than a step away (rule R7: after a re-arm the rig climbs from zero, and may start a period after
           our command did: 20, 40, 60 N*m for commands of 40, 60, 68 N*m is no foreign command);
         * the same torque again, naming the same command as the report before, which was consistent (rule
           R1b: a period that read two commands holds, mid-climb too).
 
-        A report naming a command more than :data:`HOLD_TICKS` plus the lag older than our newest is judged
-        against the newer commands alone: its torque must be one they all stayed within the tolerance of.
-        So a torque that stays put while the commands move away is caught either way: naming newer
-        commands it must follow them; naming the same one, it may hold only as long as a rule 1b hold lasts."""
+        A report naming a command more than :data:`HOLD_TICKS` plus the lag older than our newest (a hold
+        that goes on: under load the rig can read two commands a period for several periods) is judged
+        against the newer commands alone: they must all have stayed within ``hold_tolerance_nm`` of its
+        torque.  So a torque that stays put while the commands move away is caught either way: naming newer
+        commands it must follow them; naming the same one, it may hold only while they stay near it."""
         named = self._seq_of[counter]
         if named < 0:
-            return applied == 0.0  # a command we never sent
-        tol = self._tolerance_nm
+            return applied == 0.0, NAN, NAN, "no command of ours"
         if self._seq - 1 - named > HOLD_TICKS + self.lag_ticks:
-            # it names a command older than a hold or the lag explain: only a torque that every newer
-            # command stayed within the tolerance of (or zero) is one we still ask for
             lo, hi = self._band(named + 1, self._seq - 1)
-            return applied == 0.0 or (applied - tol <= lo and hi <= applied + tol)
+            tol = self._hold_tolerance_nm
+            ok = applied == 0.0 or (applied - tol <= lo and hi <= applied + tol)
+            return ok, lo, hi, f"the {self._seq - 1 - named} commands since"
+        tol = self._tolerance_nm
         lo, hi = self._band(named - self.lag_ticks, named)
+        what = f"it and the {self.lag_ticks} before it"
         if applied == 0.0 or lo - tol <= applied <= hi + tol:
-            return True
+            return True, lo, hi, what
         before = self._last_applied
         target = lo if before < lo else hi if before > hi else before
         if abs(target - before) > self._slew_step_nm:
             toward = before + math.copysign(self._slew_step_nm, target - before)
             if abs(applied - toward) <= tol:
-                return True  # slewing toward the commands
+                return True, lo, hi, what  # slewing toward the commands
         # held (R1b): the same torque, naming the same command as before
-        return named == self._last_named and self._last_consistent and abs(applied - before) <= tol
+        held = named == self._last_named and self._last_consistent and abs(applied - before) <= tol
+        return held, lo, hi, what
 
     def _check_pedal_state(self, f: PedalState) -> None:
         """The PedalState against itself and the torque the rig reports (module docstring)."""
@@ -331,18 +336,17 @@ class SimulatorLink:
                     self._fatal("rig_session", f"the rig is locked to session {f.session}, not ours "
                                                f"({self.proto.session}): another simulator controls it")
                 applied = f.torque_applied_nm
-                consistent = self._torque_consistent(f.command_counter, applied)
+                consistent, lo, hi, what = self._torque_verdict(f.command_counter, applied)
                 named = self._seq_of[f.command_counter]
                 self._last_applied, self._last_consistent, self._last_named = applied, consistent, named
                 if not consistent:
                     self._mismatch += 1
                     if self._mismatch >= TORQUE_MISMATCH_TICKS:
-                        lo, hi = self._band(named - self.lag_ticks, named) if named >= 0 else (NAN, NAN)
                         self._fatal("torque_mismatch",
-                                    f"the rig applies {applied:+.2f} N*m for command #{f.command_counter}, whose "
-                                    f"last {self.lag_ticks + 1} command(s) asked for {lo:+.2f} to {hi:+.2f} N*m, "
-                                    f"{TORQUE_MISMATCH_TICKS} reports in a row (a stuck or inverted drive, a "
-                                    f"foreign command, or a rig whose DBC differs)")
+                                    f"the rig applies {applied:+.2f} N*m naming command #{f.command_counter}, while "
+                                    f"{what} asked for {lo:+.2f} to {hi:+.2f} N*m, {TORQUE_MISMATCH_TICKS} reports "
+                                    f"in a row (a stuck or inverted drive, a foreign command, or a rig whose DBC "
+                                    f"differs)")
                 else:
                     self._mismatch = 0
                 # the rig names the command it holds: an enable=1 one we sent, yet its PedalState says
