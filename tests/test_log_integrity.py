@@ -266,7 +266,9 @@ def test_a_healthy_writer_reports_none_and_marks_each_trial(tmp_path):
         assert log.next_trial(tmp_path / "t1")
         _rows(log, 200, k)
         _healthy_once_drained(log)
-        assert log.settled(0), "the first trial is whole on disk once the writer has passed its marker"
+        # the writer settles trial 0 (files fsynced and closed, marker written) after passing its marker:
+        # an ordering, waited for; only a writer that never settles it runs into the hang guard
+        wait_for(lambda: log.settled(0), "the first trial whole on disk once the writer has passed its marker")
     finally:
         log.close()
     assert log.lost is None

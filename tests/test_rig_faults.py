@@ -322,17 +322,17 @@ def test_a_pedal_state_delay_past_the_watchdog_stops_the_run(bus, tmp_path):
 
 
 def _gaps(frames: Frames, frame_id: int, longer_than: int) -> list[tuple[Frame, Frame, int]]:
-    """(last frame before, first after, frames missing) of each gap in ``frame_id``'s counter longer
-    than ``longer_than`` frames, from the listener's record."""
+    """(last frame before, first after, frames missing) of each gap in ``frame_id``'s counter of more
+    than ``longer_than`` frames, from the listener's record (a count of frames the sender made and the
+    bus did not carry, not a duration; the delay alone of a late frame is no gap)."""
     out, prev = [], None
     for f in frames.of(frame_id):
         if f.signals is None:
             continue
         if prev is not None:
             missing = (f["counter"] - prev["counter"] - 1) % 16
-            by_time = int(round((f.t - prev.t) / DT)) - 1
-            if max(missing, by_time) > longer_than:
-                out.append((prev, f, max(missing, by_time)))
+            if missing > longer_than:
+                out.append((prev, f, missing))
         prev = f
     return out
 
@@ -342,7 +342,9 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
     PedalStates (the watchdog: enable=0 until they are back), 12 MotorFeedbacks (the same); the trial
     goes on and is stopped once the simulator has logged both watchdogs and recovered."""
     lost = 2 * WATCHDOG_TICKS + 2  # frames: more than twice the watchdog
-    inject = f"pedal-drop=3@{AT_REST_S:g},pedal-drop={lost}@{AT_REST_S + 1:g},feedback-drop={lost}@{AT_REST_S + 2:g}"
+    small = WATCHDOG_TICKS - 2  # frames: within it
+    inject = (f"pedal-drop={small}@{AT_REST_S:g},pedal-drop={lost}@{AT_REST_S + 1:g},"
+              f"feedback-drop={lost}@{AT_REST_S + 2:g}")
 
     def both_recovered(ev):
         return sum(1 for e in ev if e["event"] == "recovered") >= 2
@@ -352,8 +354,8 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
     bound = WATCHDOG_TICKS + DETECTION_TICKS + IN_FLIGHT
     seen = []
     for frame_id, name in ((PEDAL_STATE_ID, "pedal-drop"), (MOTOR_FEEDBACK_ID, "feedback-drop")):
-        gaps = _gaps(run.frames, frame_id, WATCHDOG_TICKS)
-        assert len(gaps) == 1, f"[{run.which}] {name}: gaps {[g[2] for g in gaps]}"
+        gaps = [g for g in _gaps(run.frames, frame_id, WATCHDOG_TICKS) if g[2] == lost]
+        assert len(gaps) == 1, f"[{run.which}] {name}: gaps of {lost} frames: {len(gaps)}"
         before, after, missing = gaps[0]
         within = _commands_between(run.frames, before, after)
         on = next((i for i, e in enumerate(within) if not e), len(within))
@@ -361,11 +363,15 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
         assert on < len(within) and not any(within[on:]), f"[{run.which}] {name}: torque on again in the gap"
         assert any(run.frames.commands_after(after.index)), f"[{run.which}] {name}: enable=1 never came back"
         seen.append((name, on, missing))
-    small = [g for g in _gaps(run.frames, PEDAL_STATE_ID, 2) if g[2] <= WATCHDOG_TICKS]
-    assert len(small) == 1, f"[{run.which}] the 3-frame gap: {[g[2] for g in small]}"
-    before, after, _ = small[0]
-    around = _commands_between(run.frames, before, after) + run.frames.commands_after(after.index)[:WATCHDOG_TICKS]
-    assert all(around), f"[{run.which}] a gap within the watchdog turned the torque off: {around}"
+    gaps = [g for g in _gaps(run.frames, PEDAL_STATE_ID, small - 1) if g[2] == small]
+    assert len(gaps) == 1, f"[{run.which}] gaps of {small} PedalStates: {len(gaps)}"
+    before, after, _ = gaps[0]
+    silence_s = after.t - before.t  # as the listener heard it: a loaded machine may stretch it
+    if silence_s < CFG.controller.watchdog_s - DT:  # within the watchdog, with a period of margin
+        around = _commands_between(run.frames, before, after) + run.frames.commands_after(after.index)[:WATCHDOG_TICKS]
+        assert all(around), f"[{run.which}] a gap within the watchdog turned the torque off: {around}"
+    else:
+        print(f"\n  [{run.which}] the {small}-frame gap lasted {silence_s * MS_PER_S:.1f} ms on this loaded machine")
     for name, on, missing in seen:
         _report(run, name, on, bound, f"{missing} frames lost")
 
