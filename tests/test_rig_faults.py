@@ -311,9 +311,12 @@ def test_a_pedal_state_delay_past_the_watchdog_stops_the_run(bus, tmp_path):
     run = run_with_faults(bus, tmp_path, f"pedal-delay={delay_ticks}@{AT_REST_S:g}")
     _aborted_with(run, "rig_not_applying")
     assert run.faults()[:2] == ["pedal_state_watchdog", "rig_not_applying"], f"[{run.which}] {run.faults()}"
-    gap = _gaps(run.frames, PEDAL_STATE_ID, WATCHDOG_TICKS)
-    assert gap, f"[{run.which}] no PedalState gap on the bus"
-    last_on_time = gap[0][0]
+    # the evidence: the last PedalState made before the onset (the plant's log row n is its n-th tick,
+    # which made its n-th PedalState; the listener, started first, numbers them by their counter)
+    onset = int(np.flatnonzero(run.plant["injected"] > 0)[0])
+    states = dict(run.frames.numbered(PEDAL_STATE_ID))
+    assert onset - 1 in states, f"[{run.which}] the listener missed the last PedalState on time"
+    last_on_time = states[onset - 1]
     # enable=1 until the watchdog, again once the late frames arrive, until NOT_APPLYING_FRAMES reports
     bound = WATCHDOG_TICKS + DETECTION_TICKS + delay_ticks + NOT_APPLYING_FRAMES + IN_FLIGHT
     on = run.react(last_on_time)
