@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from collections import Counter
 from dataclasses import dataclass
 from functools import cached_property
@@ -259,14 +260,27 @@ class Stop:
 SIGNAL_REACTION_FRAMES = 1
 
 
-def assert_stopped_by_signal(frames: Frames, t_sig: float, where: str) -> Stop:
-    """A stop signal sent at ``t_sig``: within SIGNAL_REACTION_FRAMES commands the disable frame,
-    never enable=1 after it, SimFault shutdown after it, the last MotorCommand a disable frame."""
-    stop = frames.stop_after(frames.index_at(t_sig))
+def send_signal(proc: subprocess.Popen, sig: int) -> tuple[float, float]:
+    """Send ``sig`` to ``proc``; returns (epoch time just before the kill(), just after it).  Between the
+    two the test may be descheduled on a loaded machine, and the simulator may meanwhile have reacted
+    and even finished: its reaction is looked for after the first, counted after the second."""
+    before = time.time()
+    proc.send_signal(sig)
+    return before, time.time()
+
+
+def assert_stopped_by_signal(frames: Frames, sent: tuple[float, float], where: str) -> Stop:
+    """A stop signal sent between ``sent`` = (before, after) (:func:`send_signal`): after ``before`` the
+    disable frame, never enable=1 after it, SimFault shutdown after it, the last MotorCommand a disable
+    frame; after ``after`` at most SIGNAL_REACTION_FRAMES enable=1 commands before the disable frame.
+    Returns the :class:`Stop` of the commands after ``before``."""
+    before, after = sent
+    stop = frames.stop_after(frames.index_at(before))
     assert stop.before_first_off < stop.commands, f"{where}: no disable frame after the signal: {stop}"
     assert stop.on_after_first_off == 0, f"{where}: enable=1 after the first disable frame after the signal: {stop}"
-    assert stop.before_first_off <= SIGNAL_REACTION_FRAMES, (
-        f"{where}: more than {SIGNAL_REACTION_FRAMES} enable=1 MotorCommands after the signal: {stop}")
+    reaction = frames.stop_after(frames.index_at(after))
+    assert reaction.before_first_off <= SIGNAL_REACTION_FRAMES, (
+        f"{where}: more than {SIGNAL_REACTION_FRAMES} enable=1 MotorCommands after the signal: {reaction}")
     assert stop.shutdown_follows, f"{where}: no SimFault shutdown after the disable frame: {stop}"
     last = stop.last_command
     assert last is not None and last["enable"] == 0 and last["torque_nm"] == 0.0, \

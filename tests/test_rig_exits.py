@@ -30,7 +30,8 @@ import numpy as np
 import pytest
 import yaml
 
-from buswatch import MOTOR_COMMAND_ID, SIGNAL_REACTION_FRAMES, VISUAL_CUE_ID, Listener, assert_stopped_by_signal, on_bus
+from buswatch import (MOTOR_COMMAND_ID, SIGNAL_REACTION_FRAMES, VISUAL_CUE_ID, Listener, assert_stopped_by_signal,
+                      is_shutdown, on_bus, send_signal)
 from conftest import REPO_ROOT
 from bbw_sim.io.triallog import check_complete, marker_name, read_events, read_rows
 
@@ -139,8 +140,7 @@ def test_a_stop_signal_while_waiting_for_the_rig_ends_the_run_cleanly(bus, tmp_p
                      f"[{which}] no trial.jsonl")
             time.sleep(EARLY_SIGNAL_AFTER_S)
             assert trial.poll() is None, f"[{which}] the trial ended before the signal: {trial.communicate()}"
-            trial.send_signal(sig)
-            t_sig = time.time()
+            t_sig = send_signal(trial, sig)
             _, err = trial.communicate(timeout=EXIT_TIMEOUT_S)
         finally:
             finish(trial)
@@ -175,8 +175,7 @@ def test_a_stop_signal_while_the_plant_starts_ends_the_run_cleanly(bus, tmp_path
                      f"[{which}] no trial.jsonl")
             time.sleep(EARLY_SIGNAL_AFTER_S)
             armed = has_event(out / "trial.jsonl", "armed")
-            trial.send_signal(signal.SIGHUP)
-            t_sig = time.time()
+            t_sig = send_signal(trial, signal.SIGHUP)
             _, err = trial.communicate(timeout=EXIT_TIMEOUT_S)
         finally:
             finish(trial)
@@ -274,8 +273,7 @@ def test_sighup_mid_trial_sends_the_disable_frame_before_the_process_exits(bus, 
             trial = popen(bbw("trial", *TRIAL_ARGS, "--rig", str(rig), "--out", str(out), "--with-plant"))
             wait_for(lambda: has_event(out / "trial.jsonl", "armed"), f"[{which}] the trial did not arm")
             time.sleep(SIGNAL_AFTER_ARMED_S)
-            trial.send_signal(signal.SIGHUP)
-            t_sig = time.time()  # after the kill(): the signal is pending on the simulator from here on
+            t_sig = send_signal(trial, signal.SIGHUP)  # (just before, just after the kill())
             _, err = trial.communicate(timeout=EXIT_TIMEOUT_S)
             t_exit = time.time()  # the process has exited by now (a later bound than its real exit)
         finally:
@@ -287,9 +285,11 @@ def test_sighup_mid_trial_sends_the_disable_frame_before_the_process_exits(bus, 
     end = read_events(out / "trial.jsonl")[-1]
     assert end["outcome"] == "interrupted" and end["stop_signal"] == "SIGHUP", f"[{which}] {end}"
     assert check_complete(out) is None, f"[{which}] an armed, interrupted trial is closed in order"
-    first_off = frames.first(lambda f: f.frame_id == MOTOR_COMMAND_ID and f["enable"] == 0, frames.index_at(t_sig) + 1)
-    print(f"[{which}] SIGHUP -> first disable frame {(first_off.t - t_sig) * MS_PER_S:.2f} ms, SimFault shutdown "
-          f"{(stop.shutdown.t - t_sig) * MS_PER_S:.2f} ms (independent listener); {stop.before_first_off} enable=1 "
+    first_off = frames.first(lambda f: f.frame_id == MOTOR_COMMAND_ID and f["enable"] == 0,
+                             frames.index_at(t_sig[0]) + 1)
+    shutdown = frames.first(is_shutdown, first_off.index)
+    print(f"[{which}] SIGHUP -> first disable frame {(first_off.t - t_sig[0]) * MS_PER_S:.2f} ms, SimFault shutdown "
+          f"{(shutdown.t - t_sig[0]) * MS_PER_S:.2f} ms (independent listener); {stop.before_first_off} enable=1 "
           f"after the signal (bound {SIGNAL_REACTION_FRAMES})")
 
 

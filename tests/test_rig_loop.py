@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, VISUAL_CUE_ID, Listener,
-                      assert_stopped_by_signal, dbc, on_bus)
+                      assert_stopped_by_signal, dbc, on_bus, send_signal)
 from conftest import REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
 from bbw_sim.run.replay import check_trial, describe_difference
@@ -344,8 +344,7 @@ def test_a_stop_signal_sends_the_disable_frame_before_exit(bus, tmp_path, sig):
             trial = _start_trial(rig, out, with_plant=True)
             wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)
             time.sleep(SIGNAL_AFTER_ARMED_S)
-            trial.send_signal(sig)
-            t_sig = time.time()  # after the kill(): the signal is pending on the simulator from here on
+            t_sig = send_signal(trial, sig)  # (just before, just after the kill())
             trial.communicate(timeout=30)
         finally:
             _stop(trial)
