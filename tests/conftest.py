@@ -20,7 +20,7 @@ def cfg():
     return load_config()
 
 
-# Where the packaged defaults live (bbw_sim/defaults): config files, scenarios, the rig DBC.
+# Where the packaged defaults live (config/, scenarios/, hw/ at the top of the repository): config files, scenarios, the rig DBC.
 from bbw_sim.config import default_path  # noqa: E402
 
 CONFIG_DIR = default_path("config")

@@ -92,3 +92,19 @@ def test_the_lab_rig_config_finds_its_dbc_beside_it(installed, tmp_path):
     p = run(installed, tmp_path, "trial", "--model", "1", "--situation", "gentle-dry", "--display", "off",
             "--rig", "lab/config/rig.yaml", "--out", "t3")
     assert p.returncode == 2 and "DBC not found" in p.stderr and str(Path("lab") / "hw" / "pedal_rig.dbc") in p.stderr
+
+
+def test_pyproject_lists_every_code_package_and_the_defaults():
+    """``[tool.setuptools] packages`` is an explicit list (the defaults are mapped packages): it must hold
+    every folder of the package with an ``__init__.py``, and the three data packages of the defaults."""
+    import tomllib
+
+    from bbw_sim.config.files import DEFAULT_FILES
+
+    tool = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]
+    code = {".".join(p.parent.relative_to(REPO).parts) for p in (REPO / "bbw_sim").rglob("__init__.py")}
+    data = {f"bbw_sim.defaults.{sub}" for sub in DEFAULT_FILES}
+    assert set(tool["packages"]) == code | data
+    assert {k: v for k, v in tool["package-dir"].items()} == {f"bbw_sim.defaults.{s}": s for s in DEFAULT_FILES}
+    assert {k: v for k, v in tool["package-data"].items() if k in data} == {
+        f"bbw_sim.defaults.{s}": [pat] for s, pat in DEFAULT_FILES.items()}

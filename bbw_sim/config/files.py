@@ -1,9 +1,12 @@
 """Where config files come from: the packaged defaults, or a lab folder made by ``bbw-sim init``.
 
-The defaults ship inside the package (``bbw_sim/defaults/``) and are found with
-:mod:`importlib.resources`, so a non-editable ``pip install bbw-sim`` runs from
-any folder.  A lab folder has the same layout, so the relative paths inside the
-files (a rig config's ``dbc: ../hw/pedal_rig.dbc``) work in both::
+The defaults live once, at the top of the repository (``config/``, ``scenarios/``,
+``hw/pedal_rig.dbc``).  setuptools maps them into the wheel as ``bbw_sim/defaults/``
+(``pyproject.toml`` ``[tool.setuptools.package-dir]``), where they are found with
+:mod:`importlib.resources`, so a non-editable ``pip install bbw-sim`` runs from any
+folder; a source checkout (or an editable install of it) reads the repository's own
+files.  A lab folder has the same layout, so the relative paths inside the files (a
+rig config's ``dbc: ../hw/pedal_rig.dbc``) work in all three::
 
     config/      vehicle.yaml brake.yaml pedal.yaml models.yaml driver.yaml plant.yaml
                  controller.yaml timing.yaml display.yaml rig.yaml rig-ci.yaml rig-ci-vcan.yaml
@@ -29,14 +32,24 @@ DEFAULT_SCENARIO = "paper.yaml"
 DBC_FILE = "pedal_rig.dbc"
 #: Short names for the packaged rig configs (``--rig ci``); any other value is a path.
 RIG_NAMES = {"lab": "rig.yaml", "ci": "rig-ci.yaml", "ci-vcan": "rig-ci-vcan.yaml"}
+#: The default files, by folder (the same patterns as pyproject.toml's package-data for bbw_sim.defaults.*).
+DEFAULT_FILES = {CONFIG_SUBDIR: "*.yaml", SCENARIO_SUBDIR: "*.yaml", HW_SUBDIR: "*.dbc"}
 
 
 def defaults_root() -> Path:
-    """The packaged defaults folder (``bbw_sim/defaults``) as a file-system path."""
-    root = importlib.resources.files("bbw_sim") / "defaults"
-    if not isinstance(root, Path) or not root.is_dir():
-        raise UserError(f"the packaged defaults are missing ({root}); reinstall bbw-sim (pip install bbw-sim)")
-    return root
+    """The folder holding the defaults' ``config/``, ``scenarios/`` and ``hw/``.
+
+    In an installed wheel that is ``bbw_sim/defaults``; in a source checkout it is the
+    repository's top level, one folder above the package.
+    """
+    package = importlib.resources.files("bbw_sim")
+    if not isinstance(package, Path):
+        raise UserError(f"bbw-sim must be installed as files, not inside an archive ({package})")
+    for root in (package / "defaults", package.parent):
+        if (root / CONFIG_SUBDIR / "vehicle.yaml").is_file():
+            return root
+    raise UserError(f"the packaged defaults are missing (no {package / 'defaults'}); reinstall bbw-sim "
+                    f"(pip install bbw-sim)")
 
 
 def default_path(*parts: str) -> Path:
@@ -72,8 +85,7 @@ def init_lab_folder(folder: str | Path) -> list[Path]:
     src = defaults_root()
     if dest.exists() and not dest.is_dir():
         raise UserError(f"{dest} exists and is not a folder")
-    sources = sorted(p for sub in (CONFIG_SUBDIR, SCENARIO_SUBDIR, HW_SUBDIR)
-                     for p in (src / sub).rglob("*") if p.is_file() and "__pycache__" not in p.parts)
+    sources = sorted(p for sub, pattern in DEFAULT_FILES.items() for p in (src / sub).glob(pattern) if p.is_file())
     clash = [dest / p.relative_to(src) for p in sources if (dest / p.relative_to(src)).exists()]
     if clash:
         raise UserError(f"{clash[0]} already exists; bbw-sim init never overwrites: choose a new folder")

@@ -1,7 +1,7 @@
 """The config schemas: what every parameter of the simulator may be, with its unit.
 
 Each YAML file of a config folder (the packaged defaults in
-``bbw_sim/defaults/config``, or a lab folder made by ``bbw-sim init``) and
+``config/`` at the top of the repository, or a lab folder made by ``bbw-sim init``) and
 each scenario file is validated against one of the pydantic models below.  Units are SI and are part of every key name
 that could be read two ways (``mass_kg``, ``time_constant_s``).  Loading
 rejects unknown keys, wrong types and non-physical values with a single

@@ -5,7 +5,7 @@
 # Everything generated goes to build/hw-c/ at the top of the repository (git-ignored).
 ROOT    := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../..)
 PY      ?= $(ROOT)/.venv/bin/python
-DBC     ?= $(ROOT)/bbw_sim/defaults/hw/pedal_rig.dbc
+DBC     ?= $(ROOT)/hw/pedal_rig.dbc
 OUT     ?= $(ROOT)/build/hw-c
 CC      ?= gcc
 CFLAGS  ?= -std=c99 -Wall -Wextra -Werror -O2

@@ -7,7 +7,7 @@
  * frames, tick by tick, and requires identical outputs.  See hw/c/README.md.
  *
  * Dependencies: the codec generated from the DBC by
- *     python -m cantools generate_c_source bbw_sim/defaults/hw/pedal_rig.dbc -o OUTDIR
+ *     python -m cantools generate_c_source hw/pedal_rig.dbc -o OUTDIR
  * (pedal_rig.h / pedal_rig.c; never hand-edited, never committed).  Frame IDs,
  * bit positions, scaling, DBC range checks and fault code numbers all come from it.
  * No malloc, no globals, no libm: one struct bbw_rig_guard holds all state.
@@ -69,7 +69,7 @@ extern "C" {
 /* ... within this window raise bad_frame. */
 #define BBW_BAD_FRAME_WINDOW_S 0.1 /* s */
 
-/* The rig's own limits: defaults equal to bbw_sim/defaults/config/plant.yaml. */
+/* The rig's own limits: defaults equal to config/plant.yaml. */
 #define BBW_DEFAULT_TORQUE_LIMIT_NM 150.0     /* N*m, most the drive pushes the pedal toward rest */
 #define BBW_DEFAULT_PULL_LIMIT_NM 2.5         /* N*m, most it pulls it toward the floor (positive) */
 #define BBW_DEFAULT_MAX_SLEW_NM_PER_S 20000.0 /* N*m/s */
