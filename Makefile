@@ -31,7 +31,7 @@ bench: $(STAMP)
 
 # issue 12: trial-steps/s of one trial, of a study on one core and on all cores, the 16-driver study's wall time
 bench-study: $(STAMP)
-	$(PY) -m bbw_sim.run.studybench --drivers 16
+	$(PY) -m bbw_sim.bench.study --drivers 16
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

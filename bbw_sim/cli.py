@@ -319,7 +319,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
     cfg = load_config(args.config_dir, args.scenario, args.rig)
     spec = TrialSpec(args.model, args.situation, args.seed, args.driver)
     spec.validate(cfg)
-    from .run.single import run_single
+    from .timebase.single import run_single
 
     if args.rig is not None and args.log_format != "csv":
         raise UserError("--log-format parquet is for simulated time: a real-time trial logs its rows as they come, "
@@ -356,7 +356,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .run.bench import run_bench
+    from .bench.realtime import run_bench
     from .trial import load_config
 
     _refuse_existing(args.json, "--json")
@@ -379,7 +379,7 @@ def cmd_init(args: argparse.Namespace) -> int:
 
 
 def cmd_session(args: argparse.Namespace) -> int:
-    from .run.session import run_session
+    from .session.runner import run_session
     from .trial import load_config
 
     if args.with_plant and args.rig == "sim":
@@ -408,7 +408,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from .run.replay import replay
+    from .replay.check import replay
     from .trial import load_config
 
     if args.with_motor_commands and args.can is None:
@@ -488,7 +488,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
-    from .run.study import run_study, start_workers
+    from .study.runner import run_study, start_workers
     from .trial import load_config
 
     start_workers(args.workers, args.dask)  # they warm up while the config and the protocol are read

@@ -16,7 +16,7 @@ from rich.table import Table
 
 KMH_PER_M_S = 3.6
 MM_PER_M = 1000.0
-MONITOR_STATE_OPERATOR = 4  # bbw_sim.run.live.monitor.STATE_OPERATOR (console imports nothing of run/)
+MONITOR_STATE_OPERATOR = 4  # bbw_sim.timebase.live.monitor.STATE_OPERATOR (console imports nothing of run/)
 
 _out = Console(highlight=False, soft_wrap=True)
 _err = Console(highlight=False, soft_wrap=True, stderr=True)
@@ -183,7 +183,7 @@ def _value(d: dict[str, Any], key: str, fmt: str, unit: str, scale: float = 1.0)
 
 def monitor_panel(d: dict[str, Any] | None, warnings: Iterable[str] = (), udp_label: str | None = None,
                   udp_counts: tuple[int, int] | None = None) -> Any:
-    """The experimenter's live panel from one readout of :func:`bbw_sim.run.live.monitor.readout`
+    """The experimenter's live panel from one readout of :func:`bbw_sim.timebase.live.monitor.readout`
     (None: nothing from the loop yet); red with a fault, yellow with real-time warnings."""
     from rich.console import Group
     from rich.panel import Panel

@@ -7,7 +7,7 @@ from __future__ import annotations
 from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.plant import VirtualRig
 from bbw_sim.rig.protocol import NODE_RIG, new_session
-from bbw_sim.run.live.link import SimulatorLink
+from bbw_sim.timebase.live.link import SimulatorLink
 from bbw_sim.trial import TrialSpec, load_config
 
 CFG = load_config(rig="ci")

@@ -1,11 +1,12 @@
 """The house's shape, checked from the imports (read as text by ``ast``, nothing is run).
 
 * the core (``bbw_sim.trial`` and ``bbw_sim.models``) is pure: it imports none of the
-  bus, the display, the log writers, the scheduler, the drivers or the CLI, nor python-can
-  or pygame;
+  bus, the display, the log writers, the scheduler, the time bases or the CLI, nor python-can
+  or pygame; the session's protocol, scoring and simulated subject are as pure;
 * no import cycles anywhere in the package, counting imports inside functions too;
-* arrows point down: CLI -> run -> trial -> models -> config; the edges (rig, rt, io,
-  display) are imported by run/ (and the plant) only, never by the core.
+* arrows point down: cli -> bench -> study -> session runner, replay -> timebase -> trial ->
+  models -> config; the edges (rig, rt, io, display, analysis) are imported by the layers above
+  the core (and the plant, in rig), never by the core.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ ROOT = "bbw_sim"
 #: What each part may import from the package (besides itself and the leaf modules below).
 #: (bbw_sim.kernel marks model functions for numba; it imports nothing of the package.)
 LEAVES = {"bbw_sim", "bbw_sim.errors", "bbw_sim.phases", "bbw_sim.kernel"}
+CORE = {"config", "models", "trial"}
+EDGES = {"rig", "rt", "io", "display", "analysis", "console"}
 ALLOWED = {
     "config": {"config"},
     "models": {"config", "models"},
@@ -30,11 +33,18 @@ ALLOWED = {
     "analysis": {"analysis", "io", "models"},
     "display": {"display", "config", "models", "rt"},
     "rig": {"rig", "config", "trial", "models", "rt", "io"},
-    "session": {"session", "config", "trial", "models"},
-    "run": {"run", "session", "trial", "models", "config", "rig", "rt", "io", "display", "console", "analysis"},
     "console": set(),
     "kernel": set(),
-    "cli": {"config", "trial", "run", "session", "rig", "analysis", "console"},
+    # the session's protocol, scoring and simulated subject: as pure as the core
+    "session": {"session"} | CORE,
+    # the two time bases of the core
+    "timebase": {"timebase"} | CORE | EDGES,
+    # the verbs' machinery, each above the time bases
+    "session.runner": {"session", "timebase"} | CORE | EDGES,
+    "replay": {"replay", "timebase"} | CORE | EDGES,
+    "study": {"study", "session", "session.runner", "timebase"} | CORE | EDGES,
+    "bench": {"bench", "study", "session", "session.runner", "timebase"} | CORE | EDGES,
+    "cli": {"cli", "bench", "study", "session", "session.runner", "replay", "timebase"} | CORE | EDGES,
     "__main__": {"cli"},
 }
 #: Third-party packages the pure core must never import (the bus and the screen).
@@ -81,8 +91,15 @@ def internal(names: set[str]) -> set[str]:
     return {n for n in names if n == ROOT or n.startswith(ROOT + ".")}
 
 
+#: Sub-packages that are a layer of their own, above the rest of their package.
+SUBPARTS = ("session.runner",)
+
+
 def part_of(mod: str) -> str:
     parts = mod.split(".")
+    for sub in SUBPARTS:
+        if ".".join(parts[1:]).startswith(sub):
+            return sub
     return parts[1] if len(parts) > 1 else ""
 
 
@@ -90,14 +107,14 @@ GRAPH = {m: internal(imports_of(m)) - {m} for m in MODULES}
 
 
 def test_the_package_is_read_whole():
-    assert {"bbw_sim.trial.core", "bbw_sim.run.live.driver", "bbw_sim.rig.protocol.layout", "bbw_sim.cli"} <= set(MODULES)
+    assert {"bbw_sim.trial.core", "bbw_sim.timebase.live.loop", "bbw_sim.rig.protocol.layout", "bbw_sim.cli",
+            "bbw_sim.session.runner", "bbw_sim.study.runner"} <= set(MODULES)
 
 
-@pytest.mark.parametrize("mod", sorted(m for m in MODULES if part_of(m) in ("trial", "models")))
+@pytest.mark.parametrize("mod", sorted(m for m in MODULES if part_of(m) in ("trial", "models", "session")))
 def test_the_core_is_pure(mod):
     imported = imports_of(mod)
-    edges = {n for n in internal(imported)
-             if part_of(n) in ("rig", "display", "io", "rt", "run", "cli", "console", "analysis")}
+    edges = {n for n in internal(imported) if n not in LEAVES and part_of(n) not in CORE | {"session"}}
     libs = {n.split(".")[0] for n in imported} & EDGE_LIBRARIES
     assert not edges and not libs, f"{mod} imports {sorted(edges | libs)}: the core must stay pure"
 

@@ -997,7 +997,7 @@ def test_the_exit_burst_is_no_second_sender(lib, cfg):
     """The simulator's exit after frames at the late edge of their jitter: the tick's command, then
     DISABLE_REPEATS disable frames at once.  Torque zero in that tick (R1b with a disable frame), and
     the disable frames of the locked session with the next counters do not count toward the rate."""
-    from bbw_sim.run.live.driver import DISABLE_REPEATS
+    from bbw_sim.timebase.live.loop import DISABLE_REPEATS
     sim = Sim(cfg, SESSION_A)
     vec = Vector("exit burst")
     for k in range(1, 41):

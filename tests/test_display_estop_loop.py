@@ -10,7 +10,7 @@ from bbw_sim.display.channels import EStopFlag  # noqa: E402
 from bbw_sim.display.keys import KeyHandler  # noqa: E402
 from bbw_sim.rig.bus import load_protocol  # noqa: E402
 from bbw_sim.rig.protocol import NODE_RIG  # noqa: E402
-from bbw_sim.run.live import SimulatorLink  # noqa: E402
+from bbw_sim.timebase.live import SimulatorLink  # noqa: E402
 from bbw_sim.trial import TrialSpec, load_config  # noqa: E402
 
 STROKE_M = 0.04

@@ -1,6 +1,6 @@
 """SharedSnapshot: the lock-free hand-over from the 1 kHz loop to the display process.
 
-Behaviour only; what a write costs is measured by ``bbw_sim.run.microbench``.
+Behaviour only; what a write costs is measured by ``bbw_sim.bench.micro``.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from bbw_sim.models.leg import CNSCommand
 from bbw_sim.models.pedal_feel import surface_from_config
 from bbw_sim.models.pedal_plant import PedalPlant, PlantState
 from bbw_sim.models.population import DriverTraits, TrialNoise, draw_driver, draw_trial, mean_driver
-from bbw_sim.run.simulated import run_trial
+from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec, load_config
 
 CFG = load_config()

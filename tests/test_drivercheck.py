@@ -5,7 +5,7 @@ import pytest
 from scipy import stats
 
 from bbw_sim.analysis.table1 import compare, mean_ci
-from bbw_sim.run.drivercheck import Job, run_job, table
+from bbw_sim.bench.drivercheck import Job, run_job, table
 
 
 def test_mean_ci_is_students():

@@ -16,7 +16,7 @@ import pytest
 from bbw_sim.kernel import compiled, jit_enabled, kernels
 from bbw_sim.models.brake import BrakeChain, BrakeState, brake_step
 from bbw_sim.models.driver import Mode
-from bbw_sim.run.simulated import run_trial
+from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import COLUMNS, TrialSpec
 from bbw_sim.trial.settings import load_config
 

@@ -14,7 +14,7 @@ import pytest
 from bbw_sim.errors import UserError
 from bbw_sim.rig.faults import Injection, parse_injections
 from bbw_sim.rig.plant import PLANT_COLUMNS
-from bbw_sim.run.live.link import HOLD_TICKS, PEDAL_STATE_ODD_FRAMES, TORQUE_MISMATCH_TICKS
+from bbw_sim.timebase.live.link import HOLD_TICKS, PEDAL_STATE_ODD_FRAMES, TORQUE_MISMATCH_TICKS
 from bbw_sim.trial import TrialSpec
 
 from inproc import CFG, DT, Pair

@@ -1,10 +1,10 @@
-"""bbw_sim.run.microbench: every figure is a number and named once (behaviour, never speed)."""
+"""bbw_sim.bench.micro: every figure is a number and named once (behaviour, never speed)."""
 
 from __future__ import annotations
 
 import math
 
-from bbw_sim.run.microbench import measure, table_rows
+from bbw_sim.bench.micro import measure, table_rows
 
 
 def test_every_figure_is_a_finite_positive_number_with_a_unique_label():

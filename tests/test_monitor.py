@@ -1,7 +1,7 @@
 """The experimenter's live monitor, without a bus: the seqlock hand-over from the loop, the datagram,
 the scheduler's live figures, the monitor process (UDP on this machine's loopback), the panel, the
 real-time warnings and the command line.  Behaviour only; what a write costs is in
-``python -m bbw_sim.run.microbench``.  On the CI bus: tests/test_monitor_live.py."""
+``python -m bbw_sim.bench.micro``.  On the CI bus: tests/test_monitor_live.py."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ from bbw_sim.rt.monitor import FIELDS, MonitorView, SharedMonitor
 from bbw_sim.phases import Phase
 from bbw_sim.rt import RateScheduler, RealtimeOptions, SimulatedClock, probe_warnings
 from bbw_sim.rt import realtime as rt_realtime
-from bbw_sim.run.live.link import FAULT_CODES, FAULT_NUMBERS
-from bbw_sim.run.live.monitor import KEYS, STATE_RUNNING, MonitorProcess, datagram, readout
+from bbw_sim.timebase.live.link import FAULT_CODES, FAULT_NUMBERS
+from bbw_sim.timebase.live.monitor import KEYS, STATE_RUNNING, MonitorProcess, datagram, readout
 
 SPAWN = mp.get_context("spawn")
 N_STRESS = 20_000
@@ -276,7 +276,7 @@ IMPOSSIBLE_CPU = 4095
 
 
 def test_the_live_run_warns_of_what_its_rig_config_asks_and_cannot_get(tmp_path):
-    from bbw_sim.run.live.driver import realtime_options, realtime_warnings
+    from bbw_sim.timebase.live.loop import realtime_options, realtime_warnings
     from bbw_sim.trial import load_config
 
     bad = load_config(rig=str(impossible_cpu_rig(tmp_path)))
@@ -358,7 +358,7 @@ def test_the_udp_monitor_needs_real_time(argv, capsys, tmp_path, monkeypatch):
 
 
 def test_the_panel_asks_the_operator_when_the_rig_waits_for_one():
-    from bbw_sim.run.live.monitor import STATE_OPERATOR
+    from bbw_sim.timebase.live.monitor import STATE_OPERATOR
 
     assert console.MONITOR_STATE_OPERATOR == STATE_OPERATOR
     v = _view(0)._replace(state=STATE_OPERATOR, rig_fault=3, fault=0)

@@ -17,8 +17,8 @@ from conftest import CI_BUS, DBC_PATH, REPO_ROOT
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.phases import Phase
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
-from bbw_sim.run.live.link import FAULT_NUMBERS
-from bbw_sim.run.live.monitor import KEYS, STATE_ARMING, STATE_IDLE, STATE_NAMES, STATE_RUNNING
+from bbw_sim.timebase.live.link import FAULT_NUMBERS
+from bbw_sim.timebase.live.monitor import KEYS, STATE_ARMING, STATE_IDLE, STATE_NAMES, STATE_RUNNING
 from test_monitor import IMPOSSIBLE_CPU, impossible_cpu_rig
 
 TRIAL_TIMEOUT_S = 120

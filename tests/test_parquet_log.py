@@ -17,7 +17,7 @@ import pytest
 
 from test_session import SMALL, SMALL_TRIALS, bbw
 from bbw_sim.io.triallog import check_complete, read_marker, read_rows, rows_file
-from bbw_sim.run.simulated import run_logged_trial, run_trial
+from bbw_sim.timebase.simulated import run_logged_trial, run_trial
 from bbw_sim.trial import COLUMNS, UNITS, TrialSpec, load_config
 
 SPEC = TrialSpec(2, "emergency-wet", 3, 4)  # ABS cycling, the pedal pulsing: every column moves
@@ -109,8 +109,8 @@ def test_a_corrupt_parquet_is_one_line_exit_2_for_each_reader(both, tmp_path):
 def test_a_session_in_parquet_scores_as_its_logs_say_and_analyses(tmp_path):
     """Scores from memory are the scores of the rows on disk: the summary is what analyze and a re-score
     from the files give; replay --check holds over the whole session."""
-    from bbw_sim.run.session import run_session
-    from bbw_sim.run.study import quiet_output
+    from bbw_sim.session.runner import run_session
+    from bbw_sim.study.runner import quiet_output
 
     proto = tmp_path / "small.yaml"
     proto.write_text(SMALL)

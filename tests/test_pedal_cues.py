@@ -19,7 +19,7 @@ from bbw_sim.models.impedance import ControllerState, ImpedanceController
 from bbw_sim.models.systems import brake_system
 from bbw_sim.models.tyre import Burckhardt
 from bbw_sim.models.vehicle import WheelParams, WheelState, step_wheel
-from bbw_sim.run.simulated import run_trial
+from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec
 
 SITUATION, SEED = "emergency-wet", 1

@@ -144,7 +144,7 @@ def test_model_3_stays_soft_until_the_pedal_is_released(cfg, seed):
     """Model 3 softens on ABS activation and stays soft until the driver releases the pedal below
     soft_until_release_m: ABS switching off at the end of the stop (below min_speed_m_s) does not
     re-stiffen the pedal under the foot."""
-    from bbw_sim.run.simulated import run_trial
+    from bbw_sim.timebase.simulated import run_trial
     from bbw_sim.trial import TrialSpec
 
     rows = []

@@ -240,7 +240,7 @@ def test_breaks_come_between_experiments(park):
 def test_each_experiment_lasts_about_its_target(park, cfg):
     """Time one trial of every model x situation with the simulated driver, then estimate each
     experiment of park2005: within 6-14 min, and within 30 % of its target of 10 min."""
-    from bbw_sim.run.simulated import run_trial
+    from bbw_sim.timebase.simulated import run_trial
     from bbw_sim.trial import TrialSpec
 
     trials = plan(park, 2005)

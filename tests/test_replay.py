@@ -17,8 +17,8 @@ import pytest
 
 from test_session import SMALL, SMALL_TRIALS, bbw
 from bbw_sim.io.triallog import read_rows
-from bbw_sim.run.replay import check_trial, trial_folders
-from bbw_sim.run.simulated import run_logged_trial
+from bbw_sim.replay.check import check_trial, trial_folders
+from bbw_sim.timebase.simulated import run_logged_trial
 from bbw_sim.trial import COLUMNS, EXACT_COLUMNS, TrialSpec, load_config
 
 
@@ -45,7 +45,7 @@ def edit(src: Path, dst: Path, row: int, column: str, value: str) -> Path:
 
 def test_the_exact_columns_read_back_as_the_floats_the_core_consumed(tmp_path):
     cfg, spec = load_config(), TrialSpec(1, "emergency-dry", 2)
-    from bbw_sim.run.simulated import run_trial
+    from bbw_sim.timebase.simulated import run_trial
 
     rows = []
     run_trial(cfg, spec, on_row=rows.append)

@@ -24,8 +24,8 @@ from conftest import CI_BUS, CONFIG_DIR, DBC_PATH, REPO_ROOT
 from bbw_sim.config import BusConfig
 from bbw_sim.errors import UserError
 from bbw_sim.rig.protocol import RigProtocol
-from bbw_sim.run import replay_can
-from bbw_sim.run.replay_can import TRIAL_BLF, bus_is_virtual, play, play_frames, read_frames
+from bbw_sim.replay import can as replay_can
+from bbw_sim.replay.can import TRIAL_BLF, bus_is_virtual, play, play_frames, read_frames
 from bbw_sim.trial import load_config
 
 PROTO = RigProtocol.from_dbc(DBC_PATH)
@@ -78,7 +78,7 @@ PLAYER = textwrap.dedent("""\
     import json, sys
     from pathlib import Path
     from bbw_sim.trial import load_config
-    from bbw_sim.run.replay_can import play_frames
+    from bbw_sim.replay.can import play_frames
     folder, rig, speed, with_mc = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3]), sys.argv[4] == "1"
     r = play_frames(folder, load_config(None, None, rig), speed, with_motor_commands=with_mc)
     print("RESULT " + json.dumps({"sent": r.sent, "total": r.total, "skipped": r.skipped_motor_commands,
@@ -181,7 +181,7 @@ def test_the_live_replay_shows_what_the_visual_cue_carried(live_trial):
     tick: the replay's frames (row k + 1 of a real-time log) must be the cues the loop sent, to the
     DBC's resolution, and the same rows without that shift (row k) must not be."""
     from bbw_sim.io.triallog import read_rows
-    from bbw_sim.run.replay_view import load_frames
+    from bbw_sim.replay.view import load_frames
 
     which, _, folder = live_trial
     frames = load_frames(folder)
@@ -237,7 +237,7 @@ def test_a_vcan_name_on_real_hardware_is_not_virtual(tmp_path, monkeypatch):
 
 
 def test_a_trial_without_trial_blf_is_one_line_naming_the_file(tmp_path):
-    from bbw_sim.run.simulated import run_logged_trial
+    from bbw_sim.timebase.simulated import run_logged_trial
     from bbw_sim.trial import TrialSpec
 
     cfg = load_config()

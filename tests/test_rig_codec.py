@@ -6,8 +6,8 @@
   worked examples printed in hw/README.md are what the codec produces;
 * the generated tables in hw/README.md match the DBC;
 * a bad DBC is one RigError line; NaN / out-of-range values never become a frame;
-* behaviour only: the cost per frame is measured by ``bbw_sim.run.microbench``
-  (``bbw-sim bench``, or ``python -m bbw_sim.run.microbench``), never asserted here.
+* behaviour only: the cost per frame is measured by ``bbw_sim.bench.micro``
+  (``bbw-sim bench``, or ``python -m bbw_sim.bench.micro``), never asserted here.
 """
 
 from __future__ import annotations

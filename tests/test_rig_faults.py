@@ -28,8 +28,8 @@ import pytest
 from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frame, Frames, Listener, on_bus)
 from conftest import REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
-from bbw_sim.run.live.driver import SENT_STAMP
-from bbw_sim.run.live.link import PEDAL_STATE_ODD_FRAMES, REARM_WAIT_S, TORQUE_MISMATCH_TICKS
+from bbw_sim.timebase.live.loop import SENT_STAMP
+from bbw_sim.timebase.live.link import PEDAL_STATE_ODD_FRAMES, REARM_WAIT_S, TORQUE_MISMATCH_TICKS
 from bbw_sim.trial import load_config
 
 CFG = load_config(rig="ci")

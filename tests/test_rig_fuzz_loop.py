@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.protocol import NODE_RIG
-from bbw_sim.run.live import SimulatorLink
+from bbw_sim.timebase.live import SimulatorLink
 from bbw_sim.rig.plant import VirtualRig
 from bbw_sim.trial import TrialSpec, load_config
 

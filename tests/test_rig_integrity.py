@@ -34,7 +34,7 @@ ROWS_BEFORE_STALL = 1500  # rows on disk (1.5 s of trial) before the writer is s
 TICK_S = 0.001
 EPOCH_SANITY_S = 86400.0  # s, the BLF's bus timestamps are on the epoch clock (time.time()): within a day of now
 #: what the loop's log promises (README, "Logging"): the writer's heartbeat is looked at every 100 ms
-#: (bbw_sim/run/live/driver.py HEALTH_CHECK_S), and a heartbeat older than 0.5 s is a stalled writer
+#: (bbw_sim/timebase/live/loop.py HEALTH_CHECK_S), and a heartbeat older than 0.5 s is a stalled writer
 #: (bbw_sim/io/rtlog.py WRITER_STALL_S); in loop ticks at 1 kHz:
 HEALTH_CHECK_TICKS = int(round(0.1 / TICK_S))
 WRITER_STALL_TICKS = int(round(0.5 / TICK_S))

@@ -28,8 +28,8 @@ from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, VISUA
                       assert_stopped_by_signal, dbc, on_bus, send_signal)
 from conftest import REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
-from bbw_sim.run.replay import check_trial, describe_difference
-from bbw_sim.run.simulated import run_trial
+from bbw_sim.replay.check import check_trial, describe_difference
+from bbw_sim.timebase.simulated import run_trial
 from test_replay import edit
 from bbw_sim.trial import TrialSpec, load_config
 
@@ -51,7 +51,7 @@ FLOOD_RATE_HZ = 10_000
 FLOOD_S = 6.0  # s of flood, from the trial's arming on (a gentle-dry trial runs about 22 s)
 FLOOD_ID = 0x555  # an ID the protocol does not use
 #: what the loop's log promises (README, "Logging"): the log writer and the display are looked at
-#: every 100 ms (bbw_sim/run/live/driver.py HEALTH_CHECK_S), 100 ticks at 1 kHz
+#: every 100 ms (bbw_sim/timebase/live/loop.py HEALTH_CHECK_S), 100 ticks at 1 kHz
 HEALTH_CHECK_TICKS = int(round(0.1 / TICK_S))
 #: enable=1 MotorCommands after the test's killer has confirmed the display or log writer dead: it
 #: kills in a tick after that tick's command went out; the loop looks at every HEALTH_CHECK_TICKS-th
@@ -367,7 +367,7 @@ PAUSER = textwrap.dedent("""
     import sys
     from pathlib import Path
     from bbw_sim.display.channels import DisplayEvent, EventKind
-    from bbw_sim.run.live import LiveDriver
+    from bbw_sim.timebase.live import LiveLoop
     from bbw_sim.trial import TrialSpec, load_config
 
     class ScriptedDisplay:
@@ -393,7 +393,7 @@ PAUSER = textwrap.dedent("""
     d = ScriptedDisplay({int(a) for a in sys.argv[3:]})
     cfg = load_config(rig=sys.argv[1])
     # the plant is the test's own (it keeps its log): not started here
-    rep = LiveDriver(cfg, display=d).run([TrialSpec(2, "emergency-dry", 1)], lambda i, s: Path(sys.argv[2]))
+    rep = LiveLoop(cfg, display=d).run([TrialSpec(2, "emergency-dry", 1)], lambda i, s: Path(sys.argv[2]))
     print(rep.trials[-1].outcome, 3 in d.messages)
 """)
 
@@ -454,7 +454,7 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
 DYING = textwrap.dedent("""
     import json, multiprocessing, subprocess, sys, time
     from pathlib import Path
-    from bbw_sim.run.live import LiveDriver
+    from bbw_sim.timebase.live import LiveLoop
     from bbw_sim.trial import TrialSpec, load_config
 
     class DisplayProcess:
@@ -495,7 +495,7 @@ DYING = textwrap.dedent("""
 
     try:
         cfg = load_config(rig=sys.argv[1])
-        rep = LiveDriver(cfg, with_plant=True, display=display, on_tick=killer).run(
+        rep = LiveLoop(cfg, with_plant=True, display=display, on_tick=killer).run(
             [TrialSpec(2, "gentle-dry", 1)], lambda i, s: Path(sys.argv[2]))
     finally:
         if display is not None and display.proc.poll() is None:

@@ -17,8 +17,8 @@ from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.guard import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES, RATE_WINDOW_PERIODS,
                                CommandGuard, RigLimits)
 from bbw_sim.rig.protocol import NODE_RIG, FaultCode
-from bbw_sim.run.live.driver import DISABLE_REPEATS
-from bbw_sim.run.live.link import FATAL, TORQUE_MISMATCH_TICKS, SimulatorLink
+from bbw_sim.timebase.live.loop import DISABLE_REPEATS
+from bbw_sim.timebase.live.link import FATAL, TORQUE_MISMATCH_TICKS, SimulatorLink
 from bbw_sim.trial import TrialSpec
 
 from inproc import CFG, DT, Pair

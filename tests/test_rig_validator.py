@@ -3,7 +3,7 @@
 Whatever arrives, the validator never raises, never returns a value outside the
 DBC limits, and counts every frame on one of its IDs exactly once: accepted or
 rejected for one reason.  Unrelated IDs are ignored and counted (what ignoring one
-costs is measured by ``bbw_sim.run.microbench``, not asserted here).
+costs is measured by ``bbw_sim.bench.micro``, not asserted here).
 """
 
 from __future__ import annotations

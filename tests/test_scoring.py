@@ -155,7 +155,7 @@ def test_from_a_trial_summary():
 
 def test_scores_of_simulated_trials(cfg):
     """The summary of a real trial scores inside [0, 2], by the own car's speed at a collision."""
-    from bbw_sim.run.simulated import run_trial
+    from bbw_sim.timebase.simulated import run_trial
     from bbw_sim.trial import TrialSpec
 
     r = run_trial(cfg, TrialSpec(1, "emergency-wet", 0))

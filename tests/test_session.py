@@ -287,8 +287,8 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
     the display by a scripted keyboard): the road question shown for each trial and its key logged
     with its latency, practice open until Enter, the break and end screens."""
     import bbw_sim.display.loopside as loopside
-    import bbw_sim.run.session as runner
-    from bbw_sim.run.simulated import run_logged_trial
+    import bbw_sim.session.runner as runner
+    from bbw_sim.timebase.simulated import run_logged_trial
     from bbw_sim.trial import load_config
 
     quick = tmp_path / "quick.yaml"
@@ -325,8 +325,8 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
 
 @pytest.mark.parametrize("policy", ["stop", "continue"])
 def test_a_rig_fault_stops_the_session_or_it_goes_on_as_the_protocol_says(tmp_path, small, monkeypatch, policy):
-    import bbw_sim.run.session as runner
-    from bbw_sim.run.simulated import run_logged_trial
+    import bbw_sim.session.runner as runner
+    from bbw_sim.timebase.simulated import run_logged_trial
     from bbw_sim.trial import load_config
 
     proto = tmp_path / "p.yaml"

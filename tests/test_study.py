@@ -21,7 +21,7 @@ import pytest
 from conftest import REPO_ROOT
 from bbw_sim.analysis.study import AGREES, DIFFERS, NA, PAPER_CLAIMS, PAPER_TABLE1, SAME_DIRECTION
 from bbw_sim.io.triallog import check_complete, read_rows
-from bbw_sim.run.study import drivers_of
+from bbw_sim.study.runner import subjects_of
 
 #: 1 practice trial, then Models 2 and 4 in both emergencies with the road question: 5 trials a driver.
 SHORT = textwrap.dedent("""\
@@ -101,10 +101,10 @@ def on_dask(tmp_path_factory, short) -> Path:
 
 
 def test_the_drivers_seeds_come_from_the_study_seed_alone():
-    two, three = drivers_of(5, 2), drivers_of(5, 3)
+    two, three = subjects_of(5, 2), subjects_of(5, 3)
     assert three[:2] == two  # driver k does not depend on how many drivers the study has
     assert len({d.index for d in three}) == 3 and all(d.index >= 1 for d in three)  # drawn, never the mean driver
-    assert all(0 <= d.seed < 2**63 for d in three) and drivers_of(6, 2) != two
+    assert all(0 <= d.seed < 2**63 for d in three) and subjects_of(6, 2) != two
 
 
 def test_a_study_of_two_drivers_writes_sessions_logs_the_analysis_and_the_comparison(inproc, tmp_path):
@@ -280,7 +280,7 @@ def test_a_worker_process_that_dies_has_its_chunk_run_again(inproc, short, tmp_p
             proc.kill()
             proc.wait()
     assert killed is not None, "no worker process to kill"
-    if sys.platform.startswith("linux"):  # forked from the warmed-up server (bbw_sim.run.studyworkers), not spawned
+    if sys.platform.startswith("linux"):  # forked from the warmed-up server (bbw_sim.study.workers), not spawned
         assert b"multiprocessing.forkserver" in server, server
     assert proc.returncode == 0, stderr
     assert "a worker process died" in stderr
@@ -338,7 +338,7 @@ def test_the_study_benchmark_prints_its_figures(short, tmp_path):
     the values are this machine's and never asserted."""
     from bbw_sim.rt.procstat import usable_cpus
 
-    p = subprocess.run([sys.executable, "-m", "bbw_sim.run.studybench", "--drivers", "2", "--one-core-drivers", "1",
+    p = subprocess.run([sys.executable, "-m", "bbw_sim.bench.study", "--drivers", "2", "--one-core-drivers", "1",
                         "--protocol", str(short), "--keep", str(tmp_path / "bench")], capture_output=True, text=True,
                        timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT, env={**os.environ, "COLUMNS": "200"})
     assert p.returncode == 0, p.stderr
@@ -350,7 +350,7 @@ def test_the_study_benchmark_prints_its_figures(short, tmp_path):
 
 
 def test_workers_come_from_the_server_only_while_the_environment_is_the_one_it_started_with(monkeypatch):
-    from bbw_sim.run import studyworkers
+    from bbw_sim.study import workers as studyworkers
 
     studyworkers.start()
     if not sys.platform.startswith("linux"):  # the worker server is Linux's; elsewhere workers are spawned
@@ -366,7 +366,7 @@ def test_workers_come_from_the_server_only_while_the_environment_is_the_one_it_s
 GC_IN_A_WORKER = textwrap.dedent("""\
     import gc
     from concurrent.futures import ProcessPoolExecutor
-    from bbw_sim.run import studyworkers
+    from bbw_sim.study import workers as studyworkers
 
     studyworkers.start()
     ctx = studyworkers.context()
@@ -392,7 +392,7 @@ def test_a_worker_forked_from_the_server_has_the_cycle_collector_on():
 
 CRASHING_SERVER = textwrap.dedent("""\
     import sys
-    from bbw_sim.run import studyworkers
+    from bbw_sim.study import workers as studyworkers
     from bbw_sim.cli import main
 
     studyworkers.PRELOAD = "crashing_preload"  # the server dies while it warms up, as in a crash loading a cache

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from bbw_sim.phases import Phase
-from bbw_sim.run.simulated import run_trial
+from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.session.scoring import road_score
 from bbw_sim.session.subject import Evidence, RoadJudge, trial_evidence
 from bbw_sim.trial import TrialSpec, load_config

@@ -12,7 +12,7 @@ import pytest
 from bbw_sim.cli import main
 from bbw_sim.io.triallog import read_events, read_rows
 from bbw_sim.trial import COLUMNS
-from bbw_sim.run.simulated import run_trial
+from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec
 
 REPO = Path(__file__).resolve().parents[1]

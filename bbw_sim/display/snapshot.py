@@ -22,7 +22,7 @@ display frame drawn from two neighbouring snapshots, never anything on the
 control side.
 
 Measured on the 2-vCPU development VM: ``write`` p50 0.5 us, p99 1 us; with
-``Snapshot(...)`` construction p50 0.9 us, p99 2.6 us (``python -m bbw_sim.run.microbench``
+``Snapshot(...)`` construction p50 0.9 us, p99 2.6 us (``python -m bbw_sim.bench.micro``
 prints the medians).  With a live display process reading the same cache line
 and writes 1 ms apart (``pytest -s tests/test_display_runner.py`` prints it): p50
 about 2 us.

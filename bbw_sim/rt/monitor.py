@@ -2,7 +2,7 @@
 
 The control loop writes one :class:`MonitorView` at the display rate (every 50th
 tick) into a :class:`SharedMonitor`; the monitor process
-(:mod:`bbw_sim.run.live.monitor`) reads the newest one 50 times a second, draws
+(:mod:`bbw_sim.timebase.live.monitor`) reads the newest one 50 times a second, draws
 the experimenter's panel and streams it as UDP JSON.  The loop never waits for
 it, never formats and never does I/O for it: one write is a ``struct.pack_into``
 of plain numbers into shared memory, as :class:`bbw_sim.display.SharedSnapshot`
@@ -16,7 +16,7 @@ after :data:`SharedMonitor.READ_TIMEOUT_S`.  Exact on x86-64 (total store
 order); see :mod:`bbw_sim.display.snapshot` for weaker CPUs.
 
 The numbers mean nothing to this module: the live driver defines the codes of
-``state`` and ``fault`` (:mod:`bbw_sim.run.live.monitor`).
+``state`` and ``fault`` (:mod:`bbw_sim.timebase.live.monitor`).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class MonitorView(NamedTuple):
 
     clock_s: float = NAN  # s, CLOCK_MONOTONIC at the write (time.perf_counter's clock, any process)
     t_s: float = NAN  # s, trial time (ticks the world has stepped x period)
-    state: int = 0  # what the loop is doing (bbw_sim.run.live.monitor.STATES)
+    state: int = 0  # what the loop is doing (bbw_sim.timebase.live.monitor.STATES)
     trial: int = 0  # the trial's number (1-based; a session's plan index + 1)
     phase: int = 0  # bbw_sim.phases.Phase
     stroke_m: float = NAN  # m, pedal stroke of the newest PedalState
@@ -51,7 +51,7 @@ class MonitorView(NamedTuple):
     pedal_state_age_s: float = NAN  # s, age of the PedalState the tick used
     speed_m_s: float = NAN  # m/s, the car's speed
     gap_m: float = NAN  # m, distance to the lead car
-    fault: int = 0  # the link's fault reason as a number (0: none; bbw_sim.run.live.link.FAULT_NUMBERS)
+    fault: int = 0  # the link's fault reason as a number (0: none; bbw_sim.timebase.live.link.FAULT_NUMBERS)
     rig_fault: int = 0  # the rig's latched fault code (FaultCode; 0: none)
     lateness_s: float = NAN  # s, the loop's worst wake-up lateness since the previous write
     overruns: int = 0  # missed ticks + ticks whose compute exceeded a period, since the run started

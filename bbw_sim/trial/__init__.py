@@ -9,7 +9,7 @@
 
 Nothing here imports the bus, the display, the log writers, the scheduler or
 the CLI (``tests/test_architecture.py`` checks this).  The drivers that run
-the core in some time base live in :mod:`bbw_sim.run`.
+the core in some time base live in :mod:`bbw_sim.timebase`.
 """
 
 from .core import SimCore

@@ -1,6 +1,6 @@
 """A whole trial in simulated time as one compiled call: the study's (and ``bbw-sim trial``'s) fast path.
 
-:func:`trial_loop` is :func:`bbw_sim.run.simulated.run_trial`'s loop written as a kernel: tick k
+:func:`trial_loop` is :func:`bbw_sim.timebase.simulated.run_trial`'s loop written as a kernel: tick k
 at t = k dt, the driver looking at the display every ``display_every`` ticks, the simulator's
 :func:`~.core.sim_tick`, the plant's :func:`~.plant.plant_tick`.  It calls the very kernels
 :class:`~.core.SimCore` and :class:`~.plant.PlantCore` call tick by tick, compiled

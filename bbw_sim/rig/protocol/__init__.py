@@ -44,7 +44,7 @@ Public API::
     rx.counts                # FrameCounts: accepted, ignored, lost and rejections by reason
     rx.resync()              # after your watchdog fired: accept the next counter, whatever it is
 
-Measured on the build machine (``python -m bbw_sim.run.microbench``, also printed
+Measured on the build machine (``python -m bbw_sim.bench.micro``, also printed
 by ``bbw-sim bench``): encode about 2 us (MotorCommand) and 3.5 us (PedalState)
 including the can.Message; validate + decode about 2 us (MotorCommand) and 3 us
 (PedalState); an unrelated ID costs about 0.1 us.  cantools alone: strict

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import console
-from . import microbench
+from . import micro as microbench
 from ..errors import UserError
 from ..io.triallog import write_new
 from ..trial import SimConfig, TrialSpec
@@ -43,9 +43,9 @@ def _back_to_back(model: int, situation: str) -> Any:
 
 def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, with_plant: bool,
               display_on: bool, fifo: bool, out: Path | None, json_path: Path | None) -> int:
-    """Back-to-back trials through :meth:`LiveDriver.run` for ``seconds``; print the figures."""
-    from .live import LiveDriver
-    from .live.driver import realtime_warnings
+    """Back-to-back trials through :meth:`LiveLoop.run` for ``seconds``; print the figures."""
+    from ..timebase.live import LiveLoop
+    from ..timebase.live.loop import realtime_warnings
 
     TrialSpec(model, situation, 0).validate(cfg)
     if not with_plant:
@@ -64,7 +64,7 @@ def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, wit
     console.info(f"bench: {seconds:.0f} s of back-to-back trials (model {model}, {situation}) on "
                  f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}, display {'on' if display else 'off'}, logging on")
     try:
-        driver = LiveDriver(cfg, with_plant=True, display=display, fifo=fifo, plant_stats=plant_stats)
+        driver = LiveLoop(cfg, with_plant=True, display=display, fifo=fifo, plant_stats=plant_stats)
         rep = driver.run(_back_to_back(model, situation), lambda i, s: out / "run" / f"trial-{i + 1:04d}",
                          seconds=seconds)
         display_cpu = math.nan

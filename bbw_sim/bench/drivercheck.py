@@ -1,6 +1,6 @@
 """Does the simulated driver behave like the paper's drivers?  Table 1 from simulated trials.
 
-``python -m bbw_sim.run.drivercheck [--drivers N] [--trials K] [--jobs J]`` runs, in
+``python -m bbw_sim.bench.drivercheck [--drivers N] [--trials K] [--jobs J]`` runs, in
 simulated time, K emergency trials per road for each of N simulated drivers and
 Models 2, 3 and 4 (trial seeds differ per driver, trial and road; the same
 seeds for every model), computes the three phase-plane characteristics of
@@ -47,7 +47,7 @@ class Job:
 
 def run_job(job: Job) -> dict:
     from ..trial import TrialSpec, load_config
-    from .simulated import run_trial
+    from ..timebase.simulated import run_trial
 
     cfg = load_config()
     t, x, phase = [], [], []
@@ -97,7 +97,7 @@ def figure(results: list[dict], png: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bbw_sim.run.drivercheck", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m bbw_sim.bench.drivercheck", description=__doc__.splitlines()[0])
     ap.add_argument("--drivers", type=int, default=10, help="simulated drivers, 1..N (default 10)")
     ap.add_argument("--trials", type=int, default=4, help="emergency trials per driver and road (default 4, as the paper)")
     ap.add_argument("--jobs", type=int, default=2, help="processes (default 2)")

@@ -1,6 +1,6 @@
-"""Real time over CAN: the live driver and its parts, one concern per module.
+"""Real time over CAN: the live loop and its parts, one concern per module.
 
-* :mod:`.driver`    -- :class:`LiveDriver`: bus, log writer, scheduler, plant process; arm / tick /
+* :mod:`.driver`    -- :class:`LiveLoop`: bus, log writer, scheduler, plant process; arm / tick /
   pause / abort; ``run(specs)`` for any number of trials;
 * :mod:`.link`      -- :class:`SimulatorLink`: the per-tick link decision (watchdog, E-stop, rig
   fault, re-arm), frames in, frames out, no clock or bus;
@@ -9,7 +9,7 @@
 * :mod:`.single`    -- ``bbw-sim trial --rig``: one trial, printed.
 """
 
-from .driver import LiveDriver, LiveReport, TrialRecord
+from .loop import LiveLoop, LiveReport, TrialRecord
 from .link import SimulatorLink
 
-__all__ = ["LiveDriver", "LiveReport", "TrialRecord", "SimulatorLink"]
+__all__ = ["LiveLoop", "LiveReport", "TrialRecord", "SimulatorLink"]

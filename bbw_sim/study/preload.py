@@ -1,4 +1,4 @@
-"""Imported by the study's worker server only (:mod:`bbw_sim.run.studyworkers`), before it forks a
+"""Imported by the study's worker server only (:mod:`bbw_sim.study.workers`), before it forks a
 worker: it ties the server to the study's process, then imports and loads what every worker would
 otherwise import and load on its own.  Nothing here changes a result; a failure in the warm-up only
 loses the head start (a worker then imports what it needs itself)."""
@@ -8,7 +8,7 @@ from __future__ import annotations
 import gc
 import os
 
-from .studyworkers import die_with_parent
+from .workers import die_with_parent
 
 #: this process's id: a worker forked from it checks that its parent is still this process
 SERVER_PID = os.getpid()
@@ -24,7 +24,8 @@ def _warm() -> None:
 
     from ..analysis import phaseplane  # noqa: F401
     from ..kernel import jit_enabled
-    from . import session, study  # noqa: F401
+    from ..session import runner  # noqa: F401
+    from . import runner as _study  # noqa: F401
 
     if not jit_enabled():
         return

@@ -10,7 +10,7 @@ measured here and printed, never checked against a threshold:
 * the display hand-over: :meth:`SharedSnapshot.write` (with and without building
   the :class:`Snapshot`) and :meth:`EStopFlag.is_set`, with no display process;
 * the experimenter's monitor: :meth:`bbw_sim.rt.monitor.SharedMonitor.write` of the
-  view the live driver writes every 50th tick (from a log row and the scheduler's
+  view the live loop writes every 50th tick (from a log row and the scheduler's
   live figures), and the scheduler's own cost per tick with a no-op task;
 * one tick of the physics core: :class:`~bbw_sim.trial.SimCore` and
   :class:`~bbw_sim.trial.PlantCore`, run coupled as in :mod:`.simulated`.
@@ -19,7 +19,7 @@ Each codec/display figure is the median, over :data:`REPEATS` batches, of the
 mean cost per call in a batch of :data:`LOOPS` calls; each physics figure is the
 median over :data:`TICKS` individually timed ticks.  ``bbw-sim bench`` prints
 them after its own table (and writes them to ``--json`` as ``in_process_us``);
-``python -m bbw_sim.run.microbench`` prints them alone, without the CI bus.
+``python -m bbw_sim.bench.micro`` prints them alone, without the CI bus.
 """
 
 from __future__ import annotations
@@ -129,11 +129,11 @@ def _display_figures() -> list[Figure]:
 
 
 def _monitor_figures() -> list[Figure]:
-    """The live driver's monitor write, as in :meth:`bbw_sim.run.live.LiveDriver.tick`, and a bare tick."""
+    """The live loop's monitor write, as in :meth:`bbw_sim.timebase.live.LiveLoop.tick`, and a bare tick."""
     from ..rt.monitor import SharedMonitor
     from ..rt import RateScheduler, RealtimeOptions, SimulatedClock
     from ..trial import LogRow
-    from .live.link import FAULT_NUMBERS
+    from ..timebase.live.link import FAULT_NUMBERS
 
     mon = SharedMonitor()
     row = LogRow(*([1.0] * len(LogRow._fields)))
@@ -159,7 +159,7 @@ def _monitor_figures() -> list[Figure]:
 
 
 def _physics_figures() -> list[Figure]:
-    """SimCore and PlantCore coupled as in :func:`bbw_sim.run.simulated.run_trial`, each tick timed."""
+    """SimCore and PlantCore coupled as in :func:`bbw_sim.timebase.simulated.run_trial`, each tick timed."""
     cfg = load_config()
     spec = TrialSpec(MODEL, SITUATION, SEED)
     sim, plant = SimCore(cfg, spec), PlantCore(cfg, spec)

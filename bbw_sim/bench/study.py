@@ -1,6 +1,6 @@
 """``make bench-study``: how fast a virtual study runs, and where a trial's time goes.
 
-``python -m bbw_sim.run.studybench [--drivers 16] [--one-core-drivers 2] [--protocol park2005]``
+``python -m bbw_sim.bench.study [--drivers 16] [--one-core-drivers 2] [--protocol park2005]``
 prints, on this machine as it is (the load average is printed with the figures: a busy
 machine is slower, and nothing here is a timed test):
 
@@ -98,7 +98,7 @@ def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict
     as a session does): CPU microseconds per trial-step of each."""
     from ..analysis.phaseplane import trial_phase_plane
     from ..session.subject import trial_evidence
-    from .simulated import run_logged_trial, run_trial
+    from ..timebase.simulated import run_logged_trial, run_trial
 
     steps = wall = cpu = core_cpu = back_cpu = py_cpu = 0.0
     # compiled (or loaded from numba's cache) and the log's libraries imported first: a trial alone in a
@@ -146,8 +146,8 @@ def _shares(stats: pstats.Stats, parts: dict[tuple[str, str], str], total: float
 
 def profile_session(cfg: SimConfig, protocol: str, folder: Path) -> tuple[list[tuple[str, float]], float, int]:
     """One simulated driver's whole session under cProfile: (part, s) rows, total s, trial-steps."""
-    from .session import run_session
-    from .study import DEFAULT_ROW_FORMAT, logged_rows, quiet_output
+    from ..session.runner import run_session
+    from ..study.runner import DEFAULT_ROW_FORMAT, logged_rows, quiet_output
 
     prof = cProfile.Profile()
     t0 = time.perf_counter()
@@ -178,7 +178,7 @@ def _pct(rows: list[tuple[str, float]], total: float) -> list[tuple[str, str, st
 
 
 def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -> int:
-    from .study import study
+    from ..study.runner import study
 
     cfg = load_config()
     cpus = usable_cpus()
@@ -248,7 +248,7 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m bbw_sim.run.studybench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m bbw_sim.bench.study", description=__doc__.splitlines()[0])
     p.add_argument("--drivers", type=int, default=TARGET_DRIVERS, help="drivers of the all-cores study (default 16)")
     p.add_argument("--one-core-drivers", type=int, default=2, help="drivers of the one-core study (default 2)")
     p.add_argument("--protocol", default="park2005", help="protocol file, or park2005 (default)")

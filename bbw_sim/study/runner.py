@@ -1,6 +1,6 @@
 """``bbw-sim study``: a virtual replication, N simulated drivers each through the whole protocol.
 
-Each driver is a simulated subject of :func:`bbw_sim.run.session.run_session` in simulated
+Each driver is a simulated subject of :func:`bbw_sim.session.runner.run_session` in simulated
 time, with its own traits (leg, reach, reaction time, emergency threshold: drawn by
 :mod:`bbw_sim.models.population` from config/driver.yaml's per-driver distributions, which
 ``--vary`` may override) and its own session seed (the trial order, each trial's seed and
@@ -12,7 +12,7 @@ is analysed (:func:`bbw_sim.analysis.sessions.analyze`) and compared with the pa
 Seeds.  ``SeedSequence(seed).spawn(N)[k]`` is driver k's: its two 64-bit words give the
 session seed (the first, shifted right once: [0, 2^63)) and the driver index (the second,
 modulo 2^31 - 1, plus one: never the mean driver 0; a repeat within the study takes
-``SeedSequence(seed, spawn_key=(k, j))``, j = 1, 2, ...).  Driver k's seeds do not depend on
+``SeedSequence(seed, spawn_key=(k, j))``, j = 1, 2, ...).  Subject k's seeds do not depend on
 N, on the chunking or on the worker that runs it, so the same seed gives byte-identical
 summary.csv files however the study runs.
 
@@ -75,7 +75,7 @@ from ..models.population import MAX_DRIVER_INDEX, draw_driver
 from ..rt.procstat import usable_cpus
 from ..session.protocol import load_protocol, plan, resolve_protocol
 from ..trial import COLUMNS, SimConfig
-from . import studyworkers
+from . import workers as studyworkers
 
 STUDY_JSON, STUDY_EVENTS, PROTOCOL_COPY, VARY_COPY = "study.json", "study.jsonl", "protocol.yaml", "vary.yaml"
 SESSIONS, ANALYSIS, STAGING = "sessions", "analysis", ".staging"
@@ -95,7 +95,7 @@ TYPICAL_BYTES_PER_VALUE = {"csv": 8.5, "parquet": 2.2}  # B
 #: bbw_sim.io.triallog.ROW_FORMATS); --log-format csv for text logs.
 DEFAULT_ROW_FORMAT = "parquet"
 #: ... and a trial lasts 17.3 s of simulated time on average over the four situations (park2005.yaml's
-#: comment, measured with bbw_sim.run.simulated.run_trial); a scenario's max_trial_s caps it.
+#: comment, measured with bbw_sim.timebase.simulated.run_trial); a scenario's max_trial_s caps it.
 TYPICAL_TRIAL_S = 17.3  # s
 TRIAL_FILES_BYTES = 16 * 1024  # B, a trial's trial.jsonl (with the resolved config) and completion marker
 SESSION_FILES_BYTES = 64 * 1024  # B, a session's session.json, session.jsonl, summary.csv, columns.json
@@ -116,8 +116,8 @@ EXIT_STOPPED = 130  # a signal stopped the study (resumable), as a session
 
 # ---------------------------------------------------------------------------------------------- the plan
 @dataclass(frozen=True)
-class Driver:
-    """One simulated driver of the study: its subject label, population index and session seed."""
+class StudySubject:
+    """One simulated subject of the study: its label, population index and session seed."""
 
     position: int  # 0.. in the study
     label: str  # the subject label: sub-<label>
@@ -125,10 +125,10 @@ class Driver:
     seed: int  # its session's seed: trial order, trial seeds, perception noise
 
 
-def drivers_of(seed: int, n: int) -> list[Driver]:
-    """The study's drivers (see the module's docstring): the same for the same seed whatever N is."""
+def subjects_of(seed: int, n: int) -> list[StudySubject]:
+    """The study's subjects (see the module's docstring): the same for the same seed whatever N is."""
     width = max(LABEL_MIN_DIGITS, len(str(n)))
-    out: list[Driver] = []
+    out: list[StudySubject] = []
     used: set[int] = set()
     for k, child in enumerate(np.random.SeedSequence(seed).spawn(n)):
         j, words = 0, child.generate_state(2, np.uint64)
@@ -137,7 +137,7 @@ def drivers_of(seed: int, n: int) -> list[Driver]:
             words = np.random.SeedSequence(seed, spawn_key=(k, j)).generate_state(2, np.uint64)
         index = int(words[1]) % MAX_DRIVER_INDEX + 1
         used.add(index)
-        out.append(Driver(k, f"{k + 1:0{width}d}", index, int(words[0]) >> 1))
+        out.append(StudySubject(k, f"{k + 1:0{width}d}", index, int(words[0]) >> 1))
     return out
 
 
@@ -268,7 +268,7 @@ def final_session(out: Path, label: str) -> Path:
     return out / SESSIONS / f"sub-{label}" / SESSION_LABEL
 
 
-def finished(out: Path, d: Driver) -> bool:
+def finished(out: Path, d: StudySubject) -> bool:
     return _status(final_session(out, d.label)) == STATUS_COMPLETE
 
 
@@ -281,7 +281,7 @@ class ChunkJob:
     out: str
     protocol: str  # DIR/protocol.yaml
     token: str
-    drivers: tuple[Driver, ...]
+    drivers: tuple[StudySubject, ...]
     row_format: str = DEFAULT_ROW_FORMAT
 
 
@@ -336,9 +336,9 @@ def logged_rows(ses: Path) -> tuple[int, int]:
     return trials, rows
 
 
-def _run_driver(job: ChunkJob, d: Driver) -> DriverResult:
+def _run_driver(job: ChunkJob, d: StudySubject) -> DriverResult:
     from ..analysis.phaseplane import fig12_curve
-    from .session import run_session
+    from ..session.runner import run_session
 
     out = Path(job.out)
     host = socket.gethostname()
@@ -683,7 +683,7 @@ class StudyReport:
     curves_bytes: int = 0
 
 
-def _manifest(cfg: SimConfig, drivers: list[Driver], seed: int, proto_path: Path, vary: Path | None,
+def _manifest(cfg: SimConfig, drivers: list[StudySubject], seed: int, proto_path: Path, vary: Path | None,
               overrides: dict[str, Any]) -> dict[str, Any]:
     return {"drivers": len(drivers), "seed": seed, "protocol": str(proto_path), "protocol_sha256": _sha256(proto_path),
             "vary": None if vary is None else str(vary), "vary_sha256": None if vary is None else _sha256(vary),
@@ -691,7 +691,7 @@ def _manifest(cfg: SimConfig, drivers: list[Driver], seed: int, proto_path: Path
             "config_resolved_sha256": hashlib.sha256(json.dumps(cfg.resolved, sort_keys=True).encode()).hexdigest(),
             "config_sha256": cfg.digest,
             "driver_seeding": "SeedSequence(seed).spawn(drivers)[k].generate_state(2, uint64): session seed = "
-                              "word 0 >> 1, driver index = word 1 % (2^31 - 1) + 1 (bbw_sim/run/study.py)",
+                              "word 0 >> 1, driver index = word 1 % (2^31 - 1) + 1 (bbw_sim/study/runner.py)",
             "subjects": [{"subject": d.label, "simulated_driver": d.index, "session_seed": d.seed} for d in drivers]}
 
 
@@ -753,7 +753,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     out = Path(out)
     if not (out / STUDY_JSON).is_file():
         check_disk(out, cfg, trials, drivers, drivers, row_format)  # before anything is drawn or written
-    people = drivers_of(seed, drivers)
+    people = subjects_of(seed, drivers)
     info, resumed = _open_study(out, _manifest(cfg, people, seed, proto_src, vary, overrides) | {"row_format": row_format})
     left = [d for d in people if not finished(out, d)]
     where = f"Dask {dask}" if dask is not None else "in-process" if workers == 1 else f"{workers} worker processes"
@@ -815,14 +815,14 @@ def _prepare(out: Path, info: dict[str, Any], resumed: bool, proto_src: Path, va
     _write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
 
 
-def _run(out: Path, cfg: SimConfig, people: Sequence[Driver], jobs: Sequence[ChunkJob], rep: StudyReport,
+def _run(out: Path, cfg: SimConfig, people: Sequence[StudySubject], jobs: Sequence[ChunkJob], rep: StudyReport,
          client: tuple[Any, Any] | None, workers: int, quiet: bool) -> bool:
     """Run the chunks where they go, with the progress display; True if a signal stopped the study."""
     by_label = {d.label: d for d in people}
     recorded: set[str] = set()
     stopped = False
 
-    def participant(d: Driver) -> None:
+    def participant(d: StudySubject) -> None:
         """participants.tsv is this process's alone (the workers never write it)."""
         traits = {k: v for k, v in draw_driver(cfg.driver, d.index).as_dict().items() if k != "driver"}
         update_participants(out / SESSIONS, d.label, {"simulated_driver": d.index, "session_seed": d.seed} | traits)

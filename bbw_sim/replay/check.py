@@ -213,7 +213,7 @@ def replay_core(lt: LoggedTrial) -> list[LogRow]:
 
 def replay_closed_loop(lt: LoggedTrial) -> list[LogRow]:
     """The whole simulated-time trial again: simulator, plant and simulated driver (run/simulated.py)."""
-    from .simulated import run_trial
+    from ..timebase.simulated import run_trial
 
     rows: list[LogRow] = []
     run_trial(lt.cfg, lt.spec, on_row=rows.append)
@@ -388,7 +388,7 @@ def replay(path: str | Path, trial: int | None = None, *, check: bool = False, d
         if rc != 0:
             return rc
     if display not in (None, "off") or record_frames is not None:
-        from .replay_view import show
+        from .view import show
 
         for f in folders:
             frames = None if record_frames is None else \
@@ -397,7 +397,7 @@ def replay(path: str | Path, trial: int | None = None, *, check: bool = False, d
             if res.stopped:
                 break  # the viewer closed the window or pressed Esc: the rest of the session too
     if can_cfg is not None:
-        from .replay_can import play
+        from .can import play
 
         for f in folders:
             play(f, can_cfg, speed, with_motor_commands=with_motor_commands, quiet=quiet)

@@ -10,7 +10,7 @@ from ... import console
 from ...errors import RigError, UserError
 from ...io.rtlog import start_resource_tracker
 from ...trial import SimConfig, TrialSpec
-from .driver import LiveDriver, realtime_warnings
+from .loop import LiveLoop, realtime_warnings
 from .monitor import MonitorProcess
 
 #: Abort reasons from the log writer (RealtimeLog.health): their detail line leads the message.
@@ -46,7 +46,7 @@ def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bo
             screen = LoopDisplay.start(cfg, record_frames, None if display == "auto" else display)
         mon = start_monitor(monitor, monitor_udp, warnings, quiet)
         t0 = time.perf_counter()
-        rep = LiveDriver(cfg, with_plant=with_plant, display=screen,
+        rep = LiveLoop(cfg, with_plant=with_plant, display=screen,
                          monitor=mon.shared if mon is not None else None).run([spec], lambda i, s: out)
     finally:
         if mon is not None:

@@ -1,8 +1,8 @@
-"""The live driver: the core in real time over CAN, against a rig or the virtual plant process.
+"""The live loop: the core in real time over CAN, against a rig or the virtual plant process.
 
-:class:`LiveDriver` owns the bus, the log writer, the scheduler and (with
+:class:`LiveLoop` owns the bus, the log writer, the scheduler and (with
 ``with_plant``) the plant process, and runs any number of trials with
-:meth:`LiveDriver.run` -- ``bbw-sim trial --rig`` runs one, the bench and the
+:meth:`LiveLoop.run` -- ``bbw-sim trial --rig`` runs one, the bench and the
 sessions run many.  Each control tick (ros2_control style: read -> update ->
 write) is one of three explicit steps, chosen by the driver's state:
 
@@ -15,13 +15,13 @@ write) is one of three explicit steps, chosen by the driver's state:
           (:mod:`.monitor`), log the row;
   pause   (the display's P key) motor off, the world and the trial clock frozen.
 
-:meth:`LiveDriver.abort` stops the run with a reason (a fault lasting
+:meth:`LiveLoop.abort` stops the run with a reason (a fault lasting
 ``ABORT_AFTER_S``, a dead log writer or display).  Logging never happens in the
 loop: rows and frames go into shared-memory rings that a writer process drains
 (:mod:`bbw_sim.io.rtlog`), one folder per trial.  Every exit path -- the end of
 the run, Ctrl-C, SIGTERM, SIGHUP, SIGQUIT, an exception, a bus error -- sends the disable frame first.
 
-The stop signals (:data:`STOP_SIGNALS`) are handled from the start of :meth:`LiveDriver.run`,
+The stop signals (:data:`STOP_SIGNALS`) are handled from the start of :meth:`LiveLoop.run`,
 before the log writer and the plant are started: a stop while the run waits for the rig or arms
 ends it the same way as one in the middle of a trial (disable frames, SimFault shutdown, the
 trial's ``end`` event with outcome ``interrupted`` and ``stop_signal``).  A trial that never
@@ -156,7 +156,7 @@ class LiveReport:
         return [t.summary for t in self.trials if t.outcome != "not_started"]
 
 
-class LiveDriver:
+class LiveLoop:
     """Real time over CAN.  ``display`` is a :class:`bbw_sim.display.loopside.LoopDisplay` (or any
     object with ``estop``, ``events.poll()``, ``publish`` and ``alive``), or None.  ``monitor`` is the
     experimenter's :class:`~bbw_sim.rt.monitor.SharedMonitor` (or None), written at the display rate;

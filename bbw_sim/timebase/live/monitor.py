@@ -66,7 +66,7 @@ KEYS = {
     "pedal_state_age_ms": "ms, age of the PedalState the tick used",
     "speed_m_s": "m/s, the car's speed",
     "gap_m": "m, distance to the lead car",
-    "fault": "the link's fault, 0 none (bbw_sim.run.live.link.FAULT_NUMBERS)",
+    "fault": "the link's fault, 0 none (bbw_sim.timebase.live.link.FAULT_NUMBERS)",
     "rig_fault": "the rig's latched fault code, 0 none (DBC RigFault.code)",
     "lateness_us": "us, the loop's worst wake-up lateness since the previous datagram",
     "overruns": "missed ticks + ticks longer than a period, since the run started",
@@ -195,7 +195,7 @@ class MonitorProcess:
     """The monitor, started around a live run (or a whole session) and stopped after it.
 
     >>> mon = MonitorProcess(panel=True, udp=("127.0.0.1", 9870), warnings=lines).start()
-    >>> LiveDriver(cfg, monitor=mon.shared, ...).run(...)     # the loop writes mon.shared at 20 Hz
+    >>> LiveLoop(cfg, monitor=mon.shared, ...).run(...)     # the loop writes mon.shared at 20 Hz
     >>> mon.stop()
 
     ``send(...)`` forwards a session's progress to the panel (between trials only: a pipe write).

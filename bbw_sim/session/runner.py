@@ -45,14 +45,14 @@ from ..io.session import (STATUS_ABORTED, STATUS_COMPLETE, STATUS_RUNNING, Sessi
                           update_participants)
 from ..io.triallog import read_rows, rows_file
 from ..phases import Phase
-from ..session.protocol import MAX_PRACTICE_TRIALS, PlannedTrial, breaks_after, load_protocol, plan, \
+from .protocol import MAX_PRACTICE_TRIALS, PlannedTrial, breaks_after, load_protocol, plan, \
     resolve_protocol
-from ..session.scoring import Response, adaptation_score, road_score
-from ..session.subject import RoadJudge, trial_evidence
+from .scoring import Response, adaptation_score, road_score
+from .subject import RoadJudge, trial_evidence
 from ..trial import COLUMNS, UNITS, SimConfig, TrialSpec
 from ..analysis.phaseplane import PhasePlane, trial_phase_plane
 from ..models.population import MAX_DRIVER_INDEX
-from .simulated import run_logged_trial
+from ..timebase.simulated import run_logged_trial
 
 #: Mixed into the generators of the simulated subject's perception noise: (session seed, this key,
 #: trial index, RESPOND_KEY or LEARN_KEY), one per judgement, so a resumed session draws what an
@@ -224,9 +224,9 @@ def _live_trial(cfg: SimConfig, spec: TrialSpec, folder: Path, screen: Any, with
     this trial's seed): (the trial's summary, its trial time, None), (None, t, None) when
     interrupted, or (summary, t, the one-line reason) when a fault aborted it (motor off).
     ``monitor``: the live monitor's shared view, numbered from ``trial_base`` + 1."""
-    from .live.driver import LiveDriver
+    from ..timebase.live.loop import LiveLoop
 
-    rep = LiveDriver(cfg, with_plant=with_plant, display=screen, monitor=monitor,
+    rep = LiveLoop(cfg, with_plant=with_plant, display=screen, monitor=monitor,
                      trial_base=trial_base).run([spec], lambda i, s: folder)
     rec = rep.trials[-1]
     duration = rep.stats.ticks_scheduled * cfg.dt
@@ -244,7 +244,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                 monitor_udp: tuple[str, int] | None = None, row_format: str = "csv",
                 on_trial: Callable[[dict[str, Any], PhasePlane], None] | None = None) -> int:
     """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal (any of
-    :data:`bbw_sim.run.live.driver.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
+    :data:`bbw_sim.timebase.live.loop.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
     in one: session.json then says ``aborted`` with ``ended`` set, and ``--resume`` goes on).
     In real time the experimenter's live monitor runs for the whole session (its panel with
     ``monitor`` on a terminal, its UDP JSON stream to ``monitor_udp``), and the real-time
@@ -330,7 +330,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     screen = mon = None
     warnings: tuple[str, ...] = ()
     if realtime:
-        from .live.driver import realtime_warnings
+        from ..timebase.live.loop import realtime_warnings
 
         warnings = realtime_warnings(cfg)
         console.realtime_warnings(warnings)  # before the first trial, not only in its log
@@ -345,10 +345,10 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         raise UserError("a session with a real subject needs the display (--display off is for the plant)")
     person = PersonAtDisplay(screen, stop) if real else None
     if realtime:
-        from .live.single import start_monitor
+        from ..timebase.live.single import start_monitor
 
         mon = start_monitor(monitor, monitor_udp, warnings, quiet)
-    from .stopping import EXIT_INTERRUPTED, STOP_SIGNALS  # Ctrl-C, kill, a closed terminal (SIGHUP), Ctrl-\
+    from ..timebase.stopping import EXIT_INTERRUPTED, STOP_SIGNALS  # Ctrl-C, kill, a closed terminal (SIGHUP), Ctrl-\
 
     # only a process's main thread may set handlers: a session in a worker thread (a Dask worker's) is
     # stopped by its worker, as any task is
