@@ -21,7 +21,7 @@
 # experiments".
 #
 # Repeats, so that each experiment lasts about 10 minutes at real speed.  Simulated trial
-# time, measured with the simulated driver (bbw_sim.run.simulated.run_trial, 3 seeds per
+# time, measured with the simulated driver (bbw_sim.timebase.simulated.run_trial, 3 seeds per
 # model and situation, scenarios/paper.yaml: lead brakes at 3-8 s, stopped_hold_s 0.5 s):
 # gentle-dry 21.8 s, gentle-wet 21.9 s, emergency-dry 10.1 s, emergency-wet 15.2 s, mean
 # 17.3 s; with estimate.trial_setup_s and estimate.rating_prompt_s below a trial takes
