@@ -310,7 +310,8 @@ def _refuse_existing(path: Path | None, option: str) -> None:
 
 
 def cmd_trial(args: argparse.Namespace) -> int:
-    from .trial import TrialSpec, load_config
+    from .trial import TrialSpec
+    from .config import load_config
 
     if args.monitor_udp is not None and args.rig is None:
         raise UserError("--monitor-udp needs --rig CONFIG: the monitor watches the real-time loop")
@@ -345,7 +346,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 def cmd_plant(args: argparse.Namespace) -> int:
     from .rig.plant import run_plant
-    from .trial import TrialSpec, load_config
+    from .trial import TrialSpec
+    from .config import load_config
 
     _refuse_existing(args.stats, "--stats")
     cfg = load_config(args.config_dir, args.scenario, args.rig)
@@ -357,7 +359,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from .bench.realtime import run_bench
-    from .trial import load_config
+    from .config import load_config
 
     _refuse_existing(args.json, "--json")
     cfg = load_config(args.config_dir, args.scenario, args.rig)
@@ -380,7 +382,7 @@ def cmd_init(args: argparse.Namespace) -> int:
 
 def cmd_session(args: argparse.Namespace) -> int:
     from .session.runner import run_session
-    from .trial import load_config
+    from .config import load_config
 
     if args.with_plant and args.rig == "sim":
         raise UserError("--with-plant needs --rig CONFIG (a real-time session on a bus)")
@@ -409,7 +411,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from .replay.check import replay
-    from .trial import load_config
+    from .config import load_config
 
     if args.with_motor_commands and args.can is None:
         raise UserError("--with-motor-commands goes with --can CONFIG")
@@ -489,7 +491,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_study(args: argparse.Namespace) -> int:
     from .study.runner import run_study, start_workers
-    from .trial import load_config
+    from .config import load_config
 
     start_workers(args.workers, args.dask)  # they warm up while the config and the protocol are read
 

@@ -15,7 +15,7 @@ sys.path.insert(0, str(REPO))
 
 @pytest.fixture(scope="session")
 def cfg():
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
 
     return load_config()
 

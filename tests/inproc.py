@@ -8,7 +8,8 @@ from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.plant import VirtualRig
 from bbw_sim.rig.protocol import NODE_RIG, new_session
 from bbw_sim.timebase.live.link import SimulatorLink
-from bbw_sim.trial import TrialSpec, load_config
+from bbw_sim.trial import TrialSpec
+from bbw_sim.config import load_config
 
 CFG = load_config(rig="ci")
 DT = CFG.dt

@@ -14,7 +14,7 @@ from scipy import stats
 from bbw_sim.analysis.sessions import analyze
 from bbw_sim.errors import UserError
 from bbw_sim.session.runner import run_session
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 EMERGENCIES = textwrap.dedent("""\
     name: emergencies

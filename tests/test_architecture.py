@@ -179,3 +179,19 @@ def test_the_log_row_is_the_csv_header():
     from bbw_sim.trial import COLUMNS, UNITS, LogRow
 
     assert COLUMNS == LogRow._fields and tuple(UNITS) == COLUMNS
+
+
+FILE_CALLS = {"open", "read_text", "read_bytes", "write_text", "write_bytes", "safe_load", "load_config"}
+
+
+@pytest.mark.parametrize("mod", sorted(m for m in MODULES if part_of(m) in ("trial", "models")))
+def test_the_core_reads_no_file(mod):
+    """The core receives a loaded SimConfig: config files are read in bbw_sim.config, never in the core."""
+    calls = set()
+    for node in ast.walk(ast.parse(MODULES[mod].read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Call):
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else ""
+            if name in FILE_CALLS:
+                calls.add(name)
+    assert not calls, f"{mod} calls {sorted(calls)}: the core must not read or write files"

@@ -33,7 +33,7 @@ from bbw_sim.rig.guard import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK
 from bbw_sim.rig.protocol import (COUNTER_MODULO, CRC8_CHECK_VALUE, CRC8_INIT, CRC8_POLY, CRC8_XOR_OUT,
                                   MAX_COUNTER_STEP, NODE_RIG, NODE_SIMULATOR, FaultCode, RigProtocol, TrialPhase,
                                   crc8_frame, crc8_sae_j1850)
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 from conftest import REPO_ROOT, _skip_or_fail
 
 HW_C = REPO_ROOT / "hw" / "c"

@@ -11,7 +11,7 @@ import pytest
 from conftest import CONFIG_DIR as DEFAULT_CONFIG_DIR
 from bbw_sim.config import default_path
 from bbw_sim.errors import ConfigError
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -27,7 +27,7 @@ from bbw_sim.config import (ControllerConfig, ControllerOverride, PlantConfig, R
                             TimingConfig, default_path, read_yaml, validate)
 from bbw_sim.config import loader
 from bbw_sim.errors import ConfigError
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGED_YAML = sorted(CONFIG_DIR.glob("*.yaml")) + sorted(default_path("scenarios").glob("*.yaml"))

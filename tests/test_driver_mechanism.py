@@ -22,7 +22,8 @@ from bbw_sim.models.pedal_feel import surface_from_config
 from bbw_sim.models.pedal_plant import PedalPlant, PlantState
 from bbw_sim.models.population import DriverTraits, TrialNoise, draw_driver, draw_trial, mean_driver
 from bbw_sim.timebase.simulated import run_trial
-from bbw_sim.trial import TrialSpec, load_config
+from bbw_sim.trial import TrialSpec
+from bbw_sim.config import load_config
 
 CFG = load_config()
 DRIVERS = range(1, 9)  # drawn drivers (0 is the mean driver), where a test looks across drivers

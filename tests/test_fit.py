@@ -25,7 +25,7 @@ from bbw_sim.cli import _pedal_feels, main
 from bbw_sim.config import PedalConfig, default_path, init_lab_folder, load
 from bbw_sim.errors import UserError
 from bbw_sim.models.pedal_feel import LinearFeel, booster_force_array
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 RNG_SEED = 20050113
 #: One fixed noise draw for the single-fit checks of eq. 10: each parameter of one draw misses its 95 %

@@ -18,7 +18,7 @@ from bbw_sim.models.brake import BrakeChain, BrakeState, brake_step
 from bbw_sim.models.driver import Mode
 from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import COLUMNS, TrialSpec
-from bbw_sim.trial.settings import load_config
+from bbw_sim.config import load_config
 
 CFG = load_config()
 #: the relative difference issue 12 allows between the two forms (they agree bit for bit today)

@@ -277,7 +277,7 @@ IMPOSSIBLE_CPU = 4095
 
 def test_the_live_run_warns_of_what_its_rig_config_asks_and_cannot_get(tmp_path):
     from bbw_sim.timebase.live.loop import realtime_options, realtime_warnings
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
 
     bad = load_config(rig=str(impossible_cpu_rig(tmp_path)))
     assert realtime_options(bad).cpus == frozenset({IMPOSSIBLE_CPU})

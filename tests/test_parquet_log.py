@@ -18,7 +18,8 @@ import pytest
 from test_session import SMALL, SMALL_TRIALS, bbw
 from bbw_sim.io.triallog import check_complete, read_marker, read_rows, rows_file
 from bbw_sim.timebase.simulated import run_logged_trial, run_trial
-from bbw_sim.trial import COLUMNS, UNITS, TrialSpec, load_config
+from bbw_sim.trial import COLUMNS, UNITS, TrialSpec
+from bbw_sim.config import load_config
 
 SPEC = TrialSpec(2, "emergency-wet", 3, 4)  # ABS cycling, the pedal pulsing: every column moves
 NINE_DIGITS_REL = 5e-9  # what a 9-digit CSV print can differ from the float64 it printed (relative)

@@ -21,7 +21,7 @@ from bbw_sim.errors import ConfigError, UserError
 from bbw_sim.session.protocol import (PAPER_SITUATIONS, PRACTICE, PlannedTrial, Protocol, breaks_after,
                                       estimated_duration_s, load_protocol, packaged_protocol, plan,
                                       resolve_protocol)
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 from bbw_sim.trial.spec import SEED_LIMIT
 
 PARK = default_path("scenarios", "park2005.yaml")

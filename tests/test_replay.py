@@ -19,7 +19,8 @@ from test_session import SMALL, SMALL_TRIALS, bbw
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.replay.check import check_trial, trial_folders
 from bbw_sim.timebase.simulated import run_logged_trial
-from bbw_sim.trial import COLUMNS, EXACT_COLUMNS, TrialSpec, load_config
+from bbw_sim.trial import COLUMNS, EXACT_COLUMNS, TrialSpec
+from bbw_sim.config import load_config
 
 
 

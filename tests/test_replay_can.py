@@ -26,7 +26,7 @@ from bbw_sim.errors import UserError
 from bbw_sim.rig.protocol import RigProtocol
 from bbw_sim.replay import can as replay_can
 from bbw_sim.replay.can import TRIAL_BLF, bus_is_virtual, play, play_frames, read_frames
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 PROTO = RigProtocol.from_dbc(DBC_PATH)
 MOTOR_COMMAND_ID = PROTO.frame_id("MotorCommand")
@@ -45,7 +45,7 @@ LISTEN_RCVBUF_BYTES = 16 << 20  # the listener's socket buffer: a stalled listen
 
 LISTENER = textwrap.dedent("""\
     import json, socket, sys, time
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
     from bbw_sim.rig.bus import open_bus
     rig, out = sys.argv[1], sys.argv[2]
     idle_s, timeout_s, rcvbuf = float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
@@ -77,7 +77,7 @@ LISTENER = textwrap.dedent("""\
 PLAYER = textwrap.dedent("""\
     import json, sys
     from pathlib import Path
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
     from bbw_sim.replay.can import play_frames
     folder, rig, speed, with_mc = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3]), sys.argv[4] == "1"
     r = play_frames(folder, load_config(None, None, rig), speed, with_motor_commands=with_mc)

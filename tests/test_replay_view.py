@@ -26,7 +26,8 @@ from bbw_sim.errors import UserError
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.replay.view import load_frames, refuse_frames_folder, show
 from bbw_sim.timebase.simulated import run_logged_trial
-from bbw_sim.trial import TrialSpec, load_config
+from bbw_sim.trial import TrialSpec
+from bbw_sim.config import load_config
 
 SPEC = TrialSpec(2, "emergency-dry", 0)  # about 12 s: the lead car brakes, ABS cycles, the car stops
 FAST = 25.0  # -, playback speed of the dummy display test

@@ -29,7 +29,7 @@ from buswatch import MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frames
 from conftest import DBC_PATH, REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _start_trial, _stop, bbw, wait_for_event
 
 CFG = load_config(rig="ci")

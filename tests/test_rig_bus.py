@@ -21,7 +21,7 @@ import time
 import pytest
 
 from bbw_sim.config import BusConfig
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT, _skip_or_fail
 from bbw_sim.errors import RigError
 from bbw_sim.rig import bus as B

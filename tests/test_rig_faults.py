@@ -30,7 +30,7 @@ from conftest import REPO_ROOT
 from bbw_sim.io.triallog import read_events, read_rows
 from bbw_sim.timebase.live.loop import SENT_STAMP
 from bbw_sim.timebase.live.link import PEDAL_STATE_ODD_FRAMES, REARM_WAIT_S, TORQUE_MISMATCH_TICKS
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 CFG = load_config(rig="ci")
 DT = CFG.dt

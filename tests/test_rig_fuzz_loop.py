@@ -11,7 +11,8 @@ from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.protocol import NODE_RIG
 from bbw_sim.timebase.live import SimulatorLink
 from bbw_sim.rig.plant import VirtualRig
-from bbw_sim.trial import TrialSpec, load_config
+from bbw_sim.trial import TrialSpec
+from bbw_sim.config import load_config
 
 CFG = load_config(rig="ci")
 SIM = load_protocol(CFG)

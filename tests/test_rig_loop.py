@@ -31,7 +31,8 @@ from bbw_sim.io.triallog import read_events, read_rows
 from bbw_sim.replay.check import check_trial, describe_difference
 from bbw_sim.timebase.simulated import run_trial
 from test_replay import edit
-from bbw_sim.trial import TrialSpec, load_config
+from bbw_sim.trial import TrialSpec
+from bbw_sim.config import load_config
 
 TRIAL_TIMEOUT_S = 90.0
 WATCHDOG_S = 0.005  # the 5 ms watchdog (config/rig*.yaml controller.watchdog_s, plant.yaml watchdog_s)
@@ -368,7 +369,8 @@ PAUSER = textwrap.dedent("""
     from pathlib import Path
     from bbw_sim.display.channels import DisplayEvent, EventKind
     from bbw_sim.timebase.live import LiveLoop
-    from bbw_sim.trial import TrialSpec, load_config
+    from bbw_sim.trial import TrialSpec
+    from bbw_sim.config import load_config
 
     class ScriptedDisplay:
         '''Stands in for the display process: the subject presses P at the polls given.'''
@@ -455,7 +457,8 @@ DYING = textwrap.dedent("""
     import json, multiprocessing, subprocess, sys, time
     from pathlib import Path
     from bbw_sim.timebase.live import LiveLoop
-    from bbw_sim.trial import TrialSpec, load_config
+    from bbw_sim.trial import TrialSpec
+    from bbw_sim.config import load_config
 
     class DisplayProcess:
         '''Stands in for the display: alive while a process of its own runs (the killer ends it).'''

@@ -233,7 +233,7 @@ def test_bad_protocols_and_resumes_are_one_line(tmp_path, small):
 def test_the_whole_park2005_protocol_runs_headless(tmp_path):
     """The paper's protocol, every block, the simulated subject in simulated time."""
     from bbw_sim.session.protocol import load_protocol, packaged_protocol, plan
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
 
     out = tmp_path / "logs"
     p = bbw("session", "--subject", "01", "--out", str(out), "--quiet")
@@ -289,7 +289,7 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
     import bbw_sim.display.loopside as loopside
     import bbw_sim.session.runner as runner
     from bbw_sim.timebase.simulated import run_logged_trial
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
 
     quick = tmp_path / "quick.yaml"
     quick.write_text(SMALL.replace("break_s: 300", "break_s: 0.2\nend_screen_s: 0").replace(
@@ -327,7 +327,7 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
 def test_a_rig_fault_stops_the_session_or_it_goes_on_as_the_protocol_says(tmp_path, small, monkeypatch, policy):
     import bbw_sim.session.runner as runner
     from bbw_sim.timebase.simulated import run_logged_trial
-    from bbw_sim.trial import load_config
+    from bbw_sim.config import load_config
 
     proto = tmp_path / "p.yaml"
     proto.write_text(SMALL.replace("break_s: 300", f"break_s: 300\non_rig_fault: {policy}"))

@@ -21,7 +21,8 @@ from bbw_sim.phases import Phase
 from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.session.scoring import road_score
 from bbw_sim.session.subject import Evidence, RoadJudge, trial_evidence
-from bbw_sim.trial import TrialSpec, load_config
+from bbw_sim.trial import TrialSpec
+from bbw_sim.config import load_config
 from bbw_sim.trial.row import COLUMNS
 
 CFG = load_config()

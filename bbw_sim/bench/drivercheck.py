@@ -46,7 +46,8 @@ class Job:
 
 
 def run_job(job: Job) -> dict:
-    from ..trial import TrialSpec, load_config
+    from ..trial import TrialSpec
+    from ..config import load_config
     from ..timebase.simulated import run_trial
 
     cfg = load_config()

@@ -33,7 +33,8 @@ from .. import console
 from ..config import default_path
 from ..display import EStopFlag, Phase, SharedSnapshot, Snapshot
 from ..rig import protocol as P
-from ..trial import PlantCore, SimCore, TrialSpec, load_config
+from ..trial import PlantCore, SimCore, TrialSpec
+from ..config import load_config
 
 REPEATS = 7  # timed batches per codec/display figure; the median of the batch means is reported
 LOOPS = 2000  # calls per batch: long enough that the clock's own cost (~0.1 us) does not matter

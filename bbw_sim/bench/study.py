@@ -33,7 +33,8 @@ from typing import Any, Callable, Sequence
 from .. import console
 from ..errors import EXIT_USER_ERROR, UserError
 from ..rt.procstat import usable_cpus
-from ..trial import SimConfig, TrialSpec, load_config
+from ..trial import SimConfig, TrialSpec
+from ..config import load_config
 
 #: Issue 12's target: this many drivers through the whole protocol ...
 TARGET_DRIVERS = 16

@@ -1,5 +1,6 @@
 """Configuration: schemas (:mod:`.schema`), one-line-error loading (:mod:`.loader`) and the
-packaged defaults and lab folders (:mod:`.files`).
+packaged defaults and lab folders (:mod:`.files`), and every file of one run loaded into
+one :class:`SimConfig` (:mod:`.simconfig`): the only package that reads config files.
 
 Every parameter has one home: a YAML file with its unit and source in a comment.
 """
@@ -11,3 +12,4 @@ from .loader import load, read_yaml, validate
 from .schema import *  # noqa: F401,F403 - the schemas are this package's vocabulary
 from .schema import _Strict  # noqa: F401 - for schemas elsewhere (display)
 from ..errors import ConfigError  # noqa: F401
+from .simconfig import RESOLVED_PARTS, SimConfig, from_resolved, load_config  # noqa: F401

@@ -140,7 +140,7 @@ class LoggedTrial:
 def load_trial(folder: Path) -> LoggedTrial:
     """A trial's log, its config and spec, checked to be a log this version can replay (one line if not)."""
     from ..io.triallog import read_rows, read_trial_events
-    from ..trial.settings import from_resolved
+    from ..config import from_resolved
 
     jsonl, csv_path = folder / TRIAL_JSONL, rows_file(folder)
     notes: list[str] = []

@@ -153,7 +153,7 @@ def load_frames(folder: Path, cfg: Any = None) -> ReplayFrames:
     width = _positive(_logged(ev, "vehicle", "lead_car", "width_m"))
     if rate is None or width is None:
         if cfg is None:
-            from ..trial import load_config
+            from ..config import load_config
 
             cfg = load_config()
         where = cfg.files.get("timing", "timing.yaml")

@@ -18,7 +18,7 @@ from ..models.impedance import ControllerParams, ControllerState, ImpedanceContr
 from ..models.lead_car import visual_angle
 from ..models.systems import brake_system
 from .row import LogRow
-from .settings import SimConfig
+from ..config import SimConfig
 from .spec import TrialSpec, trial_rngs
 from .world import VehicleWorld, WorldParams, WorldState, world_events, world_step
 

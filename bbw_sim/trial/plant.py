@@ -12,7 +12,7 @@ from ..models.driver import SimulatedDriver, Table, driver_command
 from ..models.pedal_plant import PedalPlant, PlantState, plant_step
 from ..models.population import draw_driver, draw_trial
 from ..models.systems import brake_system
-from .settings import SimConfig
+from ..config import SimConfig
 from .spec import TrialSpec, trial_rngs
 
 

@@ -18,7 +18,7 @@ from ..errors import UserError
 from ..models.population import MAX_DRIVER_INDEX
 
 if TYPE_CHECKING:
-    from .settings import SimConfig
+    from ..config import SimConfig
 
 SEED_LIMIT = 2**63  # seeds are integers in [0, 2^63)
 

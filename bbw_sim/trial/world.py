@@ -21,7 +21,7 @@ from ..models.vehicle import Cruise, WheelParams, WheelState, drive_torque, step
 from ..phases import Phase
 
 if TYPE_CHECKING:
-    from .settings import SimConfig
+    from ..config import SimConfig
 
 NAN = math.nan
 

@@ -1,5 +1,7 @@
 """Every config file one run reads, loaded and validated once: :class:`SimConfig`.
 
+The core (:mod:`bbw_sim.trial`) receives a loaded SimConfig and reads no file itself.
+
 The physics needs no rig file: the time step comes from ``timing.yaml`` and the
 controller from ``controller.yaml``.  A rig config (``--rig``) adds the bus and
 the DBC, and may override the controller with that rig's own values.
@@ -15,8 +17,11 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from .. import config as C
-from ..errors import UserError
+from . import schema as C
+from ..errors import ConfigError, UserError
+from .files import CONFIG_FILES, DEFAULT_SCENARIO, SCENARIO_SUBDIR, config_dir_or_default, default_path, \
+    resolve_relative, resolve_rig_path
+from .loader import load
 
 
 @dataclass(frozen=True)
@@ -78,22 +83,22 @@ def load_config(config_dir: str | Path | None = None, scenario: str | Path | Non
     ``config_dir`` defaults to the packaged defaults, ``scenario`` to the packaged
     ``paper.yaml``; ``rig`` (a path or a packaged name: lab, ci, ci-vcan) is optional.
     """
-    d = C.config_dir_or_default(config_dir)
-    files = {name: d / f"{name}.yaml" for name in C.CONFIG_FILES}
-    files["scenario"] = Path(scenario) if scenario is not None else C.default_path(C.SCENARIO_SUBDIR,
-                                                                                     C.DEFAULT_SCENARIO)
-    loaded = {k: C.load(_SCHEMAS[k], files[k]) for k in C.CONFIG_FILES}
-    sc = C.load(C.ScenarioConfig, files["scenario"])
+    d = config_dir_or_default(config_dir)
+    files = {name: d / f"{name}.yaml" for name in CONFIG_FILES}
+    files["scenario"] = Path(scenario) if scenario is not None else default_path(SCENARIO_SUBDIR,
+                                                                                     DEFAULT_SCENARIO)
+    loaded = {k: load(_SCHEMAS[k], files[k]) for k in CONFIG_FILES}
+    sc = load(C.ScenarioConfig, files["scenario"])
     rig_cfg = None
     if rig is not None:
-        files["rig"] = C.resolve_rig_path(rig)
-        rig_cfg = C.load(C.RigConfig, files["rig"])
-        files["dbc"] = C.resolve_relative(rig_cfg.dbc, files["rig"])
+        files["rig"] = resolve_rig_path(rig)
+        rig_cfg = load(C.RigConfig, files["rig"])
+        files["dbc"] = resolve_relative(rig_cfg.dbc, files["rig"])
         loaded["controller"] = rig_cfg.controller.apply(loaded["controller"])
     cfg = SimConfig(**loaded, scenario=sc, rig=rig_cfg, files=files)
     for name, s in cfg.scenario.situations.items():
         if s.road not in cfg.vehicle.surfaces:
-            raise C.ConfigError(files["scenario"], f"situations.{name}.road", s.road,
+            raise ConfigError(files["scenario"], f"situations.{name}.road", s.road,
                                 f"not a surface of {files['vehicle']}; known: {', '.join(sorted(cfg.vehicle.surfaces))}")
     return cfg
 
