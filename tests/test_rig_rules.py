@@ -711,3 +711,15 @@ def test_a_rig_applying_twice_the_command_is_caught_on_a_ramp_too():
             p.to_rig.append(p.sim.cue())
         p.tick()
     assert p.sim.fault == "torque_mismatch"
+
+
+def test_link_fault_reasons_are_one_table_logged_as_plain_names():
+    """Each reason carries its bus code, monitor number and fatality; a log holds its plain name."""
+    import json
+
+    from bbw_sim.timebase.live.reasons import FAULT_CODES, FAULT_NUMBERS, LinkFault
+
+    assert json.dumps({"reason": LinkFault.TORQUE_MISMATCH}) == '{"reason": "torque_mismatch"}'
+    assert f"{LinkFault.RIG_NOT_APPLYING}" == "rig_not_applying" and LinkFault.ESTOP.text == "estop"
+    assert FAULT_NUMBERS["estop"] == 2 and FAULT_CODES["torque_mismatch"] == LinkFault.TORQUE_MISMATCH.code
+    assert sorted(r.number for r in LinkFault) == list(range(1, len(LinkFault) + 1))

@@ -2,6 +2,7 @@
 
 * :mod:`.driver`    -- :class:`LiveLoop`: bus, log writer, scheduler, plant process; arm / tick /
   pause / abort; ``run(specs)`` for any number of trials;
+* :mod:`.reasons`   -- :class:`LinkFault`: why the link stops the torque, with its bus code and monitor number;
 * :mod:`.link`      -- :class:`SimulatorLink`: the per-tick link decision (watchdog, E-stop, rig
   fault, re-arm), frames in, frames out, no clock or bus;
 * :mod:`.phaselock` -- :class:`PhaseLock`: ticks placed just after the rig's PedalState arrivals;

@@ -56,6 +56,7 @@ from ...rig.protocol import COUNTER_MODULO, Fault, FaultCode, MotorFeedback, Ped
 from ...rig.protocol.senders import (BAD_FRAME_WINDOW_S, ECHO_DEPTH, RATE_WINDOW_PERIODS,  # noqa: F401
                                     RESYNC_GAP_PERIODS, EchoMemory, SenderWatch)
 from ...trial import LogRow, SimConfig, SimCore, TrialSpec
+from .reasons import FATAL, FAULT_CODES, FAULT_NUMBERS, LinkFault  # noqa: F401  (the tables, for importers)
 
 NAN = math.nan
 REARM_WAIT_S = 0.005  # s of enable=1 after a re-arm handshake before the handshake is tried again
@@ -75,24 +76,6 @@ SENT_RING = 128
 
 #: What :meth:`SimulatorLink.receive` returns for the bus's echo of a frame we sent.
 ECHO = object()
-
-#: Reasons that abort the run at once (someone else on the bus, or a rig that does what we did not ask).
-FATAL = frozenset({"foreign_sender", "second_rig_sender", "rig_frames_rejected", "implausible_stroke",
-                   "implausible_force", "rig_session", "torque_mismatch"})
-#: link fault reason -> the SimFault code the simulator sends while it lasts
-FAULT_CODES = {"pedal_state_watchdog": FaultCode.WATCHDOG, "motor_feedback_watchdog": FaultCode.WATCHDOG,
-               "estop": FaultCode.ESTOP, "rig_fault": FaultCode.INTERNAL,
-               "rig_not_applying": FaultCode.INTERNAL, "foreign_sender": FaultCode.SECOND_SENDER,
-               "second_rig_sender": FaultCode.SECOND_SENDER, "rig_frames_rejected": FaultCode.BAD_FRAME,
-               "implausible_stroke": FaultCode.OUT_OF_RANGE, "rig_session": FaultCode.SECOND_SENDER,
-               "torque_mismatch": FaultCode.TORQUE_MISMATCH, "implausible_force": FaultCode.OUT_OF_RANGE}
-#: link fault reason -> its number on the experimenter's live monitor and its UDP stream (README,
-#: "Watching a trial live"); fixed, so a plot means the same next year: a new reason gets the next number
-FAULT_NUMBERS = {None: 0, "pedal_state_watchdog": 1, "estop": 2, "rig_fault": 3, "rig_not_applying": 4,
-                 "foreign_sender": 5, "second_rig_sender": 6, "rig_frames_rejected": 7, "implausible_stroke": 8,
-                 "rig_session": 9, "torque_mismatch": 10, "motor_feedback_watchdog": 11,
-                 "implausible_force": 12}
-
 
 class SimulatorLink:
     """The simulator's end of one tick, without the clock or the bus (testable in-process)."""
@@ -240,7 +223,7 @@ class SimulatorLink:
         odd_stop = bool(f.end_stop) and margin < x < self._max_stroke_m - margin
         self._odd_stop = self._odd_stop + 1 if odd_stop else 0
         if self._odd_stop >= PEDAL_STATE_ODD_FRAMES:
-            self._fatal("implausible_stroke",
+            self._fatal(LinkFault.IMPLAUSIBLE_STROKE,
                         f"the rig reports an end stop at a stroke of {x * 1000:.1f} mm, {PEDAL_STATE_ODD_FRAMES} "
                         f"PedalStates in a row: the stroke sensor does not say where the pedal is")
         force = f.force_n
@@ -253,7 +236,7 @@ class SimulatorLink:
         odd = force < -self._force_margin_n or (at_rest and force > push_n + self._force_margin_n)
         self._odd_force = self._odd_force + 1 if odd else 0
         if self._odd_force >= PEDAL_STATE_ODD_FRAMES:
-            self._fatal("implausible_force",
+            self._fatal(LinkFault.IMPLAUSIBLE_FORCE,
                         f"the rig reports a pad force of {force:.1f} N " + (
                             "(a foot cannot pull the pad)" if force < 0 else
                             f"with the pedal at its rest stop, where the motor pushes back with {push_n:.1f} N") +
@@ -279,7 +262,7 @@ class SimulatorLink:
         """Remember a frame we sent, so that the bus's echo of it is not taken for another sender."""
         self._echo.sent(msg)
 
-    def _fatal(self, reason: str, detail: str) -> None:
+    def _fatal(self, reason: LinkFault, detail: str) -> None:
         if self.fatal is None:
             self.fatal = reason
             self.fatal_detail = detail
@@ -289,20 +272,20 @@ class SimulatorLink:
         if fid in self.own_ids:
             if self._echo.is_echo(msg):
                 return ECHO  # our own frame, looped back by the bus (udp_multicast does this)
-            self._fatal("foreign_sender", f"a frame with CAN ID 0x{fid:03X}, which only this simulator sends, "
+            self._fatal(LinkFault.FOREIGN_SENDER, f"a frame with CAN ID 0x{fid:03X}, which only this simulator sends, "
                                           f"came from another sender on the bus")
             return None
         watch = self.watch
         contiguous = msg.timestamp - watch.accepted_ts(fid) <= self._contiguous_s
         f = watch.decode(msg, now)
         if watch.rate:
-            self._fatal("second_rig_sender", f"{watch.rate_frames} frames on CAN ID 0x{fid:03X} within "
+            self._fatal(LinkFault.SECOND_RIG_SENDER, f"{watch.rate_frames} frames on CAN ID 0x{fid:03X} within "
                                              f"{RATE_WINDOW_PERIODS} periods: a second sender")
         if watch.stale:
-            self._fatal("second_rig_sender", f"a well-formed frame on CAN ID 0x{fid:03X} repeated an old "
+            self._fatal(LinkFault.SECOND_RIG_SENDER, f"a well-formed frame on CAN ID 0x{fid:03X} repeated an old "
                                              f"counter: a second sender of the rig's frames")
         if watch.rejected:
-            self._fatal("rig_frames_rejected", f"{watch.rejections} frames on CAN ID 0x{fid:03X} rejected within "
+            self._fatal(LinkFault.RIG_FRAMES_REJECTED, f"{watch.rejections} frames on CAN ID 0x{fid:03X} rejected within "
                                                f"{BAD_FRAME_WINDOW_S * 1000:.0f} ms ({self.rx.counts.as_dict()})")
         if f is None:
             return None
@@ -314,7 +297,7 @@ class SimulatorLink:
                 # most max_stroke_rate_m_s times the periods its counter says have passed
                 step = (f.counter - last.counter) % COUNTER_MODULO
                 if abs(f.stroke_m - last.stroke_m) > self.max_stroke_step_m * step:
-                    self._fatal("implausible_stroke",
+                    self._fatal(LinkFault.IMPLAUSIBLE_STROKE,
                                 f"PedalState stroke jumped {last.stroke_m * 1000:.1f} -> {f.stroke_m * 1000:.1f} mm "
                                 f"in {step} period(s), faster than controller.max_stroke_rate_m_s = "
                                 f"{self.cfg.controller.max_stroke_rate_m_s:g} m/s")
@@ -333,7 +316,7 @@ class SimulatorLink:
             self.feedback_t = now if off is None else min(now, msg.timestamp + off)  # its receive time
             if self.armed:
                 if f.session != self.proto.session and f.session != 0:
-                    self._fatal("rig_session", f"the rig is locked to session {f.session}, not ours "
+                    self._fatal(LinkFault.RIG_SESSION, f"the rig is locked to session {f.session}, not ours "
                                                f"({self.proto.session}): another simulator controls it")
                 applied = f.torque_applied_nm
                 consistent, lo, hi, what = self._torque_verdict(f.command_counter, applied)
@@ -342,7 +325,7 @@ class SimulatorLink:
                 if not consistent:
                     self._mismatch += 1
                     if self._mismatch >= TORQUE_MISMATCH_TICKS:
-                        self._fatal("torque_mismatch",
+                        self._fatal(LinkFault.TORQUE_MISMATCH,
                                     f"the rig applies {applied:+.2f} N*m naming command #{f.command_counter}, while "
                                     f"{what} asked for {lo:+.2f} to {hi:+.2f} N*m, {TORQUE_MISMATCH_TICKS} reports "
                                     f"in a row (a stuck or inverted drive, a foreign command, or a rig whose DBC "
@@ -380,22 +363,22 @@ class SimulatorLink:
         if self.fatal is not None:
             reason = self.fatal
         elif last is None or now - self.last_t > self.watchdog_s:
-            reason = "pedal_state_watchdog"
+            reason = LinkFault.PEDAL_STATE_WATCHDOG
         elif self.armed and not self.feedback_fresh(now):
-            reason = "motor_feedback_watchdog"
+            reason = LinkFault.MOTOR_FEEDBACK_WATCHDOG
         elif estop or self.estop or last.estop_pressed:
-            reason = "estop"
+            reason = LinkFault.ESTOP
         elif last.fault or not last.rig_ok:
             # the rig holds torque off: re-arm it ourselves only after its watchdog (our stall);
             # any other latched fault waits for the operator (hw/README.md, simulator rule 6)
             if self.rig_fault_code is FaultCode.WATCHDOG or self._operator_ok:
                 rearming = True
-            reason = "rig_fault"
+            reason = LinkFault.RIG_FAULT
         elif self.rig_fault or self._fault_seen:
             # a RigFault or fault bit since the last tick, even if a newer frame has cleared it
-            reason = "rig_fault"
+            reason = LinkFault.RIG_FAULT
         elif self._not_applying:
-            reason = "rig_not_applying"
+            reason = LinkFault.RIG_NOT_APPLYING
         self._fault_seen = False
         if rearming:
             if self._rearm_left == 0 and self._rearm_enable == 0:
@@ -418,7 +401,7 @@ class SimulatorLink:
                 self._rearm_enable += 1
                 if self._rearm_enable > self.rearm_wait_ticks:
                     self._rearm_enable = 0  # not released: try the handshake again
-            shown = "rig_fault"
+            shown = LinkFault.RIG_FAULT
         else:
             shown = reason
             if ok:
@@ -433,12 +416,12 @@ class SimulatorLink:
                                               if math.isfinite(self.last_t) else None}))
                 self.fault_since = t
                 self.fault_log.append(shown)
-                if shown == "pedal_state_watchdog":
+                if shown == LinkFault.PEDAL_STATE_WATCHDOG:
                     self.rx.resync()
             else:
                 self.events.append(("recovered", {"t_s": t, "reason": self.fault}))
             self.fault = shown
-        if shown == "estop":
+        if shown == LinkFault.ESTOP:
             self.estop = True  # latched for the rest of the trial
         if math.isnan(self.wall0):
             self.wall0 = now

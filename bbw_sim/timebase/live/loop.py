@@ -49,7 +49,8 @@ from ...rig.protocol import FaultCode, PedalState, new_session
 from ...rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions, probe_warnings
 from ...rt.procstat import cpu_seconds
 from ...trial import COLUMNS, EXACT_COLUMNS, SimConfig, TrialSpec
-from .link import ECHO, FAULT_CODES, FAULT_NUMBERS, FATAL, SimulatorLink
+from .link import ECHO, SimulatorLink
+from .reasons import FATAL, FAULT_CODES, FAULT_NUMBERS
 from .monitor import STATE_ARMING, STATE_IDLE, STATE_OPERATOR, STATE_PAUSED, STATE_RUNNING, UNKNOWN_FAULT
 from .operator import OperatorInput
 from .phaselock import PhaseLock

@@ -33,7 +33,7 @@ from typing import Any
 
 from ...rt.monitor import MonitorView, SharedMonitor
 from ...phases import Phase
-from .link import FAULT_NUMBERS
+from .reasons import FAULT_NUMBERS
 
 #: What the loop is doing (MonitorView.state, the stream's "state"); OPERATOR: arming, the rig latched for
 #: a reason only the operator may clear (the panel says to press Enter: the loop's own notice of it

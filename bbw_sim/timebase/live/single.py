@@ -8,13 +8,11 @@ from pathlib import Path
 
 from ... import console
 from ...errors import RigError, UserError
-from ...io.rtlog import start_resource_tracker
+from ...io.rtlog import HEALTH_REASONS, start_resource_tracker
 from ...trial import SimConfig, TrialSpec
 from .loop import LiveLoop, realtime_warnings
 from .monitor import MonitorProcess
 
-#: Abort reasons from the log writer (RealtimeLog.health): their detail line leads the message.
-LOG_REASONS = frozenset({"disk_full", "log_write_failed", "log_writer_died", "log_writer_stalled", "log_ring_dropped"})
 from ..stopping import EXIT_INTERRUPTED  # noqa: E402  (exit status after Ctrl-C / SIGTERM)
 
 
@@ -60,7 +58,7 @@ def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bo
                        f"disable frame sent; logs kept in {out}")
         return EXIT_INTERRUPTED
     if rep.aborted:
-        if rep.aborted in LOG_REASONS and rep.abort_detail:
+        if rep.aborted in HEALTH_REASONS and rep.abort_detail:
             raise RigError(f"{rep.abort_detail}: trial aborted at t={rep.abort_t_s:.3f} s (motor off); "
                            f"the rows written so far are kept in {out}")
         why = rep.aborted.replace('_', ' ') + (f": {rep.abort_detail}" if rep.abort_detail else "")
