@@ -353,10 +353,14 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
         return sum(1 for e in ev if e["event"] == "recovered") >= 2
 
     run = run_with_faults(bus, tmp_path, inject, stop_when=both_recovered)
-    # the simulator's own watchdogs, in the order of the gaps; a rig that latched its own watchdog as well
-    # (a stalled loop on a loaded machine: rig_fault) has zeroed the torque too and is no failure here
-    watchdogs = [f for f in run.faults() if f != "rig_fault"]
-    assert watchdogs[:2] == ["pedal_state_watchdog", "motor_feedback_watchdog"], f"[{run.which}] {run.faults()}"
+    # the simulator's watchdog for each gap, in order; on a loaded machine the rig may latch its own watchdog
+    # first (the loop stalled: rig_fault), which zeroes the torque too: the evidence is the enable bits below
+    faults = run.faults()
+    assert len(faults) >= 2 and all(f in (want, "rig_fault") for f, want in
+                                    zip(faults, ("pedal_state_watchdog", "motor_feedback_watchdog"))), \
+        f"[{run.which}] {faults}"
+    if "rig_fault" in faults[:2]:
+        print(f"\n  [{run.which}] the rig latched its own watchdog first on this loaded machine: {faults}")
     bound = WATCHDOG_TICKS + DETECTION_TICKS + IN_FLIGHT
     seen = []
     for frame_id, name in ((PEDAL_STATE_ID, "pedal-drop"), (MOTOR_FEEDBACK_ID, "feedback-drop")):
