@@ -29,7 +29,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	tools/ci-bus run -- sh -c '$(VENV)/bin/bbw-sim bench --rig "$$BBW_CI_RIG_CONFIG" --with-plant --seconds 10'
 
-# issue 12: trial-steps/s of one trial, of a study on one core and on all cores, the 16-driver study's wall time
+# trial-steps/s of one trial, of a study on one core and on all cores, the 16-driver study's wall time
 bench-study: $(STAMP)
 	$(PY) -m bbw_sim.run.studybench --drivers 16
 

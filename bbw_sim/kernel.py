@@ -17,8 +17,8 @@ and the real-time loop step the same source, and a test holds the two forms to 1
 
 ``error_model="numpy"``: a float division by zero gives inf or nan (IEEE 754) instead of raising
 ZeroDivisionError, so numba emits no test and branch before each division; a whole compiled trial
-runs about a quarter faster (20 trials: 270 to 196 ms, 2026-12-14) and every value is the same bit
-for bit (120 trials of Models 1-5 in the four situations).  The kernels guard the divisions that can
+runs faster (see the docs' benchmarks) and every value is the same bit for bit (the test of the two
+forms).  The kernels guard the divisions that can
 meet a zero (a gap of zero, a lead car at rest) and the schema bounds the configuration's divisors;
 were one still to divide by zero, the plain form would raise while the compiled form carried on with
 inf or nan, and the test of the two forms would tell them apart.

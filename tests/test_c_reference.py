@@ -3,7 +3,7 @@
 The codec is generated from the DBC with ``cantools generate_c_source`` into a
 temporary folder, compiled with hw/c/bbw_rig_guard.c into a shared library
 (gcc -std=c99 -Wall -Wextra -Werror) and loaded with ctypes.  Every vector (a
-genuine 1 kHz stream, each attack of issue 8, over-torque both ways, watchdog
+genuine 1 kHz stream, each attack of tests/test_rig_rules.py, over-torque both ways, watchdog
 and re-arm, slew ramps, DBC range boundaries, seeded random mixes) is fed to a
 :class:`CommandGuard` built as the plant builds it and to the C guard; after
 every frame the acceptance must agree, after every tick the applied torque (to

@@ -1,4 +1,4 @@
-"""The command line's holes of issue 8 (deliverable 7): each is one line on stderr, exit 2, no traceback,
+"""The command line's holes: each is one line on stderr, exit 2, no traceback,
 and nothing written.
 
 * an empty (or blank) path never means "the current folder": refused for every path option;

@@ -1,4 +1,4 @@
-"""Config safety (issue 8, deliverable 4): a typo cannot produce a dangerous value.
+"""Config safety: a typo cannot produce a dangerous value.
 
 * every rig-safety setting has a range in the schema: the value at each end of the range
   loads, the value just outside is refused (ControllerOverride, a rig's own values, has
@@ -113,7 +113,7 @@ def test_the_override_knows_every_controller_setting():
 
 
 def test_the_issues_typos_are_refused(cfgdir):
-    """issue 8: watchdog_s 1e9 kept torque on a 3 s old PedalState; control_rate_hz 1e9 hung, 0.001 'stopped'."""
+    """watchdog_s 1e9 would keep torque on a 3 s old PedalState; control_rate_hz 1e9 would hang, 0.001 'stop'."""
     for fname, key, value, allowed in [("controller.yaml", "watchdog_s", "1e9", "less than or equal to 0.02"),
                                        ("timing.yaml", "control_rate_hz", "1e9", "less than or equal to 5000"),
                                        ("timing.yaml", "control_rate_hz", "0.001", "greater than or equal to 100"),

@@ -1,4 +1,4 @@
-"""The E-stop key zeroes the torque command within one control tick (issue 4)."""
+"""The E-stop key zeroes the torque command within one control tick."""
 
 import os
 

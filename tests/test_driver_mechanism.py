@@ -1,4 +1,4 @@
-"""The simulated driver's mechanism (issue 9, item 3): the leg of sec. 2.2 and drivers that differ.
+"""The simulated driver's mechanism: the leg of sec. 2.2 and drivers that differ.
 
 These state the mechanism, not the paper's numbers: the same CNS command on a
 softer pedal gives a deeper and faster depression (equilibrium-point control

@@ -1,4 +1,4 @@
-"""``bbw-sim export`` (issue 11): a trial or a session as ASAM MDF 4 (asammdf) or Parquet (pyarrow).
+"""``bbw-sim export``: a trial or a session as ASAM MDF 4 (asammdf) or Parquet (pyarrow).
 
 Every file written is read back with the other side's own reader (``asammdf.MDF``,
 ``pyarrow.parquet.read_table``, pandas) and compared with trial.csv parsed here with

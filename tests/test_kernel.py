@@ -1,4 +1,4 @@
-"""One model code, two ways to run it (bbw_sim/kernel.py, issue 12): a whole trial compiled by numba
+"""One model code, two ways to run it (bbw_sim/kernel.py): a whole trial compiled by numba
 in one call gives the rows, events and summary of the same trial stepped tick by tick in Python.
 
 The compiled trial is :func:`bbw_sim.trial.fastloop.trial_loop`; the tick-by-tick one is
@@ -21,7 +21,7 @@ from bbw_sim.trial import COLUMNS, TrialSpec
 from bbw_sim.trial.settings import load_config
 
 CFG = load_config()
-#: the relative difference issue 12 allows between the two forms (they agree bit for bit today)
+#: the relative difference allowed between the two forms (they agree bit for bit today)
 REL_TOL = 1e-9
 # every model on every road and lead behaviour, and a few drivers of the population
 CASES = [(m, f"{lead}-{road}", seed, driver)

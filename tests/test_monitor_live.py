@@ -1,4 +1,4 @@
-"""The experimenter's live monitor on the CI bus against the virtual plant (issue 10, the live monitor):
+"""The experimenter's live monitor on the CI bus against the virtual plant:
 its UDP JSON stream, read by a listener inside the bus's network namespace (tools/ci-bus runs every
 command there, so 127.0.0.1 is that namespace's loopback), and the real-time warnings on the terminal.
 Counts and values, never durations."""

@@ -1,4 +1,4 @@
-"""A trial's rows as trial.parquet (issue 12: the study's logs): exact float64 columns with their units,
+"""A trial's rows as trial.parquet (the study's logs): exact float64 columns with their units,
 read by every reader the CSV is read by (replay --check, plot, export, fit, analyze), refused in one line
 when corrupt, and scored from memory in a session as the disk holds them.
 """

@@ -1,4 +1,4 @@
-"""The protocol file and its plan (issue 10, deliverable 1).
+"""The protocol file and its plan.
 
 * the packaged ``park2005`` loads against the packaged config; a bad protocol file is one
   ConfigError line naming the key (unknown key, wrong type, unknown model or situation);

@@ -1,4 +1,4 @@
-"""``bbw-sim replay --check`` (issue 11): a logged trial re-run from its inputs comes out exactly as logged,
+"""``bbw-sim replay --check``: a logged trial re-run from its inputs comes out exactly as logged,
 and a log whose one input or output was edited fails naming that column and row.
 
 The real-time half (a trial from the CI bus, and its edited copies) is in tests/test_rig_loop.py, which

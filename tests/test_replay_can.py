@@ -1,4 +1,4 @@
-"""``bbw-sim replay --can``: a real-time trial's raw frames played back onto the CI bus (issue 11).
+"""``bbw-sim replay --can``: a real-time trial's raw frames played back onto the CI bus.
 
 A short real-time trial against the virtual plant gives a real ``trial.blf``; it is played onto the
 test bus of tools/ci-bus (vcan0 where the kernel has it, else udp_multicast in the bbw-ci namespace)

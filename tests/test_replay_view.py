@@ -1,4 +1,4 @@
-"""``bbw-sim replay --display / --record-frames``: a logged trial drawn again as its subject saw it (issue 11).
+"""``bbw-sim replay --display / --record-frames``: a logged trial drawn again as its subject saw it.
 
 A simulated-time trial is run once with ``--record-frames`` (the frames its display hook drew);
 the replay of its log must give as many frames as the trial's length and display rate imply, and

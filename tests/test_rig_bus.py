@@ -1,6 +1,6 @@
 """The bus from config (bbw_sim/rig/bus.py) and a two-process round trip over tools/ci-bus.
 
-The round trip (DESIGN.md, "The CAN bus in tests") runs a rig echo and a
+The round trip (hw/README.md, "Testing without a rig") runs a rig echo and a
 simulator as two child processes on the test bus: the simulator sends
 MotorCommands at 1 kHz, the echo answers each with a PedalState whose stroke
 encodes the torque, then the simulator sends the disable frame.  Under

@@ -1,5 +1,5 @@
-"""Fuzzed frames into both ends of the loop never produce a torque outside the limits (issue 3),
-which are asymmetric (issue 8): up to the limit pushing the pedal back, a little pulling it down."""
+"""Fuzzed frames into both ends of the loop never produce a torque outside the limits,
+which are asymmetric: up to the limit pushing the pedal back, a little pulling it down."""
 
 import math
 

@@ -85,8 +85,8 @@ RIG_STALL_TICKS = 7  # the rig (its process) does not run for 7 ms: the simulato
 def test_a_slow_round_trip_after_a_rig_stall_is_not_taken_for_a_rig_that_does_not_apply():
     """The rig stalls, the simulator's watchdog sends enable=0, then torque comes back, while the
     rig's frames take 7 ms to reach the simulator (a loaded machine).  Until the rig's own frames
-    name an enable=1 command, its "drive off" is not a rig that ignores us (CI, 2026-12-14:
-    this aborted a trial as rig_not_applying)."""
+    name an enable=1 command, its "drive off" is not a rig that ignores us (else a trial on a
+    loaded machine is aborted as rig_not_applying)."""
     p = Pair(latency_ticks=LATE_TICKS)
     p.run(SETTLE_TICKS)
     p.run(RIG_STALL_TICKS, rig_runs=False)

@@ -1,5 +1,5 @@
-"""One trusted sender per direction (issue 8), in one process with every frame handed over
-(tests/inproc.py).  Each attack of the issue, on both ends: what the rig *applies* is read
+"""One trusted sender per direction, in one process with every frame handed over
+(tests/inproc.py).  Each attack, on both ends: what the rig *applies* is read
 from the rig (``Pair.applied``), what the simulator decides from its command frames.
 
 The same attacks run on the CI bus between processes in tests/test_rig_attacks.py.
@@ -25,7 +25,7 @@ from inproc import CFG, DT, Pair
 
 SETTLE_TICKS = 300
 ATTACK_TICKS = 300
-ATTACK_TORQUE_NM = -150.0  # what the issue's attacker commanded (pulls the pedal to the floor)
+ATTACK_TORQUE_NM = -150.0  # what the attacker commands (pulls the pedal to the floor)
 FLOOD_PER_TICK = 5  # 5 kHz of random payloads
 HARD_BRAKING_NM = 65.0  # N*m, the rig's torque once the simulated driver brakes hard (model 4, emergency)
 STALL_PAST_WATCHDOG_TICKS = 7  # the simulator stalls longer than the rig's 5 ms watchdog
@@ -383,7 +383,7 @@ def test_a_second_pedal_state_sender_is_fatal():
 
 
 def test_a_rig_applying_what_we_did_not_command_is_fatal():
-    """The issue's edited DBC: the rig reads the command at twice its scale and applies 142 N*m where
+    """An edited DBC: the rig reads the command at twice its scale and applies 142 N*m where
     the simulator commanded 71.  Its MotorFeedback says so; the simulator stops."""
     p = settled()
     encode = p.rig_proto.encode_motor_feedback
@@ -420,7 +420,7 @@ def test_rig_frames_lost_on_the_way_are_no_second_sender():
 
 
 # --------------------------------------------------------------------------- R1b, the exit burst, own IDs, R4
-GENUINE_NM = 4.32  # N*m, the genuine command of the audit's reproducer (/tmp/audit8/one_tick.py)
+GENUINE_NM = 4.32  # N*m, a genuine command of the trusted sender, beside the forged one
 FORGED_NM = 150.0  # N*m, within the push limit: only R1b stands between it and the pedal
 
 

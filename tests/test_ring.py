@@ -34,8 +34,7 @@ def _produce(spec: tuple, n: int) -> None:
 
 def test_another_process_reads_every_record_once_in_order():
     """A producer process as fast as it can against the draining consumer: every record arrives
-    exactly once, in order (CI, 2026-12-14: trial logs whose rows ran twice came from index words
-    read half written)."""
+    exactly once, in order (index words read half written would make a trial log's rows run twice)."""
     ring = ShmRing("d", STRESS_CAPACITY)
     try:
         p = mp.get_context("spawn").Process(target=_produce, args=(ring.spec(), STRESS_RECORDS))

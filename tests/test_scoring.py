@@ -1,4 +1,4 @@
-"""The scores of sec. 4.3 at their edges (issue 10, deliverable 3).
+"""The scores of sec. 4.3 at their edges.
 
 Road-condition estimate: +2 correct and certain, +1 correct and uncertain, 0 undeterminable,
 -1 incorrect and uncertain ("maybe dry" on a wet road, the paper's example), -2 incorrect and

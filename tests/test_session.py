@@ -1,4 +1,4 @@
-"""``bbw-sim session`` in simulated time (issue 10): layout, scores, crash safety, resume, bad input."""
+"""``bbw-sim session`` in simulated time: layout, scores, crash safety, resume, bad input."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""A real-time session on the CI bus against the virtual plant (issue 10): the simulated subject on
+"""A real-time session on the CI bus against the virtual plant: the simulated subject on
 the bus, each trial with its own plant process and seed, the session layout as in simulated time."""
 
 from __future__ import annotations

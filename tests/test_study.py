@@ -1,4 +1,4 @@
-"""``bbw-sim study`` (issue 12): a virtual replication end to end, one core with ``bbw-sim trial``,
+"""``bbw-sim study``: a virtual replication end to end, one core with ``bbw-sim trial``,
 Dask against in-process, kill -9 and resume, a lost worker, bad input.
 
 Nothing here is timed: the machine that runs the tests is busy; ``make bench-study`` measures."""
@@ -49,7 +49,7 @@ RUN_TIMEOUT_S = 900  # s, a generous bound on one study command (the machine is 
 POLL_S = 0.02  # s, how often a test looks at the study's folders while it runs
 WORKER_EXIT_S = 60  # s, a generous bound on a pool worker's death after its study's (never an assertion)
 VERDICTS = {AGREES, SAME_DIRECTION, DIFFERS, NA}
-REL_TOL = 1e-9  # issue 12: a study's trial equals the trial run alone to this, relative
+REL_TOL = 1e-9  # a study's trial equals the trial run alone to this, relative
 
 
 def bbw(*args: str) -> subprocess.CompletedProcess:

@@ -1,4 +1,4 @@
-"""The simulated subject's road judgement (issue 10, item 6): cues from what it felt, never the config.
+"""The simulated subject's road judgement: cues from what it felt, never the config.
 
 Evidence extraction recovers known force-against-stroke, deceleration-for-stroke and
 pulsation from synthetic log rows and reads no column the subject cannot perceive; the judge
@@ -190,8 +190,8 @@ def _felt(model: int, situation: str, seed: int, driver: int) -> Evidence:
 
 
 def test_the_simulated_subject_reads_model_4_better_than_models_1_and_5():
-    """Issue 10: "the simulated subject scores higher on Model 4 than on Model 1 over a few dozen
-    trials".  Each driver practises five trials (models and roads mixed, no feedback), then answers
+    """The simulated subject scores higher on Model 4 than on Model 1 over a few dozen trials.
+    Each driver practises five trials (models and roads mixed, no feedback), then answers
     after each of 16 trials (Models 1, 3, 4, 5 in the four situations); the mean road score per
     model over the drivers, the trials and the judges' perception noise.
 

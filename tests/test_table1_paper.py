@@ -1,4 +1,4 @@
-"""The paper's Table 1 checked against itself (issue 11): do its printed means, 95 % CIs and n give
+"""The paper's Table 1 checked against itself: do its printed means, 95 % CIs and n give
 its printed p-values?
 
 Sec. 4.4: "The mean values and the associated 95 % confidence intervals of the means (using

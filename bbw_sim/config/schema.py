@@ -483,7 +483,7 @@ WHOLE_RATIO_TOLERANCE = 1e-9
 #: Hz, control loop rate.  Our choice: at least 100 Hz (a 10 ms step is already a third
 #: of the hydraulics' 30 ms time constant and far too coarse for a haptic loop); at most
 #: 5 kHz (five times the 1 kHz default: each tick's work must fit in the period, and
-#: the issue's 1e9 hung the loop).
+#: a rate of 1e9 hung the loop).
 CONTROL_RATE_MIN_HZ = 100.0
 CONTROL_RATE_MAX_HZ = 5000.0
 #: Hz, display rate.  Our choice: at least 5 Hz (the paper's 20 Hz display must stay

@@ -1,6 +1,6 @@
 """The control loop's side of the display: publish a snapshot every 50th tick, poll the E-stop.
 
-The loop never waits for graphics (DESIGN.md, CHAI3D): :meth:`LoopDisplay.publish`
+The loop never waits for graphics (the haptic-loop rule, as in CHAI3D): :meth:`LoopDisplay.publish`
 writes a seqlock snapshot in shared memory (about a microsecond) and the
 display process draws it at its own 20 Hz.  :attr:`LoopDisplay.estop` is the
 lock-free flag the display's E-stop key sets; the loop reads it every tick.

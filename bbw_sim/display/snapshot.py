@@ -2,8 +2,8 @@
 
 The control loop publishes a :class:`Snapshot` every 50th tick (20 Hz) into a
 :class:`SharedSnapshot`; the display process reads the latest one when it draws
-a frame.  This is the CHAI3D rule of DESIGN.md: the haptic loop never waits for
-graphics, graphics reads a snapshot.
+a frame.  This is the rule of haptic frameworks such as CHAI3D: the haptic loop
+never waits for graphics, graphics reads a snapshot.
 
 :class:`SharedSnapshot` is a *seqlock* over a ``multiprocessing.RawArray`` of
 doubles (no lock, no syscall):
@@ -21,11 +21,9 @@ them in program order, so the protocol is exact there.  On weakly ordered CPUs
 display frame drawn from two neighbouring snapshots, never anything on the
 control side.
 
-Measured on the 2-vCPU development VM: ``write`` p50 0.5 us, p99 1 us; with
-``Snapshot(...)`` construction p50 0.9 us, p99 2.6 us (``python -m bbw_sim.run.microbench``
-prints the medians).  With a live display process reading the same cache line
-and writes 1 ms apart (``pytest -s tests/test_display_runner.py`` prints it): p50
-about 2 us.
+A ``write`` costs about a microsecond (``python -m bbw_sim.run.microbench`` prints
+the medians; with a live display process reading the same cache line,
+``pytest -s tests/test_display_runner.py`` prints it).
 """
 
 from __future__ import annotations

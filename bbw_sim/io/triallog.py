@@ -64,10 +64,9 @@ LOG_FORMAT = 2
 #: trial ends: exact, and about twenty times cheaper to write and read; for studies).  Both are log format 2.
 ROW_FORMATS = ("csv", "parquet")
 ROW_SUFFIX = {"csv": ".csv", "parquet": ".parquet"}
-#: How trial.parquet is written (measured on a 15 603-row trial, 2026-12-14): byte-stream-split columns
-#: without dictionaries, then lz4: 0.89 MB in 2.8 ms, against 1.47 MB in 15 ms with pyarrow's defaults;
-#: zstd 0.85 MB in 3.9 ms, snappy 1.02 MB in 2.2 ms, raw 3.25 MB in 1.8 ms.  No column statistics: no
-#: reader of ours uses them.
+#: How trial.parquet is written: byte-stream-split columns without dictionaries, then lz4: smaller and
+#: several times faster to write than pyarrow's defaults, nearly as small as zstd and faster (see the
+#: docs' benchmarks).  No column statistics: no reader of ours uses them.
 PARQUET_OPTIONS = {"compression": "lz4", "use_dictionary": False, "column_encoding": "BYTE_STREAM_SPLIT",
                    "write_statistics": False}
 #: A trial's Parquet file is at most this times its raw float64 values plus this many bytes (lz4 grows
@@ -177,10 +176,10 @@ def _drop_cached(fd: int) -> None:
     """Tell the kernel that the (fsynced, so clean) pages of ``fd`` are not needed again soon
     (``POSIX_FADV_DONTNEED``): a study writes about 1.3 GB of trial logs that nothing reads back while it
     runs; kept, they would push other files out of the cache, and each new trial would be copied into
-    fresh page-cache pages, which on a virtual machine cost about 8 ms of CPU per MB the first time the
-    guest touches them (measured here, 2026-12-14: 600 files of 0.9 MB, 3.1 s of system time kept and
-    0.3 s dropped).  The pages are clean, so dropping them writes nothing and does not wait.  A reader
-    later reads the file from the disk as usual.  Where the call does not exist, nothing."""
+    fresh page-cache pages, which on a virtual machine cost system time the first time the guest touches
+    them (far less with the pages dropped).  The pages are clean, so dropping them writes nothing and
+    does not wait.  A reader later reads the file from the disk as usual.  Where the call does not
+    exist, nothing."""
     if hasattr(os, "posix_fadvise"):
         with contextlib.suppress(OSError):
             os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_DONTNEED)
@@ -353,7 +352,7 @@ class ParquetRowFile:
         else:
             data = np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(self.columns)))
         # required (not nullable) columns: a NaN is a value, never a null, and a column without nulls needs no
-        # definition levels (0.4 ms less a trial to encode, measured 2026-12-14)
+        # definition levels (less to encode)
         fields = [pa.field(c, pa.float64(), nullable=False, metadata={"unit": self.units.get(c, "")})
                   for c in self.columns]
         schema = pa.schema(fields, metadata={"bbw_sim_log_format": str(LOG_FORMAT)})

@@ -84,8 +84,8 @@ def plant_step(c: PedalPlant, s: PlantState, motor_torque_nm: float, x0: float, 
         fc = contact_force(leg, xf - xp, vf - vp)
         # Coulomb friction F_c sign(v), regularised as F_c u / sqrt(1 + u^2) with u = v / v_s: like
         # F_c tanh(u) (which it replaced in 0.6), slope F_c / v_s at rest and +-F_c far from it (within
-        # 0.15 N of tanh's at F_c = 2 N); but no libm call: tanh, five times a tick, was a third of a
-        # compiled trial (610 to 370 ns a tick on one core, measured 2026-12-15)
+        # 0.15 N of tanh's at F_c = 2 N); but no libm call: tanh, five times a tick, was a large share of
+        # a compiled trial's time
         u = vp / c.smoothing_m_s
         f = fc + f_motor - c.coulomb_n * u / math.sqrt(1.0 + u * u) - c.viscous_n_s_per_m * vp
         if xp < 0.0:

@@ -1,4 +1,4 @@
-"""The CAN bus from configuration (DESIGN.md: python-can's one ``Bus`` interface, chosen by config).
+"""The CAN bus from configuration: python-can's one ``Bus`` interface, the interface chosen by config.
 
 Public API::
 
@@ -14,8 +14,8 @@ Any python-can interface works (``socketcan``, ``udp_multicast``, ``pcan``,
 together with the interface-specific keys in ``bus.extra``.
 
 The ``udp_multicast`` interface is refused unless this process's network
-namespace has no interface but the loopback (DESIGN.md, "The CAN bus in
-tests": multicast sent in the machine's own namespace would leave the
+namespace has no interface but the loopback (hw/README.md, "Testing without a
+rig"): multicast sent in the machine's own namespace would leave the
 machine).  ``tools/ci-bus run -- CMD`` runs CMD in the private ``bbw-ci``
 namespace, which has only ``lo``.
 """

@@ -20,12 +20,12 @@ from typing import Protocol, runtime_checkable
 #: Default time before a deadline at which :meth:`MonotonicClock.sleep_until`
 #: stops sleeping in the kernel and starts spinning, in seconds.  It has to
 #: cover the wake-up latency of ``time.sleep`` (timer slack is 50 us for an
-#: ordinary thread; DESIGN.md measured a plain-sleep p99 lateness of about
-#: 160 us on this kind of machine).  The price is that much busy CPU per tick.
+#: ordinary thread, and a plain sleep's p99 lateness is larger still;
+#: ``tools/bench-scheduler`` shows a machine's figures).  The price is that much busy CPU per tick.
 #: Keep it well below (period - compute time): a SCHED_FIFO thread that never
 #: sleeps is throttled by the kernel (sched_rt_runtime_us, 950 ms per second by
-#: default), which shows up as a 50 ms stall every second (measured here with a
-#: 1000 us margin at 1 kHz).
+#: default), which shows up as a 50 ms stall every second (as a 1000 us margin
+#: at 1 kHz does).
 DEFAULT_SPIN_MARGIN_S = 200e-6
 
 _NS_PER_S = 1_000_000_000

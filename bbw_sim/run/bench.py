@@ -3,7 +3,7 @@
 Prints tick lateness p50/p99/p99.9/max, overruns per 10^4 ticks, the round
 trip (PedalState sent by the plant -> the MotorCommand answering it, received
 by the plant) p50/p99/max, tick compute p50/p99, CPU use of each process and
-frames rejected -- against the targets of issue 3.  Never a mean.  Then the
+frames rejected -- against the loop's targets (:data:`TARGETS`).  Never a mean.  Then the
 in-process costs of :mod:`.microbench` (codec, display hand-over, one physics
 tick), medians without targets; ``--json`` has them under ``in_process_us``.
 """
@@ -24,7 +24,7 @@ from ..errors import UserError
 from ..io.triallog import write_new
 from ..trial import SimConfig, TrialSpec
 
-TARGETS = {  # issue 3's targets
+TARGETS = {  # what the 1 kHz loop must meet on the rig
     "lateness_p99_us": 50.0,
     "lateness_p99_9_us": 250.0,
     "overruns_per_10k": 1.0,

@@ -20,8 +20,9 @@ from the practice trials' logs, and each judgement draws its perception noise
 from (session seed, trial index), so a resumed session ends with the summary of
 an uninterrupted one.
 
-Today the session runs in simulated time (``--rig sim``); a real-time session on
-a rig, with the display's prompts and breaks, is the next part of issue 10.
+A session runs in simulated time (``--rig sim``) or in real time on a rig
+(``--rig CONFIG``), where the display puts the road question, the practice
+prompt and the breaks to a person.
 """
 
 from __future__ import annotations

@@ -377,9 +377,9 @@ def _small_pages() -> Iterator[None]:
     """numpy asks the kernel for transparent huge pages for every array of 4 MB or more (madvise:
     ``NUMPY_MADVISE_HUGEPAGE``).  A trial's column array is 12.5 MB (60 s at 1 kHz, 26 columns), of
     which a 17 s trial writes 3.6 MB spread over the whole span (one stretch per column), so every trial
-    has the kernel zero the whole span afresh, 2 MB at a time.  perf of the 16-driver study: the
-    kernel's clear_page took 2.9 % of all CPU samples, 1.1 % with this off.  The drivers run with it
-    off; numpy's setting is restored after (this process may be a test's, or a Dask worker's)."""
+    has the kernel zero the whole span afresh, 2 MB at a time (the kernel's clear_page shows in a
+    profile of a study; far less with this off).  The drivers run with it off; numpy's setting is
+    restored after (this process may be a test's, or a Dask worker's)."""
     from numpy._core import multiarray
 
     setter = getattr(multiarray, "_set_madvise_hugepage", None)

@@ -15,7 +15,7 @@ machine is slower, and nothing here is a timed test):
 4. **the study on one core** (``--one-core-drivers`` drivers, in-process, the process held to
    one CPU: the session and the thread closing its trials share it) and **on every
    core** (``--drivers`` drivers, one worker process per core): trial-steps per second and
-   the wall time, against the target of issue 12 (16 drivers in 20 s on 2 cores).
+   the wall time, against the target (16 drivers in 20 s on 2 cores).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from ..errors import EXIT_USER_ERROR, UserError
 from ..rt.procstat import usable_cpus
 from ..trial import SimConfig, TrialSpec, load_config
 
-#: Issue 12's target: this many drivers through the whole protocol ...
+#: The target: this many drivers through the whole protocol ...
 TARGET_DRIVERS = 16
 #: ... in at most this long on a 2-core machine, with the per-trial logs written.
 TARGET_WALL_S = 20.0  # s

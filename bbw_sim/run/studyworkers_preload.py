@@ -37,8 +37,8 @@ def _warm() -> None:
 
 
 # No collections while warming up: the imports make some 270 000 objects and almost no garbage (1 500
-# objects left for the cycle collector), yet its passes over them took 15 % of the warm-up (1.52 to 1.29 s,
-# median of eight each, 2026-12-15).  Python's documentation for gc.freeze gives this recipe for a process
+# objects left for the cycle collector), yet its passes over them are a noticeable share of the warm-up.
+# Python's documentation for gc.freeze gives this recipe for a process
 # that forks: disable early, freeze before the fork, enable for the children.
 gc.disable()
 try:

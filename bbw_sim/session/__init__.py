@@ -1,4 +1,4 @@
-"""A subject's whole session (issue 10): the protocol and its seeded, resumable plan
+"""A subject's whole session: the protocol and its seeded, resumable plan
 (:mod:`.protocol`), the scores of section 4.3 (:mod:`.scoring`), and the runner that
 puts a subject through the plan.
 

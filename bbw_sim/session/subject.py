@@ -1,4 +1,4 @@
-"""The simulated subject's answer to the road question (issue 10, item 6).
+"""The simulated subject's answer to the road question.
 
 After each braking situation the subject is asked whether the road was dry or wet/icy and
 answers on the five-point scale of sec. 4.3 (1 definitely dry ... 5 definitely wet/icy).  The

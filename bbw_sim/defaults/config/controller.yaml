@@ -9,7 +9,7 @@ max_torque_nm: 150.0             # N*m, push limit: never commanded beyond this 
 max_pull_torque_nm: 2.5          # N*m, pull limit: the most the motor may pull the pedal toward the floor (negative torque): 10 N at the pad with the 0.25 m lever arm (our choice: well below the weight of a relaxed foot resting on a pedal; only for friction/inertia compensation and the vibration overlay)
 max_slew_nm_per_s: 20000.0       # N*m/s, torque slew limit (rig safety, our choice)
 velocity_filter_cutoff_hz: 40.0  # Hz, first-order low-pass on the differentiated stroke (our choice)
-watchdog_s: 0.005                # s, no valid PedalState for this long: zero torque and a fault (issue 3)
+watchdog_s: 0.005                # s, no valid PedalState for this long: zero torque and a fault
 max_stroke_rate_m_s: 5.0         # m/s, a PedalState whose stroke changes faster than this between consecutive frames is implausible (spoofed or a broken sensor): a fault (our choice: over twice the simulated leg's fastest emergency application, 2.2 m/s)
 # The simulator's check of the torque the rig reports applying (MotorFeedback; hw/README.md, simulator
 # rule 9): it must lie within what the commands of the last torque_lag_s allow, give or take

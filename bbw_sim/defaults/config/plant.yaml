@@ -6,7 +6,7 @@ coulomb_friction_n: 2.0          # N, pivot and motor friction at the pad (our c
 viscous_friction_n_s_per_m: 5.0  # N*s/m, at the pad (our choice)
 end_stop_stiffness_n_per_m: 1000000.0 # N/m, rubber end stops at 0 and max stroke (our choice)
 end_stop_damping_n_s_per_m: 800.0     # N*s/m, damping ratio ~0.5 with the pedal mass (our choice)
-watchdog_s: 0.005                # s, no MotorCommand for this long: the plant drops torque (issue 3)
+watchdog_s: 0.005                # s, no MotorCommand for this long: the plant drops torque
 torque_limit_nm: 150.0           # N*m, the drive's push limit: whatever MotorCommand arrives, the plant applies at most this (equal to controller.yaml's max_torque_nm; our choice)
 pull_limit_nm: 2.5               # N*m, the drive's pull limit toward the floor (equal to controller.yaml's max_pull_torque_nm; our choice)
 max_slew_nm_per_s: 20000.0       # N*m/s, the drive's torque slew limit (equal to controller.yaml's, so an in-limit command is applied exactly)

@@ -7,5 +7,5 @@ bus:
   interface: udp_multicast
   channel: 239.74.163.2          # IPv4 multicast group; only ever used inside the private namespace
   bitrate: 1000000               # bit/s; ignored by udp_multicast, kept equal to the real rig
-loop_cpu: 0                       # the CPU the 1 kHz loop is pinned to; the plant takes the other (plant.yaml). Measured: p99 lateness 20 -> 5 us
-lock_memory: false               # the CI bus needs no mlockall (the figures in README were measured without)
+loop_cpu: 0                       # the CPU the 1 kHz loop is pinned to; the plant takes the other (plant.yaml): a pinned loop is late less often
+lock_memory: false               # the CI bus needs no mlockall (its timing figures are met without)

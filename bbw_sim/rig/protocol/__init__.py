@@ -1,8 +1,8 @@
 """The pedal rig's CAN protocol, with the layout read from ``hw/pedal_rig.dbc``.
 
 The DBC file is the single source of truth for IDs, bit positions, scaling,
-limits, units and enumerations (DESIGN.md, "Codebases worth imitating":
-cantools).  Nothing here declares a bit position: at start-up
+limits, units and enumerations (hw/README.md, "Frames"), read as cantools
+reads it.  Nothing here declares a bit position: at start-up
 :meth:`RigProtocol.from_dbc` reads the DBC with cantools and compiles each
 message into a :class:`FrameLayout` (start bit, length, signedness, scale,
 offset, raw limits) that packs and unpacks with integer shifts.  The compiled
@@ -44,16 +44,13 @@ Public API::
     rx.counts                # FrameCounts: accepted, ignored, lost and rejections by reason
     rx.resync()              # after your watchdog fired: accept the next counter, whatever it is
 
-Measured on the build machine (``python -m bbw_sim.run.microbench``, also printed
-by ``bbw-sim bench``): encode about 2 us (MotorCommand) and 3.5 us (PedalState)
-including the can.Message; validate + decode about 2 us (MotorCommand) and 3 us
-(PedalState); an unrelated ID costs about 0.1 us.  cantools alone: strict
-encode about 5-11 us before counter and checksum, decode 1.4-2.6 us without any
-checks.
+What each costs, beside cantools' own encode and decode, is printed by
+``python -m bbw_sim.run.microbench`` (and by ``bbw-sim bench``); see the docs'
+benchmarks.
 
 Encoders raise :class:`ValueError` for NaN, infinite or out-of-range values:
-the caller must never send such a frame (DESIGN.md: "NaN or out-of-range values
-are a fault, never a torque").  Every encode advances that frame's counter, so
+the caller must never send such a frame (NaN or out-of-range values are a
+fault, never a torque).  Every encode advances that frame's counter, so
 two calls never produce a repeat (a repeat would be rejected as stale).  One
 :class:`RigProtocol` belongs to one sending thread; it is not thread-safe.
 

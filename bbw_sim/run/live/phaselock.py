@@ -1,8 +1,8 @@
 """Keeping the loop's ticks just after the rig's PedalState arrivals: :class:`PhaseLock`.
 
 With the tick placed ``margin`` after each arrival, the MotorCommand answering
-a PedalState leaves within the same period (round trip p99 1.02 ms -> 0.34-0.39
-ms measured on the CI bus, README "Bench").
+a PedalState leaves within the same period (the round trip stays well inside one
+period; see the docs' benchmarks).
 """
 
 from __future__ import annotations
