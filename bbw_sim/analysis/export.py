@@ -149,7 +149,7 @@ def _header(csv_path: Path) -> list[str]:
     except OSError as exc:
         raise LogError(f"cannot read {csv_path}: {exc.strerror}") from None
     try:
-        text = first.decode("utf-8")
+        text = first.decode("utf-8-sig")  # a byte-order mark before the header is not part of its first name
     except UnicodeDecodeError:
         raise LogError(f"{csv_path} line 1 is not UTF-8 text (corrupt log)") from None
     if not text.endswith("\n"):
@@ -191,6 +191,7 @@ def _columns_json_units(p: Path, data: bytes) -> dict[str, str]:
 
 def _session_trials(ses: Path, summary: bytes, notes: list[str]) -> list[_Trial]:
     p = ses / "summary.csv"
+    summary = summary.removeprefix(b"\xef\xbb\xbf")  # a UTF-8 byte-order mark is not part of the first column's name
     try:
         text = summary.decode("utf-8")
     except UnicodeDecodeError as exc:

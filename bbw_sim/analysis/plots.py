@@ -135,7 +135,7 @@ def plot_session(folder: str | Path, out: str | Path) -> Path:
 
     folder, out = Path(folder), Path(out)
     try:
-        with open(folder / "summary.csv", newline="", encoding="utf-8") as f:
+        with open(folder / "summary.csv", newline="", encoding="utf-8-sig") as f:  # with or without a byte-order mark
             rows = [r for r in csv.DictReader(f) if r["block"] != "practice"]
     except (OSError, UnicodeDecodeError, csv.Error, KeyError) as exc:
         raise UserError(f"cannot read {folder / 'summary.csv'}: {exc}") from None

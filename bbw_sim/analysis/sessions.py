@@ -85,7 +85,7 @@ def read_sessions(paths: Iterable[str | Path]) -> Analysed:
         subject = str(info.get("subject", ses.parent.name.removeprefix("sub-")))
         csv_path = ses / "summary.csv"
         try:
-            text = csv_path.read_text(encoding="utf-8")
+            text = csv_path.read_text(encoding="utf-8-sig")  # a byte-order mark skipped, CR LF read as one newline
         except (OSError, UnicodeDecodeError) as exc:
             out.problems.append(f"{csv_path}: cannot be read ({exc})")
             continue

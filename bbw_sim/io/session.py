@@ -188,7 +188,7 @@ class SessionFolder:
         p = self.path / SUMMARY_CSV
         if not p.exists():
             return []
-        text = p.read_text(encoding="utf-8")
+        text = p.read_text(encoding="utf-8-sig")  # a byte-order mark is skipped; CR LF is read as one newline
         if text and not text.endswith("\n"):
             text = text[: text.rfind("\n") + 1]  # a torn last row: its trial runs again
         return list(csv.DictReader(io.StringIO(text)))
@@ -214,7 +214,7 @@ def update_participants(out: Path, subject: str, fields: dict[str, Any]) -> None
     rows: list[dict[str, str]] = []
     header = ["participant_id"]
     if p.exists():
-        with open(p, encoding="utf-8", newline="") as f:
+        with open(p, encoding="utf-8-sig", newline="") as f:  # a byte-order mark is not part of a name
             r = csv.DictReader(f, delimiter="\t")
             header = list(r.fieldnames or header)
             rows = list(r)

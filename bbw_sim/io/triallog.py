@@ -81,6 +81,8 @@ DISK_FULL_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 # the characters "%.9g" writes (digits, sign, point, exponent, nan, inf), the comma and the newline
 _CSV_CHARS = "0123456789+-.eEnaif,\n"
 _NOT_CSV = str.maketrans("", "", _CSV_CHARS)
+#: The UTF-8 byte-order mark some tools write at the start of a text file; the readers skip it
+_BOM = b"\xef\xbb\xbf"
 
 
 class LogWriteError(LogError):
@@ -618,15 +620,21 @@ class Events(list):
 
 
 def _read_text(p: Path) -> str:
+    """The text of a log file, each line ended by a bare newline (LF): a UTF-8 byte-order mark at its
+    start is dropped and each CR LF line end (as Python's ``csv`` module and Windows tools write) read as
+    one LF.  A lone CR stays: a CR LF cut after its CR is a last line without its newline
+    (:func:`_cut_tail`), and a CR anywhere else is not part of a number (corrupt log)."""
     try:
         data = p.read_bytes()
     except OSError as exc:
         raise LogError(f"cannot read {p}: {exc.strerror}") from None
+    data = data.removeprefix(_BOM)
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
         raise LogError(f"{p} line {line} is not UTF-8 text (corrupt log)") from None
+    return text.replace("\r\n", "\n") if "\r" in text else text
 
 
 def _cut_tail(text: str, p: Path, notes: list[str], what: str) -> str:
@@ -659,7 +667,7 @@ def _refuse_newer(jsonl: Path) -> None:
     """:func:`log_format` of the trial event on the first line of ``jsonl``, if there is one."""
     try:
         with open(jsonl, "rb") as f:
-            first = json.loads(f.readline().decode("utf-8"))
+            first = json.loads(f.readline().decode("utf-8-sig"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return  # no such file, or not readable: read_events says what is wrong with it
     if isinstance(first, dict) and first.get("event") == "trial":
