@@ -14,6 +14,7 @@ import textwrap
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import yaml
 
@@ -23,8 +24,6 @@ from bbw_sim.io.session import SessionFolder, update_participants
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.run.session import run_session
 from bbw_sim.trial import load_config
-
-import pyarrow.parquet as pq  # noqa: E402 - a required dependency (pyproject.toml)
 
 TINY = textwrap.dedent("""\
     name: tiny
