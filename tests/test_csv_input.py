@@ -23,7 +23,7 @@ from bbw_sim.errors import LogError
 from bbw_sim.io.session import SessionFolder, update_participants
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.session.runner import run_session
-from bbw_sim.trial import load_config
+from bbw_sim.config import load_config
 
 TINY = textwrap.dedent("""\
     name: tiny
