@@ -35,7 +35,8 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..errors import UserError
-from .triallog import DISK_FULL_ERRNOS, LogWriteError, fsync_folder
+from .files import append_synced, write_atomic
+from .triallog import fsync_folder
 
 #: A subject label: BIDS labels are letters and digits only (no path characters, spaces, dashes).
 SUBJECT_LABEL = re.compile(r"[A-Za-z0-9]{1,64}")
@@ -55,37 +56,6 @@ def check_subject(subject: str) -> str:
         raise UserError(f"bad subject id {subject!r}: use 1-64 letters and digits only (a BIDS label: "
                         f"no spaces, dashes, dots or path characters)")
     return subject
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        try:
-            tmp.unlink()
-        except OSError:
-            pass
-        if exc.errno in DISK_FULL_ERRNOS:
-            raise LogWriteError(path, exc) from None
-        raise UserError(f"cannot write {path}: {exc.strerror}") from None
-    fsync_folder(path.parent)
-
-
-def _append_synced(path: Path, text: str) -> None:
-    try:
-        with open(path, "a", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-    except OSError as exc:
-        if exc.errno in DISK_FULL_ERRNOS:
-            raise LogWriteError(path, exc) from None
-        raise UserError(f"cannot write {path}: {exc.strerror}") from None
 
 
 class SessionFolder:
@@ -153,7 +123,7 @@ class SessionFolder:
 
     # ------------------------------------------------------------ files
     def write_session(self, info: dict[str, Any]) -> None:
-        _write_atomic(self.path / SESSION_JSON, json.dumps(info, indent=1, sort_keys=False) + "\n")
+        write_atomic(self.path / SESSION_JSON, json.dumps(info, indent=1, sort_keys=False) + "\n")
 
     def read_session(self) -> dict[str, Any]:
         p = self.path / SESSION_JSON
@@ -165,7 +135,7 @@ class SessionFolder:
             raise UserError(f"{p} cannot be read ({exc}): corrupt session file") from None
 
     def event(self, name: str, **fields: Any) -> None:
-        _append_synced(self.path / SESSION_EVENTS, json.dumps({"event": name, **fields}) + "\n")
+        append_synced(self.path / SESSION_EVENTS, json.dumps({"event": name, **fields}) + "\n")
 
     def start_summary(self, columns: Sequence[str]) -> None:
         """The header row, unless summary.csv already has a whole one: also on --resume, since a session
@@ -176,12 +146,12 @@ class SessionFolder:
         except FileNotFoundError:
             has_header = False
         if not has_header:
-            _write_atomic(p, ",".join(columns) + "\r\n")
+            write_atomic(p, ",".join(columns) + "\r\n")
 
     def append_summary(self, columns: Sequence[str], row: dict[str, Any]) -> None:
         buf = io.StringIO()
         csv.writer(buf).writerow(["" if row.get(c) is None else row[c] for c in columns])
-        _append_synced(self.path / SUMMARY_CSV, buf.getvalue())
+        append_synced(self.path / SUMMARY_CSV, buf.getvalue())
 
     def read_summary(self) -> list[dict[str, str]]:
         """The completed trials' rows (a last line cut by a crash is ignored: it was never complete)."""
@@ -194,7 +164,7 @@ class SessionFolder:
         return list(csv.DictReader(io.StringIO(text)))
 
     def write_columns(self, columns: dict[str, Any]) -> None:
-        _write_atomic(self.path / COLUMNS_JSON, json.dumps(columns, indent=1) + "\n")
+        write_atomic(self.path / COLUMNS_JSON, json.dumps(columns, indent=1) + "\n")
 
     def set_aside(self, trial_folder: Path) -> Path | None:
         """Move a trial folder that was cut short out of the way (``<name>.interrupted-<k>``)."""
@@ -231,7 +201,7 @@ def update_participants(out: Path, subject: str, fields: dict[str, Any]) -> None
     w = csv.DictWriter(buf, header, delimiter="\t", restval="n/a", lineterminator="\n")
     w.writeheader()
     w.writerows(rows)
-    _write_atomic(p, buf.getvalue())
+    write_atomic(p, buf.getvalue())
 
 
 def trial_folder_name(index: int, model: int, situation: str) -> str:

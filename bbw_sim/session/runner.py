@@ -27,8 +27,6 @@ prompt and the breaks to a person.
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
 import math
 import signal
 import threading
@@ -40,6 +38,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .. import __version__, console
+from ..io.files import now_iso, sha256_file
 from ..errors import UserError
 from ..io.background import InOrder
 from ..io.session import (STATUS_ABORTED, STATUS_COMPLETE, STATUS_RUNNING, SessionFolder, trial_folder_name,
@@ -100,14 +99,6 @@ def driver_for_subject(subject: str) -> int:
     if subject.isdigit():
         return min(int(subject), MAX_DRIVER_INDEX)
     return zlib.crc32(subject.encode()) % MAX_DRIVER_INDEX + 1
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def _columns_doc() -> dict[str, Any]:
@@ -258,7 +249,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     realtime = cfg.rig is not None
     proto_path = resolve_protocol(protocol)
     proto = load_protocol(proto_path, cfg)
-    proto_sha = _sha256(proto_path)
+    proto_sha = sha256_file(proto_path)
     if resume:
         s = SessionFolder.latest(out, subject)
         s.lock()
@@ -273,11 +264,11 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         seed = int(info["seed"])
         driver = int(info["simulated_driver"])
         info["status"] = STATUS_RUNNING
-        info.setdefault("resumed", []).append(_now())
+        info.setdefault("resumed", []).append(now_iso())
         s.write_session(info)
         s.write_columns(_columns_doc())  # a session killed right after session.json lacks these two
         s.start_summary(SUMMARY_COLUMNS)
-        s.event("resume", at=_now())
+        s.event("resume", at=now_iso())
     else:
         s = SessionFolder.new(out, subject)
         s.lock()
@@ -288,7 +279,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                 "simulated_driver": driver, "bbw_sim_version": __version__, "config_sha256": cfg.digest,
                 "config": {k: str(v) for k, v in sorted(cfg.files.items())},
                 "config_resolved": cfg.resolved,
-                "started": _now(), "ended": None, "status": STATUS_RUNNING}
+                "started": now_iso(), "ended": None, "status": STATUS_RUNNING}
         s.write_session(info)
         s.write_columns(_columns_doc())
         s.start_summary(SUMMARY_COLUMNS)
@@ -463,7 +454,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
         if screen is not None:
             screen.stop()
         info["status"] = status
-        info["ended"] = _now()
+        info["ended"] = now_iso()
         try:
             s.write_session(info)
             s.event("end", at=info["ended"], status=status)

@@ -43,7 +43,6 @@ point (Ctrl-C, kill -9, a lost machine).
 from __future__ import annotations
 
 import contextlib
-import datetime as _dt
 import hashlib
 import json
 import math
@@ -66,6 +65,7 @@ import numpy as np
 
 from .. import __version__, console
 from ..config import ConfigError, read_yaml, validate
+from ..io.files import now_iso, sha256_file, write_atomic
 from ..errors import UserError
 from ..io.diskspace import MB, free_bytes, margin
 from ..io.session import STATUS_COMPLETE, update_participants
@@ -226,31 +226,10 @@ def _size(b: float) -> str:
 
 
 # ---------------------------------------------------------------------------------------------- files
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise UserError(f"cannot write {path}: {exc.strerror}") from None
-    fsync_folder(path.parent)
-
-
 def _event(out: Path, name: str, **fields: Any) -> None:
     try:
         with open(out / STUDY_EVENTS, "a", encoding="utf-8") as f:
-            f.write(json.dumps({"event": name, "at": _now(), **fields}) + "\n")
+            f.write(json.dumps({"event": name, "at": now_iso(), **fields}) + "\n")
             f.flush()
             os.fsync(f.fileno())
     except OSError as exc:
@@ -685,8 +664,8 @@ class StudyReport:
 
 def _manifest(cfg: SimConfig, drivers: list[StudySubject], seed: int, proto_path: Path, vary: Path | None,
               overrides: dict[str, Any]) -> dict[str, Any]:
-    return {"drivers": len(drivers), "seed": seed, "protocol": str(proto_path), "protocol_sha256": _sha256(proto_path),
-            "vary": None if vary is None else str(vary), "vary_sha256": None if vary is None else _sha256(vary),
+    return {"drivers": len(drivers), "seed": seed, "protocol": str(proto_path), "protocol_sha256": sha256_file(proto_path),
+            "vary": None if vary is None else str(vary), "vary_sha256": None if vary is None else sha256_file(vary),
             "vary_overrides": overrides, "bbw_sim_version": __version__,
             "config_resolved_sha256": hashlib.sha256(json.dumps(cfg.resolved, sort_keys=True).encode()).hexdigest(),
             "config_sha256": cfg.digest,
@@ -714,7 +693,7 @@ def _open_study(out: Path, manifest: dict[str, Any]) -> tuple[dict[str, Any], bo
         return old, True
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} is not empty and holds no study ({STUDY_JSON}); choose a new or empty --out")
-    return manifest | {"started": _now(), "status": STATUS_RUNNING}, False
+    return manifest | {"started": now_iso(), "status": STATUS_RUNNING}, False
 
 
 def start_workers(workers: int | None, dask: str | None) -> None:
@@ -763,7 +742,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     try:
         _prepare(out, info, resumed, proto_src, vary)
         token = secrets.token_hex(8)
-        _write_atomic(out / TOKEN_FILE, token + "\n")
+        write_atomic(out / TOKEN_FILE, token + "\n")
         (out / STOP_FILE).unlink(missing_ok=True)
         _event(out, "resume" if resumed else "start", drivers=drivers, seed=seed, left=len(left), where=where)
         _ = (cfg.digest, cfg.resolved)  # computed here: a worker elsewhere reads no config file
@@ -779,7 +758,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     if rep.errors or stopped or rep.finished < drivers:
         rep.status = STATUS_STOPPED
         info["status"] = STATUS_STOPPED
-        _write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
+        write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
         _event(out, "end", status=STATUS_STOPPED, errors=rep.errors)
         if rep.errors:
             raise UserError(f"{rep.errors[0]} (the finished drivers are kept; run the same command again to go on)")
@@ -792,8 +771,8 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
         _event(out, "analysis", folder=str(rep.analysis), wall_s=round(rep.analysis_wall_s, 3))
     rep.status = STATUS_COMPLETE_STUDY
     info["status"] = STATUS_COMPLETE_STUDY
-    info["ended"] = _now()
-    _write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
+    info["ended"] = now_iso()
+    write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
     _event(out, "end", status=STATUS_COMPLETE_STUDY)
     return rep
 
@@ -811,8 +790,8 @@ def _prepare(out: Path, info: dict[str, Any], resumed: bool, proto_src: Path, va
         raise UserError(f"cannot write the study in {out}: {exc.strerror}") from None
     info["status"] = STATUS_RUNNING
     if resumed:
-        info.setdefault("resumed", []).append(_now())
-    _write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
+        info.setdefault("resumed", []).append(now_iso())
+    write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
 
 
 def _run(out: Path, cfg: SimConfig, people: Sequence[StudySubject], jobs: Sequence[ChunkJob], rep: StudyReport,
