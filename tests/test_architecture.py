@@ -149,13 +149,24 @@ def test_no_import_cycles():
     assert not cycles, f"import cycles: {cycles}"
 
 
-def test_each_cli_verb_calls_one_module():
-    """cli.py's handlers: each imports its work from exactly one module besides config, trial and console."""
-    tree = ast.parse((PACKAGE / "cli.py").read_text(encoding="utf-8"))
-    for fn in (n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name.startswith("cmd_")):
-        targets = {_resolve("bbw_sim.cli", PACKAGE / "cli.py", n) for n in ast.walk(fn) if isinstance(n, ast.ImportFrom)}
-        work = {t for t in targets if t not in ("bbw_sim", "bbw_sim.trial", "bbw_sim.console", "bbw_sim.config")}
-        assert len(work) <= 1, f"{fn.name} calls into {sorted(work)}"
+CLI_VERBS = sorted(p for p in (PACKAGE / "cli").glob("*.py") if not p.name.startswith("_"))
+
+
+def test_the_cli_verbs_are_read():
+    assert {p.stem for p in CLI_VERBS} >= {"trial", "session", "study", "replay", "init"}
+
+
+@pytest.mark.parametrize("path", CLI_VERBS, ids=[p.stem for p in CLI_VERBS])
+def test_each_cli_verb_calls_one_module(path):
+    """A verb's ``run`` (bbw_sim/cli/<verb>.py) imports its work from exactly one module besides config, trial
+    and console (the modules of the cli package itself are not work)."""
+    mod = module_name(path)
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    (fn,) = (n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "run")
+    targets = {_resolve(mod, path, n) for n in ast.walk(fn) if isinstance(n, ast.ImportFrom)}
+    work = {t for t in targets if t not in ("bbw_sim", "bbw_sim.trial", "bbw_sim.console", "bbw_sim.config")
+            and part_of(t) != "cli"}
+    assert len(work) <= 1, f"{mod}.run calls into {sorted(work)}"
 
 
 def test_the_log_row_is_the_csv_header():

@@ -21,7 +21,8 @@ from bbw_sim.analysis.fit import (MIN_RESIDUAL_DOF, PAD_CONTACT_FORCE_N, PRESSED
                                   load_points)
 from bbw_sim.analysis.surface import MAX_DRAWN_POINTS, drawn_indices
 from bbw_sim.analysis.sysid import FitError, SingularFitError, fit_booster_feel, fit_linear_feel
-from bbw_sim.cli import _pedal_feels, main
+from bbw_sim.cli import main
+from bbw_sim.cli._common import pedal_feels as _pedal_feels
 from bbw_sim.config import PedalConfig, default_path, init_lab_folder, load
 from bbw_sim.errors import UserError
 from bbw_sim.models.pedal_feel import LinearFeel, booster_force_array

@@ -290,8 +290,8 @@ def test_a_worker_process_that_dies_has_its_chunk_run_again(inproc, short, tmp_p
 
 #: case -> (drivers, the --vary YAML or None, other options, what the one line says)
 BAD_INPUT = {
-    "no-drivers": (0, None, [], "at least 1 driver"),
-    "negative-drivers": (-2, None, [], "at least 1 driver"),
+    "no-drivers": (0, None, [], "argument --drivers: bad number '0': a whole number from 1 up"),  # argparse's
+    "negative-drivers": (-2, None, [], "argument --drivers: bad number '-2'"),
     "too-many": (10**7, None, [], "at most"),
     # the park2005 protocol's logs for 100 000 drivers: some 30 TB (x2 margin), more than a disk here
     "disk": (100_000, None, ["--protocol", "park2005"], "of logs"),
@@ -317,7 +317,9 @@ def test_bad_input_is_one_line_and_exit_2(case, short, tmp_path):
     p = bbw(*study_args(out, short, drivers), *extra)  # a later --protocol wins
     assert p.returncode == 2, p.stdout + p.stderr
     lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("bbw-sim: error:") and want in lines[0], p.stderr
+    # refused by run_study ("bbw-sim: error: ..."), or by argparse ("bbw-sim study: error: argument ...")
+    assert len(lines) == 1 and lines[0].startswith(("bbw-sim: error:", "bbw-sim study: error:")), p.stderr
+    assert want in lines[0], p.stderr
     assert not out.exists()  # refused before anything was written
 
 
