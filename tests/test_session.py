@@ -302,7 +302,7 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
         r = run_logged_trial(cfg, spec, folder).result
         return r.summary, r.duration_s, None
 
-    monkeypatch.setattr(runner, "_live_trial", live)
+    monkeypatch.setattr(runner.modes, "live_trial", live)
     out = tmp_path / "logs"
     rc = runner.run_session(load_config(rig="ci"), subject="p1", protocol=str(quick), out=out, seed=5,
                             resume=False, rig="ci", with_plant=False, display="dummy", quiet=True)
@@ -338,7 +338,7 @@ def test_a_rig_fault_stops_the_session_or_it_goes_on_as_the_protocol_says(tmp_pa
             return r.summary | {"outcome": "aborted"}, r.duration_s, f"trial {folder.name} aborted: rig fault"
         return r.summary, r.duration_s, None
 
-    monkeypatch.setattr(runner, "_live_trial", live)
+    monkeypatch.setattr(runner.modes, "live_trial", live)
     out = tmp_path / "logs"
     run = lambda resume: runner.run_session(load_config(rig="ci"), subject="f1", protocol=str(proto), out=out,  # noqa
                                             seed=2, resume=resume, rig="ci", with_plant=True, display="off",
