@@ -6,7 +6,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench bench-study venv clean
+.PHONY: demo test test-fast lint bench bench-study venv clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,6 +25,10 @@ demo: $(STAMP)
 # one worker (tests/conftest.py TIMING_MODULES), the rest of the suite on the other
 test: $(STAMP)
 	$(PY) -m pytest -q -n 2 --dist loadgroup
+
+# a developer's edit loop: everything that needs no CI bus and is not marked slow (tests/conftest.py)
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not bus and not slow"
 
 bench: $(STAMP)
 	tools/ci-bus run -- sh -c '$(VENV)/bin/bbw-sim bench --rig "$$BBW_CI_RIG_CONFIG" --with-plant --seconds 10'

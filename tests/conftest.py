@@ -11,6 +11,11 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+# the tests mirror the package (tests/rig/, tests/session/, ...); their shared helpers are in tests/support/.
+# A few modules still import helpers from another test module (test_session's SMALL protocol, test_rig_loop's
+# process helpers), so every test folder is importable by module name, as in a flat tests/ (names are unique).
+for _folder in sorted(p for p in Path(__file__).resolve().parent.iterdir() if p.is_dir() and p.name != "data"):
+    sys.path.insert(0, str(_folder))
 
 
 @pytest.fixture(scope="session")
@@ -97,7 +102,22 @@ TIMING_MODULES = frozenset({
 TIMING_GROUP = "timing"
 
 
+#: Modules that take most of the suite's time without the bus (a wheel built and installed, whole studies
+#: and sessions, every model and situation): ``make test-fast`` leaves them out (marker ``slow``).
+SLOW_MODULES = frozenset()
+
+
+def _on_the_bus(item) -> bool:
+    """A test that needs the CI bus: it uses the ``bus`` fixture, or its module runs tools/ci-bus itself."""
+    return "bus" in getattr(item, "fixturenames", ()) or getattr(item.module, "CI_BUS", None) is not None
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if "bus" in getattr(item, "fixturenames", ()) or item.module.__name__ in TIMING_MODULES:
+        bus = _on_the_bus(item)
+        if bus:
+            item.add_marker(pytest.mark.bus)
+        if item.module.__name__ in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+        if bus or item.module.__name__ in TIMING_MODULES:
             item.add_marker(pytest.mark.xdist_group(TIMING_GROUP))

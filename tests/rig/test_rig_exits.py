@@ -2,7 +2,7 @@
 
 Each test runs the real CLI on the CI bus (tools/ci-bus: vcan0 where the kernel has it, else
 udp_multicast in the bbw-ci namespace; under CI=true nothing skips) and judges it from outside:
-the independent listener on the bus (tests/buswatch.py: a plain ``can.Bus`` in its own process,
+the independent listener on the bus (tests/support/buswatch.py: a plain ``can.Bus`` in its own process,
 its frames decoded with cantools from the DBC, not with the simulator's codec), the exit status
 and stderr, and the files as any reader sees them.  Bounds are frame counts, never durations.
 

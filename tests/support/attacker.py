@@ -1,6 +1,6 @@
-"""A hostile (or careless) third process on the CI bus, for tests/test_rig_attacks.py.
+"""A hostile (or careless) third process on the CI bus, for tests/rig/test_rig_attacks.py.
 
-    python tests/attacker.py MODE RIG_YAML SECONDS TORQUE_NM RECORD_JSON
+    python tests/support/attacker.py MODE RIG_YAML SECONDS TORQUE_NM RECORD_JSON
 
 MODE is one of
   foreign   MotorCommands at 1 kHz with its own counter, the session sniffed off the bus;

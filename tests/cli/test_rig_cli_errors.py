@@ -8,7 +8,7 @@ import pytest
 
 from conftest import CONFIG_DIR, DBC_PATH
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def run(*args):

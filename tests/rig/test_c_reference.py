@@ -3,7 +3,7 @@
 The codec is generated from the DBC with ``cantools generate_c_source`` into a
 temporary folder, compiled with hw/c/bbw_rig_guard.c into a shared library
 (gcc -std=c99 -Wall -Wextra -Werror) and loaded with ctypes.  Every vector (a
-genuine 1 kHz stream, each attack of tests/test_rig_rules.py, over-torque both ways, watchdog
+genuine 1 kHz stream, each attack of tests/rig/test_rig_rules.py, over-torque both ways, watchdog
 and re-arm, slew ramps, DBC range boundaries, seeded random mixes) is fed to a
 :class:`CommandGuard` built as the plant builds it and to the C guard; after
 every frame the acceptance must agree, after every tick the applied torque (to
@@ -44,7 +44,7 @@ TORQUE_TOL_NM = 1e-9
 BASES = ((0.0, 0.0), (12345.678, 1.7e9 + 0.123))
 # Each vector runs on both bases with R4 measured from the receive stamps (the plant's way: the stamp
 # offset set to the tick clock minus the bus clock), and once with no offset (a command counts as
-# received at the tick that reads it: the guard's default, and what tests/inproc.py relies on).
+# received at the tick that reads it: the guard's default, and what tests/support/inproc.py relies on).
 RUNS = tuple((now0, ts0, now0 - ts0) for now0, ts0 in BASES) + ((BASES[0][0], BASES[0][1], None),)
 MAX_ONSETS = 8
 RX_ACCEPTED, RX_OTHER_SESSION, RX_IGNORED, RX_FOREIGN = 0, 1, 2, 8

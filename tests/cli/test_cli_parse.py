@@ -16,7 +16,7 @@ import pytest
 import bbw_sim.cli
 from bbw_sim.cli import COMMANDS, VERBS, build_parser, main
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 STUDY = ["study", "--out", "s"]
 TRIAL = ["trial", "--model", "1", "--situation", "gentle-dry", "--out", "o"]
 

@@ -1,8 +1,8 @@
 """One trusted sender per direction, in one process with every frame handed over
-(tests/inproc.py).  Each attack, on both ends: what the rig *applies* is read
+(tests/support/inproc.py).  Each attack, on both ends: what the rig *applies* is read
 from the rig (``Pair.applied``), what the simulator decides from its command frames.
 
-The same attacks run on the CI bus between processes in tests/test_rig_attacks.py.
+The same attacks run on the CI bus between processes in tests/rig/test_rig_attacks.py.
 """
 
 from __future__ import annotations

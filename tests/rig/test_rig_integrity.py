@@ -1,12 +1,12 @@
 """Nothing lost silently, in real time on the CI bus with the plant.
 
 * A stopped (SIGSTOP) log writer aborts the trial: exit 2, one line naming the stalled writer,
-  and on the bus (the independent listener, tests/buswatch.py) the simulator's MotorCommands go
+  and on the bus (the independent listener, tests/support/buswatch.py) the simulator's MotorCommands go
   to enable=0 for good within STALL_REACTION_FRAMES of the stop, then SimFault shutdown; no row
   is lost (the writer is continued on the way out and saves what waited in the ring).
 * A full disk under --out aborts the trial: exit 2, one line, the rows so far readable.
 
-These run on the test bus of tools/ci-bus (as tests/test_rig_loop.py does).  Under CI=true they
+These run on the test bus of tools/ci-bus (as tests/timebase/test_rig_loop.py does).  Under CI=true they
 never skip: a bus or a tmpfs that cannot be set up fails them.
 """
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-PACKAGE = Path(__file__).resolve().parents[1] / "bbw_sim"
+PACKAGE = Path(__file__).resolve().parents[2] / "bbw_sim"
 ROOT = "bbw_sim"
 
 #: What each part may import from the package (besides itself and the leaf modules below).

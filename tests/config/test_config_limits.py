@@ -29,7 +29,7 @@ from bbw_sim.config import loader
 from bbw_sim.errors import ConfigError
 from bbw_sim.config import load_config
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PACKAGED_YAML = sorted(CONFIG_DIR.glob("*.yaml")) + sorted(default_path("scenarios").glob("*.yaml"))
 
 

@@ -21,7 +21,7 @@ import pytest
 from bbw_sim.cli import main
 from bbw_sim.errors import UserError
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 TRIAL = ["trial", "--model", "1", "--situation", "gentle-dry"]
 
 

@@ -1,7 +1,7 @@
 """The simulator's link against a rig that fails on purpose, in one process: each ``--inject`` kind.
 
 The simulator's link and the virtual rig run in one process with every frame handed over
-(tests/inproc.py); the rig's faults are the plant's own ``--inject`` kinds (bbw_sim/rig/faults.py).
+(tests/support/inproc.py); the rig's faults are the plant's own ``--inject`` kinds (bbw_sim/rig/faults.py).
 What the rig applies is read from the rig (``Pair.applied``), what the simulator decided from the
 MotorCommand frames it sent (``Pair.sent``), decoded with the rig's codec: never the link's own state.
 """

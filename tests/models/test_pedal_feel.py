@@ -110,7 +110,7 @@ def test_models_3_and_4_halve_stiffness_exactly_when_they_should(cfg, model, abs
 
 
 # Model 2's ABS pulsation (it follows the ABS pressure cycle), Model 5's filter and Models 1, 3, 4
-# without it: tests/test_pedal_cues.py.
+# without it: tests/models/test_pedal_cues.py.
 
 
 def test_controller_limits_torque_and_slew(cfg):

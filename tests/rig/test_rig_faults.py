@@ -1,14 +1,14 @@
 """The rig's faults injected on purpose on the CI bus, the simulator's reaction measured from outside.
 
 The virtual plant runs as its own process with ``--inject`` (bbw_sim/rig/faults.py), the simulator as
-``bbw-sim trial --rig``, and an independent listener (tests/buswatch.py: a plain can.Bus, decoded with
+``bbw-sim trial --rig``, and an independent listener (tests/support/buswatch.py: a plain can.Bus, decoded with
 cantools) records the bus.  For each kind, the evidence of the fault is found in the listener's record
 (the frame in which it first shows), and the simulator's reaction is counted in MotorCommand frames
 after it until every one is enable=0; with the exit status, the simulator's logged events and the
 plant's own log (its truth: the torque it applied).  The simulator's trial.blf and return values are
 printed, never the evidence.  The figures printed here are the table of hw/README.md, "Faults on purpose".
 
-Bounds are frame counts: each the rule's own count (derived in tests/test_link_faults.py, where the same
+Bounds are frame counts: each the rule's own count (derived in tests/timebase/test_link_faults.py, where the same
 faults run in one process) plus :data:`IN_FLIGHT` for the bus.
 """
 

@@ -1,4 +1,4 @@
-"""The simulator and the rig in one process, every frame handed over (tests/inproc.py): re-arming.
+"""The simulator and the rig in one process, every frame handed over (tests/support/inproc.py): re-arming.
 
 A stall on the simulator's side longer than the rig's 5 ms watchdog latches the
 rig (hw/README.md rig rule R4).  The simulator re-arms such a rig itself with the

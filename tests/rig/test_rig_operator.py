@@ -5,7 +5,7 @@ The plant is latched first by a second sender (a process that locks it to one se
 frame of another), and then sees its watchdog fire when that process stops.  A simulator started
 next must not re-arm it by itself: it asks on its terminal, and only Enter gives torque back.
 Whether an enable=1 MotorCommand left the simulator before the test pressed Enter is read from the
-independent listener (tests/buswatch.py), started once the plant is latched: the commands it
+independent listener (tests/support/buswatch.py), started once the plant is latched: the commands it
 recorded up to that moment, a command it missed counted as enable=1, must all be enable=0.
 """
 

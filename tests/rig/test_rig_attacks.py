@@ -1,9 +1,9 @@
-"""Each attack on the CI bus, between processes: a third process (tests/attacker.py) against a
+"""Each attack on the CI bus, between processes: a third process (tests/support/attacker.py) against a
 simulator (`bbw-sim trial --rig`) and the virtual plant (`bbw-sim plant`).
 
 Measured from outside the code under test: what the rig applied is the plant's own log of the
 torque it fed to the mechanics (plant.csv) and the MotorFeedback frames the independent listener
-(tests/buswatch.py) recorded; which frames were forged is the attacker's own record of what it
+(tests/support/buswatch.py) recorded; which frames were forged is the attacker's own record of what it
 sent, never the simulator's BLF; when the simulator stopped commanding torque is counted in its
 MotorCommands after the first forged frame in the listener's record, never read from the
 simulator's own decision.  The torque the rig applied is bounded by the genuine commands: the
@@ -52,7 +52,7 @@ MIN_FEEDBACK_FRAMES = 1000  # MotorFeedback frames the listener must have record
 
 
 def _attack(rig: Path, mode: str, torque: float, record: Path) -> subprocess.Popen:
-    return subprocess.Popen(on_bus(sys.executable, str(REPO_ROOT / "tests" / "attacker.py"), mode, str(rig),
+    return subprocess.Popen(on_bus(sys.executable, str(REPO_ROOT / "tests" / "support" / "attacker.py"), mode, str(rig),
                                    str(ATTACK_S), str(torque), str(record)),
                             cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 

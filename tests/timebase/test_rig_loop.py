@@ -6,7 +6,7 @@ never skip: a bus that cannot be set up fails them.  Every assertion message
 names the bus used.
 
 A safety property is judged from outside the simulator: the independent listener
-(tests/buswatch.py), the plant's own log (plant.csv), the exit status and stderr.
+(tests/support/buswatch.py), the plant's own log (plant.csv), the exit status and stderr.
 Bounds are frame counts, each a named constant with its derivation.
 """
 

@@ -13,7 +13,7 @@ from bbw_sim.config import default_path
 from bbw_sim.errors import ConfigError
 from bbw_sim.config import load_config
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture

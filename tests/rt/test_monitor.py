@@ -1,7 +1,7 @@
 """The experimenter's live monitor, without a bus: the seqlock hand-over from the loop, the datagram,
 the scheduler's live figures, the monitor process (UDP on this machine's loopback), the panel, the
 real-time warnings and the command line.  Behaviour only; what a write costs is in
-``python -m bbw_sim.bench.micro``.  On the CI bus: tests/test_monitor_live.py."""
+``python -m bbw_sim.bench.micro``.  On the CI bus: tests/timebase/test_monitor_live.py."""
 
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ from bbw_sim.trial import COLUMNS
 from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 REQUIRED = ("t_s", "pedal_stroke_m", "pedal_velocity_m_s", "pedal_force_n", "motor_torque_nm",
             "wheel_speed_rad_s", "speed_m_s", "slip", "brake_pressure_pa", "abs_active", "gap_m",
             "lead_speed_m_s")

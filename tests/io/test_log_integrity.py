@@ -29,7 +29,7 @@ from bbw_sim.io.rtlog import RealtimeLog
 from bbw_sim.io.triallog import (TrialLogWriter, check_complete, marker_name, read_events, read_marker,
                                  read_rows)
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 HEALTH_TIMEOUT_S = 30.0  # s, generous: how long a test waits for health() to change (never a measured duration)
 COLS = ("t_s", "a_m", "b_n")
 NO_CHECK = {diskspace.MARGIN_ENV: "0"}  # the free-space check off: these tests fill a disk on purpose

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 ROOTS = ("bbw_sim", "docs", "hw", "tools", "tests", "config", "scenarios")
 TOP_FILES = ("README.md", "CHANGELOG.md", "mkdocs.yml", "pyproject.toml", "Makefile", ".gitignore")
 

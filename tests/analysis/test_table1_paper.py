@@ -21,7 +21,7 @@ or more fewer or more than 16 (the table's own notes on n, which the text refers
 the seed text), one of them only with a very unequal n; and one cell (Model 4, peak depression)
 contradicts itself for every n.  The significance at p < 0.05 (the paper's bold face) is the same
 from the printed means and CIs in all nine cells.  The lists below say so cell by cell, with the
-reason; /tmp/readme_table1.md (written by ``python tests/test_table1_paper.py``) as a table.
+reason; /tmp/readme_table1.md (written by ``python tests/analysis/test_table1_paper.py``) as a table.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: conftest
 from conftest import REPO_ROOT, _skip_or_fail  # noqa: E402
 from bbw_sim.analysis.table1 import compare, mean_ci, p_from_summary  # noqa: E402
 
@@ -262,7 +262,7 @@ def note() -> str:
              "two-tailed Student t-test (`scipy.stats.ttest_ind_from_stats`, equal variances; "
              "`bbw_sim.analysis.table1.p_from_summary`).  The interval is p over the rounding of the printed "
              "inputs (each ± 0.0005); a cell is consistent when it meets the printed p's rounding "
-             "(± half a unit of its 4th significant digit).  Checked by `tests/test_table1_paper.py`.", "",
+             "(± half a unit of its 4th significant digit).  Checked by `tests/analysis/test_table1_paper.py`.", "",
              "| cell | printed p | p from means/CIs, n = 16 | verdict |", "|---|---|---|---|"]
     for key in sorted(TABLE1):
         lo, hi = p_interval(TABLE1[key])

@@ -1,7 +1,7 @@
 """``bbw-sim replay --check``: a logged trial re-run from its inputs comes out exactly as logged,
 and a log whose one input or output was edited fails naming that column and row.
 
-The real-time half (a trial from the CI bus, and its edited copies) is in tests/test_rig_loop.py, which
+The real-time half (a trial from the CI bus, and its edited copies) is in tests/timebase/test_rig_loop.py, which
 runs such a trial anyway.
 """
 
