@@ -111,7 +111,7 @@ def test_a_session_in_parquet_scores_as_its_logs_say_and_analyses(tmp_path):
     """Scores from memory are the scores of the rows on disk: the summary is what analyze and a re-score
     from the files give; replay --check holds over the whole session."""
     from bbw_sim.session.runner import run_session
-    from bbw_sim.study.runner import quiet_output
+    from bbw_sim.study.chunks import quiet_output
 
     proto = tmp_path / "small.yaml"
     proto.write_text(SMALL)

@@ -148,7 +148,8 @@ def _shares(stats: pstats.Stats, parts: dict[tuple[str, str], str], total: float
 def profile_session(cfg: SimConfig, protocol: str, folder: Path) -> tuple[list[tuple[str, float]], float, int]:
     """One simulated driver's whole session under cProfile: (part, s) rows, total s, trial-steps."""
     from ..session.runner import run_session
-    from ..study.runner import DEFAULT_ROW_FORMAT, logged_rows, quiet_output
+    from ..study.chunks import quiet_output
+    from ..study.files import DEFAULT_ROW_FORMAT, logged_rows
 
     prof = cProfile.Profile()
     t0 = time.perf_counter()

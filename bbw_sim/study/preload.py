@@ -25,7 +25,7 @@ def _warm() -> None:
     from ..analysis import phaseplane  # noqa: F401
     from ..kernel import jit_enabled
     from ..session import runner  # noqa: F401
-    from . import runner as _study  # noqa: F401
+    from . import chunks, executors  # noqa: F401  (what a worker unpickles: run_chunk, the pool's initializer)
 
     if not jit_enabled():
         return

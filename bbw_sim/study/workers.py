@@ -16,7 +16,7 @@ what a spawned one would).
 Dying together.  A worker must not outlive the study's process (kill -9 included), or it would go
 on writing a driver that the resumed study runs again.  multiprocessing's server outlives its
 client while a worker lives, so it is tied to the study's process here (:func:`die_with_parent`,
-in the preload), and each worker to the server (``bbw_sim.study.runner._pool_worker_init``).
+in the preload), and each worker to the server (``bbw_sim.study.executors._pool_worker_init``).
 
 The server imports :data:`PRELOAD` (``set_forkserver_preload``) before it forks a worker; that
 module's import is the warm-up, and nothing else imports it.
