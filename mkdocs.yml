@@ -1,4 +1,4 @@
-# The documentation site: `mkdocs build --strict` (tests/test_docs.py runs it), `mkdocs serve` to read it.
+# The documentation site: `mkdocs build --strict` (tests/house/test_docs.py runs it), `mkdocs serve` to read it.
 # The reference pages (configuration, log columns, command line) are generated at build time from the
 # code by docs/gen_reference.py, so they cannot drift from it.
 site_name: bbw-sim

@@ -13,7 +13,7 @@ its code whose global names of other kernels are bound to *their* compiled forms
 compiled function calls compiled functions all the way down.  A whole trial in simulated
 time (:mod:`bbw_sim.trial.fastloop`) runs as one such call.  So ``bbw-sim trial``, the study
 and the real-time loop step the same source, and a test holds the two forms to 1e-9
-(tests/test_kernel.py).
+(tests/models/test_kernel.py).
 
 ``error_model="numpy"``: a float division by zero gives inf or nan (IEEE 754) instead of raising
 ZeroDivisionError, so numba emits no test and branch before each division; a whole compiled trial

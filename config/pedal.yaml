@@ -50,4 +50,4 @@ vibration_filter:
                                    # perception measurements at the foot", IEEE SMC, found a JND for force sinusoids that
                                    # falls with frequency and depends on footwear).  Not used by the simulation: the
                                    # requirement Model 5's filter meets (what is left of the pulsation stays below this
-                                   # fraction of the pedal force) and Model 2's cue exceeds; tests/test_pedal_cues.py
+                                   # fraction of the pedal force) and Model 2's cue exceeds; tests/models/test_pedal_cues.py

@@ -25,7 +25,7 @@
 # model and situation, scenarios/paper.yaml: lead brakes at 3-8 s, stopped_hold_s 0.5 s):
 # gentle-dry 21.8 s, gentle-wet 21.9 s, emergency-dry 10.1 s, emergency-wet 15.2 s, mean
 # 17.3 s; with estimate.trial_setup_s and estimate.rating_prompt_s below a trial takes
-# about 22.3 s of real time.  tests/test_protocol.py measures this again (6-14 min).
+# about 22.3 s of real time.  tests/session/test_protocol.py measures this again (6-14 min).
 name: park2005
 description: "Park (2005), sec. 4.3: practice, then the phase-plane, road-condition-awareness and situation-adaptation experiments"
 break_s: 300.0            # s, "5-minute breaks between them" (sec. 4.3), after experiments 1 and 2

@@ -100,7 +100,7 @@ MAX_SHOWN_DIGITS = 9
 
 #: ``check_feels(where, data)``: ``data`` (a ``feels:`` mapping, or None: read ``where``) checked by the
 #: pedal.yaml schema in use; the checked feels by name, or a :class:`ConfigError` naming ``where``.
-#: The CLI passes it (analysis/ imports no config, tests/test_architecture.py).
+#: The CLI passes it (analysis/ imports no config, tests/house/test_architecture.py).
 CheckFeels = Callable[[Path, "dict[str, Any] | None"], "dict[str, Any]"]
 
 

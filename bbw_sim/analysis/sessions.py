@@ -125,7 +125,7 @@ def _png(fig: Any) -> bytes:
 
 
 #: Threads reading the emergency trials' logs for Fig. 12 (pyarrow releases the GIL): one per core.
-# (rt.procstat.usable_cpus is the same count, but analysis may not import rt: tests/test_architecture.py)
+# (rt.procstat.usable_cpus is the same count, but analysis may not import rt: tests/house/test_architecture.py)
 _READERS = max(1, len(os.sched_getaffinity(0))) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 

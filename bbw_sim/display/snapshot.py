@@ -23,7 +23,7 @@ control side.
 
 A ``write`` costs about a microsecond (``python -m bbw_sim.bench.micro`` prints
 the medians; with a live display process reading the same cache line,
-``pytest -s tests/test_display_runner.py`` prints it).
+``pytest -s tests/display/test_display_runner.py`` prints it).
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ index.  The indices are read and written as whole aligned 8-byte words
 ``struct``, whose standard-size codes move them a byte at a time: the other
 process could then read an index half written, a write index that went back,
 and the consumer would re-read old records or skip new ones (seen in CI as
-trial logs whose rows ran twice; ``tests/test_ring.py`` reproduces it).  On
+trial logs whose rows ran twice; ``tests/io/test_ring.py`` reproduces it).  On
 x86-64 stores are not reordered with other stores, so a record is whole before
 the index that publishes it; other architectures would need a fence here.  A full ring drops the newest record and counts it: the loop never
 blocks (the README states the capacity in seconds).  A drop is a lost row: the

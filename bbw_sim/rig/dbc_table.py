@@ -1,7 +1,7 @@
 """Markdown tables of the rig protocol, generated from ``hw/pedal_rig.dbc``.
 
 ``hw/README.md`` holds the output between the markers :data:`BEGIN_MARK` and
-:data:`END_MARK`; ``tests/test_rig_codec.py`` fails when it no longer matches
+:data:`END_MARK`; ``tests/rig/test_rig_codec.py`` fails when it no longer matches
 the DBC.  Regenerate with::
 
     .venv/bin/python -m bbw_sim.rig.dbc_table            # print

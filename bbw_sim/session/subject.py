@@ -78,7 +78,7 @@ better, chiefly in gentle braking on a wet road (the soft pedal: about 3 JND; th
 says nothing there, both roads give what was asked).  In an emergency every model reads from
 the deceleration.  Model 3 does not read better than Models 1, 2 and 5: its pedal softens when
 ABS engages, which with these drivers happens on both roads at 9-10 cm of stroke, at the end
-stop, where a held force cannot be compared (tests/test_subject.py prints the numbers).
+stop, where a held force cannot be compared (tests/session/test_subject.py prints the numbers).
 
 All parameters, with their sources, are the ``road_judgement`` section of driver.yaml.
 """

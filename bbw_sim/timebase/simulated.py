@@ -56,7 +56,7 @@ def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] 
     call (:mod:`bbw_sim.trial.fastloop`) and the rows come after it: to ``on_rows`` as one array (ticks x
     columns), else to ``on_row`` one by one; otherwise it steps tick by tick in Python and gives each row
     to ``on_row`` as it comes (or all to ``on_rows`` at the end, if there is no ``on_row``).  Both give the same
-    rows, bit for bit (tests/test_kernel.py).  ``compiled`` forces one way (None: the fast one).  ``sim``: a
+    rows, bit for bit (tests/models/test_kernel.py).  ``compiled`` forces one way (None: the fast one).  ``sim``: a
     fresh SimCore of this trial to run (for a caller that wrote its metadata first)."""
     sim = SimCore(cfg, spec) if sim is None else sim
     plant = PlantCore(cfg, spec)

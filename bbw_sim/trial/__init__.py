@@ -8,7 +8,7 @@
 
 It receives a loaded :class:`~bbw_sim.config.SimConfig` and reads no file.
 Nothing here imports the bus, the display, the log writers, the scheduler or
-the CLI (``tests/test_architecture.py`` checks this).  The drivers that run
+the CLI (``tests/house/test_architecture.py`` checks this).  The drivers that run
 the core in some time base live in :mod:`bbw_sim.timebase`.
 """
 

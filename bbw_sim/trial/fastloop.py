@@ -73,7 +73,7 @@ def trial_loop(cp: ControllerParams, wp: WorldParams, cs: ControllerState, ws: W
 def _store(cols: np.ndarray, k: int, r: tuple) -> None:
     """Tick ``k`` of ``cols`` (columns x ticks) from a :class:`~.row.LogRow` tuple of mixed types, one column
     a line: numba's ``literal_unroll`` over the tuple cost as much a tick as the rest of the compiled trial.  A column
-    left out would leave np.empty's garbage, which tests/test_kernel.py would see."""
+    left out would leave np.empty's garbage, which tests/models/test_kernel.py would see."""
     cols[0, k] = r[0]
     cols[1, k] = r[1]
     cols[2, k] = r[2]

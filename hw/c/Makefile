@@ -1,7 +1,7 @@
 # Build the reference rig guard against the codec generated from the DBC.
 #   make -C hw/c          generate the codec, build libbbw_rig_guard.so and the example
 #   make -C hw/c run      ... and run the example (CRC check value and a short command stream)
-#   make -C hw/c test     run tests/test_c_reference.py (the C guard against the Python reference)
+#   make -C hw/c test     run tests/rig/test_c_reference.py (the C guard against the Python reference)
 # Everything generated goes to build/hw-c/ at the top of the repository (git-ignored).
 ROOT    := $(abspath $(dir $(lastword $(MAKEFILE_LIST)))/../..)
 PY      ?= $(ROOT)/.venv/bin/python
@@ -28,7 +28,7 @@ run: $(OUT)/example_tick
 	$(OUT)/example_tick
 
 test:
-	cd $(ROOT) && CI=true $(PY) -m pytest -q tests/test_c_reference.py
+	cd $(ROOT) && CI=true $(PY) -m pytest -q tests/rig/test_c_reference.py
 
 clean:
 	rm -rf $(OUT)

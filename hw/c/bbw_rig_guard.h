@@ -3,7 +3,7 @@
  *
  * The reference C implementation of bbw_sim/rig/guard.py (CommandGuard): what a
  * pedal rig's firmware runs between its CAN driver and its motor drive.  The
- * Python class is the reference; tests/test_c_reference.py feeds both the same
+ * Python class is the reference; tests/rig/test_c_reference.py feeds both the same
  * frames, tick by tick, and requires identical outputs.  See hw/c/README.md.
  *
  * Dependencies: the codec generated from the DBC by

@@ -6,7 +6,7 @@ reads it.  Nothing here declares a bit position: at start-up
 :meth:`RigProtocol.from_dbc` reads the DBC with cantools and compiles each
 message into a :class:`FrameLayout` (start bit, length, signedness, scale,
 offset, raw limits) that packs and unpacks with integer shifts.  The compiled
-packer is byte-for-byte identical to cantools (``tests/test_rig_codec.py``
+packer is byte-for-byte identical to cantools (``tests/rig/test_rig_codec.py``
 checks this with hypothesis) and several times faster, which matters inside
 the 1 kHz loop whose whole tick budget is 150 us.
 

@@ -1,6 +1,6 @@
 """Compiling a DBC message into a :class:`FrameLayout` that packs and unpacks with integer shifts.
 
-Byte-for-byte identical to cantools (``tests/test_rig_codec.py`` checks this
+Byte-for-byte identical to cantools (``tests/rig/test_rig_codec.py`` checks this
 with hypothesis) and several times faster, which matters inside the 1 kHz loop.
 A DBC that the fast packer cannot represent exactly (big-endian, float or
 multiplexed signals, overlapping bits, a counter or checksum in the wrong
