@@ -102,10 +102,8 @@ def manifest_of(cfg: SimConfig, subjects: list[StudySubject], seed: int, proto_p
             "vary_overrides": overrides, "bbw_sim_version": __version__,
             "config_resolved_sha256": hashlib.sha256(json.dumps(cfg.resolved, sort_keys=True).encode()).hexdigest(),
             "config_sha256": cfg.digest,
-            # (the file this names is where the seeding was described when study.json got this key: kept as it is,
-            # an output's content; the description is now bbw_sim/study/subjects.py's)
             "driver_seeding": "SeedSequence(seed).spawn(drivers)[k].generate_state(2, uint64): session seed = "
-                              "word 0 >> 1, driver index = word 1 % (2^31 - 1) + 1 (bbw_sim/study/runner.py)",
+                              "word 0 >> 1, driver index = word 1 % (2^31 - 1) + 1 (bbw_sim/study/subjects.py)",
             "subjects": [{"subject": s.label, "simulated_driver": s.index, "session_seed": s.seed} for s in subjects]}
 
 
