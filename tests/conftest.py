@@ -104,7 +104,11 @@ TIMING_GROUP = "timing"
 
 #: Modules that take most of the suite's time without the bus (a wheel built and installed, whole studies
 #: and sessions, every model and situation): ``make test-fast`` leaves them out (marker ``slow``).
-SLOW_MODULES = frozenset()
+SLOW_MODULES = frozenset({
+    "test_session", "test_study", "test_analyze", "test_packaging", "test_replay", "test_replay_view",
+    "test_parquet_log", "test_export", "test_subject", "test_trial_cli", "test_csv_input", "test_drivercheck",
+    "test_table1_paper", "test_fit", "test_driver_mechanism", "test_c_reference",
+})
 
 
 def _on_the_bus(item) -> bool:
