@@ -1,5 +1,5 @@
 # The subject's display: lead car as distance cue, speedometer, rating prompt.
-# Validated by bbw_sim/display/config.py (DisplayConfig).  Paper: Park 2005, sec. 4.1 and 4.3.
+# Validated by bbw_sim/config/display.py (DisplayConfig).  Paper: Park 2005, sec. 4.1 and 4.3.
 # The lead car's WIDTH is not here: it belongs to the physics (vehicle config lead_car.width_m)
 # and is passed to the renderer by the caller (fallback 1.8 m).
 

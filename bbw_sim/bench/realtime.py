@@ -58,9 +58,10 @@ def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, wit
     console.realtime_warnings(realtime_warnings(cfg, fifo))  # before the loop, not only in --json's setup
     display = None
     if display_on:
+        from ..config.display import display_parts
         from ..display.loopside import LoopDisplay
 
-        display = LoopDisplay.start(cfg)
+        display = LoopDisplay.start(*display_parts(cfg))
     console.info(f"bench: {seconds:.0f} s of back-to-back trials (model {model}, {situation}) on "
                  f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}, display {'on' if display else 'off'}, logging on")
     try:

@@ -15,7 +15,7 @@ import sys
 import time
 
 from ..errors import EXIT_USER_ERROR, UserError
-from .config import default_lead_width_m, load_display_config
+from ..config.display import default_lead_width_m, load_display_config
 from .snapshot import Phase, SharedSnapshot, Snapshot, visual_angle_rad
 
 KMH_PER_M_S = 3.6

@@ -36,16 +36,15 @@ class LoopDisplay:
         self._t0 = _now()
 
     @classmethod
-    def start(cls, cfg: Any, record_frames_dir: str | Path | None = None, driver: str | None = None) -> "LoopDisplay":
+    def start(cls, look: Any, lead_width_m: float, frame_rate_hz: float, record_frames_dir: str | Path | None = None,
+              driver: str | None = None) -> "LoopDisplay":
+        """The display process, started: ``look`` is the run's DisplayConfig, the lead car ``lead_width_m`` wide
+        (m), frames at ``frame_rate_hz`` (Hz) (:func:`bbw_sim.config.display.display_parts` gives all three)."""
         from .runner import DisplayProcess
 
-        from .config import load_display_config
-
         shared = SharedSnapshot()
-        lab_copy = cfg.files["vehicle"].parent / "display.yaml"  # the run's config folder (packaged or a lab's)
-        look = load_display_config(lab_copy if lab_copy.is_file() else None)
-        proc = DisplayProcess(shared, look, lead_width_m=cfg.vehicle.lead_car.width_m, driver=driver,
-                              record_frames_dir=record_frames_dir, frame_rate_hz=cfg.timing.display_rate_hz).start()
+        proc = DisplayProcess(shared, look, lead_width_m=lead_width_m, driver=driver,
+                              record_frames_dir=record_frames_dir, frame_rate_hz=frame_rate_hz).start()
         if not proc.wait_ready(READY_TIMEOUT_S):
             proc.stop()
             raise UserError(f"the display did not open within {READY_TIMEOUT_S:.0f} s "

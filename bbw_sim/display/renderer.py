@@ -33,7 +33,7 @@ from pathlib import Path
 import pygame
 
 from .channels import RESPONSES
-from .config import DisplayConfig, SpeedometerConfig, default_lead_width_m, load_display_config
+from ..config.display import DisplayConfig, SpeedometerConfig, default_lead_width_m, load_display_config
 from .snapshot import Phase, Snapshot
 
 __all__ = [

@@ -36,7 +36,7 @@ from typing import Any
 
 from ..errors import UserError
 from .channels import EStopFlag, EventChannel, SharedFlag
-from .config import DisplayConfig, default_frame_rate_hz, default_lead_width_m, load_display_config
+from ..config.display import DisplayConfig, default_frame_rate_hz, default_lead_width_m, load_display_config
 from .snapshot import SharedSnapshot
 
 __all__ = ["DRIVERS", "choose_driver", "DisplayProcess", "run_display"]

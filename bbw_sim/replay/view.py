@@ -209,7 +209,7 @@ def _positive_or_zero(value: Any) -> bool:
 # --------------------------------------------------------------------------- helpers
 def _display_look(cfg: Any) -> Any:
     """display.yaml as LoopDisplay.start finds it: the run's config folder's copy, else the packaged one."""
-    from ..display.config import load_display_config
+    from ..config.display import load_display_config
 
     vehicle = cfg.files.get("vehicle") if cfg is not None else None
     lab_copy = Path(vehicle).parent / "display.yaml" if vehicle is not None else None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import yaml
 import pytest
 
-from bbw_sim.display.config import DEFAULT_DISPLAY_CONFIG, default_frame_rate_hz, load_display_config
+from bbw_sim.config.display import DEFAULT_DISPLAY_CONFIG, default_frame_rate_hz, load_display_config
 from bbw_sim.errors import ConfigError
 
 

@@ -16,7 +16,7 @@ import pygame  # noqa: E402
 import pytest  # noqa: E402
 
 from bbw_sim.display import Phase, Snapshot, visual_angle_rad  # noqa: E402
-from bbw_sim.display.config import load_display_config  # noqa: E402
+from bbw_sim.config.display import load_display_config  # noqa: E402
 from bbw_sim.display.renderer import (  # noqa: E402
     MS_TO_KMH,
     Renderer,

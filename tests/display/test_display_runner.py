@@ -15,7 +15,7 @@ import pygame  # noqa: E402
 import pytest  # noqa: E402
 
 from bbw_sim.display import Phase, SharedSnapshot, Snapshot, visual_angle_rad  # noqa: E402
-from bbw_sim.display.config import load_display_config  # noqa: E402
+from bbw_sim.config.display import load_display_config  # noqa: E402
 from bbw_sim.display.runner import DisplayProcess, choose_driver  # noqa: E402
 from bbw_sim.errors import UserError  # noqa: E402
 

@@ -20,7 +20,7 @@ import numpy as np
 import pygame
 import pytest
 
-from bbw_sim.display.config import load_display_config
+from bbw_sim.config.display import load_display_config
 from bbw_sim.display.snapshot import Phase
 from bbw_sim.errors import UserError
 from bbw_sim.io.triallog import read_rows

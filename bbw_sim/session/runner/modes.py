@@ -221,9 +221,10 @@ class _Live(Mode):
         console.realtime_warnings(warnings)  # before the first trial, not only in its log
         start_resource_tracker()  # before the display's and the monitor's shared memory: a hang-up cannot kill it
         if self.display != "off":
+            from ...config.display import display_parts
             from ...display.loopside import LoopDisplay
 
-            self.screen = LoopDisplay.start(self.cfg, None, None if self.display == "auto" else self.display)
+            self.screen = LoopDisplay.start(*display_parts(self.cfg), None, None if self.display == "auto" else self.display)
         self._start_person(stop)
         self.monitor = start_monitor(self.monitor_panel, self.monitor_udp, warnings, self.quiet)
 

@@ -39,9 +39,10 @@ def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bo
     t0 = time.perf_counter()
     try:
         if display != "off":
+            from ...config.display import display_parts
             from ...display.loopside import LoopDisplay
 
-            screen = LoopDisplay.start(cfg, record_frames, None if display == "auto" else display)
+            screen = LoopDisplay.start(*display_parts(cfg), record_frames, None if display == "auto" else display)
         mon = start_monitor(monitor, monitor_udp, warnings, quiet)
         t0 = time.perf_counter()
         rep = LiveLoop(cfg, with_plant=with_plant, display=screen,

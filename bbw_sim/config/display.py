@@ -16,11 +16,16 @@ vehicle config.  The frame rate is not here either: it is the display rate of
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 from pydantic import Field, model_validator
 
-from ..config import NonNeg, Pos, TimingConfig, VehicleConfig, _Strict, default_path, load
+from .files import default_path
+from .loader import load
+from .schema import NonNeg, Pos, TimingConfig, VehicleConfig, _Strict
+
+if TYPE_CHECKING:
+    from .simconfig import SimConfig
 
 DEFAULT_DISPLAY_CONFIG = default_path("config", "display.yaml")
 
@@ -159,3 +164,12 @@ class DisplayConfig(_Strict):
 def load_display_config(path: str | Path | None = None) -> DisplayConfig:
     """Read and validate the packaged ``display.yaml`` (or ``path``); errors are one ConfigError line."""
     return load(DisplayConfig, DEFAULT_DISPLAY_CONFIG if path is None else path)
+
+
+def display_parts(cfg: "SimConfig") -> tuple[DisplayConfig, float, float]:
+    """What the subject's display takes of a run's config: display.yaml of the run's config folder (a
+    lab's copy beside its vehicle.yaml, else the packaged one), the lead car's width in m (the
+    physics' own, so the visual angle matches the gap) and the display rate in Hz."""
+    lab_copy = cfg.files["vehicle"].parent / "display.yaml"  # the run's config folder (packaged or a lab's)
+    look = load_display_config(lab_copy if lab_copy.is_file() else None)
+    return look, cfg.vehicle.lead_car.width_m, cfg.timing.display_rate_hz
