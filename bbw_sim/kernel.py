@@ -116,7 +116,7 @@ def _compile_all() -> None:
         copies.append((copy, fn))
     # bind every global name that refers to a kernel (a function or a module attribute) to its compiled form
     by_fn = {id(_KERNELS[k]): made[k] for k in _KERNELS}
-    for copy, fn in copies:
+    for copy, _fn in copies:
         g = copy.__globals__
         for name, value in list(g.items()):
             if id(value) in by_fn:

@@ -16,7 +16,6 @@ LINK = re.compile(r"(?<!!)\[([^\]]+)\]\(([^)\s]+)\)")
 
 
 def on_page_markdown(markdown, page, config, files):
-    docs = Path(config["docs_dir"]).resolve()
     src = Path(page.file.src_uri)
 
     def outside(target: str) -> bool:

@@ -797,7 +797,7 @@ def test_a_clock_stepping_back_is_no_second_sender_or_bad_frame(lib, cfg):
     broken = bytearray(sf.data[:7]) + bytes([sf.data[7] ^ 1])
     vec = Vector("tick clock steps back")
     ks = list(range(2001, 2101)) + list(range(1001, 1201))  # 1 s back after tick 2100
-    for i, k in enumerate(ks):
+    for k in ks:
         frames = [(GENUINE_AT, sim.cmd(30.0, True, k))]
         if k in (2080, 2100, 1001, 1140, 1150, 1160):
             frames.append((0.5, copy(sf, data=bytearray(broken))))

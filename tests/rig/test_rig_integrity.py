@@ -66,7 +66,7 @@ def finish(proc: subprocess.Popen) -> tuple[str, str]:
         # the pipes, and this test would hang in communicate() until pytest's timeout says nothing useful
         os.killpg(proc.pid, signal.SIGKILL)
         out, err = proc.communicate()
-        raise AssertionError(f"the trial did not end within {TRIAL_TIMEOUT_S} s: {err}")
+        raise AssertionError(f"the trial did not end within {TRIAL_TIMEOUT_S} s: {err}") from None
 
 
 def our_lines(err: str) -> list[str]:
@@ -128,7 +128,7 @@ def blf_last_stamp(blf: Path) -> float:
 
     with can.BLFReader(str(blf)) as reader:
         last = None
-        for last in reader:
+        for last in reader:  # noqa: B007 - the loop keeps the last frame
             pass
     assert last is not None, f"{blf} holds no frame"
     return last.timestamp

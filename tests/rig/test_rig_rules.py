@@ -100,7 +100,7 @@ def test_a_garbage_flood_on_the_command_id_raises_bad_frame():
     p = settled()
     rnd = random.Random(8)
     mc = p.rig.guard.mc_id
-    for k in range(ATTACK_TICKS):
+    for _k in range(ATTACK_TICKS):
         for j in range(FLOOD_PER_TICK):
             p.to_rig.append(can.Message(arbitration_id=mc, is_extended_id=False, data=rnd.randbytes(8),
                                         timestamp=(p.k + j / FLOOD_PER_TICK) * DT))

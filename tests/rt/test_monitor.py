@@ -10,6 +10,7 @@ import json
 import math
 import multiprocessing as mp
 import socket
+import struct
 import time
 from pathlib import Path
 
@@ -69,7 +70,7 @@ def test_round_trip_in_process():
 
 def test_a_write_takes_exactly_the_fields():
     shared = SharedMonitor()
-    with pytest.raises(Exception):
+    with pytest.raises(struct.error):  # pack_into: one field short
         shared.write(*_view(1)[:-1])
     assert len(FIELDS) == len(MonitorView._fields)
 

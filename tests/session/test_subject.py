@@ -215,7 +215,7 @@ def test_the_simulated_subject_reads_model_4_better_than_models_1_and_5():
                 scores[m].append(pts)
                 by_situation.setdefault((m, s), []).append(pts)
     mean = {m: float(np.mean(v)) for m, v in scores.items()}
-    print("mean road score per model (n trials = %d each):" % (len(DRIVERS) * len(SITUATIONS)),
+    print(f"mean road score per model (n trials = {len(DRIVERS) * len(SITUATIONS)} each):",
           {m: round(v, 2) for m, v in mean.items()})
     for m in MODELS:
         print(f"  model {m}:", {s: round(float(np.mean(by_situation[(m, s)])), 2) for s in SITUATIONS})
