@@ -305,7 +305,7 @@ def test_the_monitor_process_sends_each_new_view_once_and_ends_when_told():
         assert [d["trial"] for d in got] == [1, 2, 3, 4, 5]  # no view twice
         assert [d["t_s"] for d in got] == pytest.approx([1, 2, 3, 4, 5])
         mon.shared.write(*_view(6)._replace(clock_s=mon.t0 + 6))
-        assert mon.stop() == 0
+        assert mon.stop(timeout_s=JOIN_S) == 0  # it must end when told: an order, not a time
         last = [json.loads(rx.recv(65536))]  # the view written just before stop goes out too
         assert last[-1]["trial"] == 6
     finally:
