@@ -68,7 +68,9 @@ from typing import Any, Callable, Iterator, Mapping
 
 from .. import __version__
 from ..errors import LogError, UserError
-from ..io.triallog import check_complete, log_format, read_events, read_rows, rows_file
+from ..io.events import log_format, read_events
+from ..io.marker import check_complete
+from ..io.triallog import read_rows, rows_file
 from ..phases import Phase
 
 TRIAL_CSV, TRIAL_JSONL = "trial.csv", "trial.jsonl"

@@ -13,7 +13,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import LogError, UserError
-from ..io.triallog import read_events, read_rows, rows_file
+from ..io.events import read_events
+from ..io.triallog import read_rows, rows_file
 
 if TYPE_CHECKING:
     import matplotlib.figure

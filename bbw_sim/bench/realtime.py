@@ -21,7 +21,7 @@ from typing import Any
 from .. import console
 from . import micro as microbench
 from ..errors import UserError
-from ..io.triallog import write_new
+from ..io.files import write_new
 from ..trial import SimConfig, TrialSpec
 
 TARGETS = {  # what the 1 kHz loop must meet on the rig

@@ -9,7 +9,7 @@ pending -- a crash loses at most the trial being closed and the one being comput
 which is in summary.csv, so a resume runs both again.
 
 One thread runs every job of a session: it keeps its write buffer
-(:func:`bbw_sim.io.triallog.write_buffer`), and fresh memory is dear on a virtual machine.
+(:func:`bbw_sim.io.files.write_buffer`), and fresh memory is dear on a virtual machine.
 """
 
 from __future__ import annotations

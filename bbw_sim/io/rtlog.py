@@ -3,7 +3,7 @@
 :class:`RealtimeLog` gives the 1 kHz loop three cheap calls -- ``row``,
 ``frame`` and ``event`` -- and a writer process that drains them to disk:
 
-* log rows (the trial CSV of :mod:`bbw_sim.io.triallog`, same columns, same
+* log rows (the trial CSV of :mod:`bbw_sim.io.rows_csv`, same columns, same
   format) through a :class:`~bbw_sim.io.ring.ShmRing`;
 * raw CAN frames, sent and received, through a second ring into a python-can
   log file (``.blf`` or ``.asc``, by suffix, via :class:`can.Logger`);
@@ -18,12 +18,12 @@ into each ring; the writer closes the old files (fsynced) and opens the new
 ones when it meets the marker, so every row and frame lands in the folder of
 the trial it belongs to, without the loop ever waiting.  Once all of a trial's
 files are closed the writer adds its completion marker
-(:func:`~bbw_sim.io.triallog.write_marker`); a trial cut by a write error, or
+(:func:`~bbw_sim.io.marker.write_marker`); a trial cut by a write error, or
 logged while any ring slot was dropped, gets none.  Nor does a trial whose
 close was not orderly: the loop's process died (SIGKILL, a crash: the writer
 sees its parent gone, drains what the rings hold, closes the files synced and
 goes, leaving the last trial without a marker, so that
-:func:`~bbw_sim.io.triallog.check_complete` calls it incomplete with every row
+:func:`~bbw_sim.io.marker.check_complete` calls it incomplete with every row
 kept), or the loop closed the log with ``close(complete=False)`` (a trial that
 never started, or an exception).  A trial closed by :meth:`RealtimeLog.next_trial`
 was closed in order by the loop and keeps its marker.
@@ -60,8 +60,11 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..errors import UserError
+from .events import EventFile
+from .files import LogWriteError, fsync_folder
+from .marker import marker_name, write_marker
 from .ring import ShmRing
-from .triallog import EventFile, LogWriteError, RowFile, fsync_folder, marker_name, write_marker
+from .rows_csv import CsvRowFile
 
 WRITER_PERIOD_S = 0.02  # s, the writer drains and flushes this often (on disk within 100 ms)
 RING_SECONDS = 30.0  # s of 1 kHz rows the ring holds if the writer stalls
@@ -103,7 +106,7 @@ class RealtimeLog:
         start_resource_tracker()
         self.folder = Path(folder)
         self.columns = tuple(columns)
-        self.exact = tuple(exact)  # columns written with round-trip precision (RowFile)
+        self.exact = tuple(exact)  # columns written with round-trip precision (CsvRowFile)
         self.rows = ShmRing("d" * len(self.columns), max(1, int(RING_SECONDS * rate_hz)))
         self.frames = ShmRing(FRAME_FORMAT, FRAME_RING_CAPACITY) if frames_file else None
         self.trial_index = 0
@@ -310,11 +313,11 @@ class _TrialFiles:
         self.marking = True  # False once the loop is known dead: the trials closed from then on get no marker
         self.unmarked: Callable[[], int] = lambda: NO_TRIAL  # the trial the loop closed with complete=False
         self.on_settled: Callable[[int], None] = lambda j: None  # trial j's files and marker are on disk
-        self.rows: RowFile | None = None
+        self.rows: CsvRowFile | None = None
         self.events: EventFile | None = None
         self.canlog: Any = None
         self._refuse_taken(folder)
-        self.rows = RowFile(folder, self.columns, stem, self.exact)
+        self.rows = CsvRowFile(folder, self.columns, stem, self.exact)
         self.events = EventFile(folder, stem)
         self.canlog = self._open_frames(folder)
 
@@ -430,7 +433,7 @@ class _TrialFiles:
         self.beat()
         self.rows_j = j
         if j not in self.refused:
-            self.rows = RowFile(folder, self.columns, self.stem, self.exact)
+            self.rows = CsvRowFile(folder, self.columns, self.stem, self.exact)
 
     def _close_rows(self) -> None:
         old, self.rows = self.rows, None

@@ -35,8 +35,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from ..errors import UserError
-from .files import append_synced, write_atomic
-from .triallog import fsync_folder
+from .files import append_synced, fsync_folder, write_atomic
 
 #: A subject label: BIDS labels are letters and digits only (no path characters, spaces, dashes).
 SUBJECT_LABEL = re.compile(r"[A-Za-z0-9]{1,64}")

@@ -37,7 +37,9 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from ..errors import UserError
-from ..io.triallog import EXACT_FORMAT, LOG_FORMAT, VALUE_FORMAT, log_format, rows_file
+from ..io.events import LOG_FORMAT, log_format
+from ..io.rows_csv import EXACT_FORMAT, VALUE_FORMAT
+from ..io.triallog import rows_file
 from ..trial import COLUMNS, EXACT_COLUMNS, LogRow, SimConfig, SimCore, TrialSpec
 
 TRIAL_CSV = "trial.csv"
@@ -160,7 +162,7 @@ def load_trial(folder: Path) -> LoggedTrial:
     lacking = [c for c in COLUMNS if c not in rows]
     if lacking:
         raise UserError(f"{csv_path} line 1: no column {lacking[0]} (not a trial log of format {LOG_FORMAT})")
-    from ..io.triallog import read_marker
+    from ..io.marker import read_marker
 
     return LoggedTrial(folder, ev, cfg, spec, dict(rows), notes, read_marker(folder) is not None, rows.exact)
 

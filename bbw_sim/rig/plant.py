@@ -39,9 +39,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import RigError, UserError
+from ..errors import RigError
 from ..io.rtlog import RealtimeLog
-from ..io.triallog import write_new
+from ..io.files import write_new
 from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
 from ..trial import PlantCore, SimConfig, TrialSpec

@@ -20,7 +20,7 @@ from typing import Any, Iterator
 
 from ..errors import UserError
 from ..io.session import STATUS_COMPLETE
-from ..io.triallog import fsync_folder
+from ..io.files import fsync_folder
 from ..trial import SimConfig
 from .files import (DEFAULT_ROW_FORMAT, SESSION_LABEL, SESSIONS, STAGING, STOP_FILE, TOKEN_FILE, finished,
                     logged_rows, session_status)

@@ -159,7 +159,9 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     next trial runs (:class:`bbw_sim.io.background.InOrder`) -- or ``abandon``s them."""
     from ..errors import UserError
     from ..io.diskspace import check_free_space, trial_bytes_estimate
-    from ..io.triallog import LOG_FORMAT, LogWriteError, TrialLogWriter
+    from ..io.events import LOG_FORMAT
+    from ..io.files import LogWriteError
+    from ..io.triallog import TrialLogWriter
 
     if defer_close and row_format != "parquet":
         raise ValueError("defer_close needs row_format 'parquet': a CSV is read back from the disk once closed")
@@ -172,7 +174,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         recorder = FrameRecorder(record_frames, cfg.vehicle.lead_car.width_m)
         on_display = lambda sim, t: recorder.add(snapshot_of(sim, t, False))  # noqa: E731
     t0 = time.perf_counter()
-    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS, row_format=row_format, units=UNITS)
+    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS, rows_name=f"trial.{row_format}", units=UNITS)
     kept: list[np.ndarray] = []
 
     def on_rows(rows: np.ndarray) -> None:
@@ -202,7 +204,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         log.try_event("end", t_s=round(max(0, log.rows - 1) * cfg.dt, 9), outcome="aborted",
                       abort_reason="disk_full" if exc.disk_full else "log_write_failed", error=str(exc))
         log.close_incomplete()
-        raise UserError(f"{exc}: trial aborted; the rows written so far are kept in {log.csv_path}") from None
+        raise UserError(f"{exc}: trial aborted; the rows written so far are kept in {log.rows_path}") from None
     except BaseException:
         log.close_incomplete()
         raise

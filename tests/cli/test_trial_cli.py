@@ -1,6 +1,5 @@
 """A whole trial: the log contract, determinism, outcomes, and the command line."""
 
-import json
 import os
 import subprocess
 import sys
@@ -10,7 +9,8 @@ import numpy as np
 import pytest
 
 from bbw_sim.cli import main
-from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.triallog import read_rows
 from bbw_sim.trial import COLUMNS
 from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec

@@ -1,5 +1,5 @@
 """Closing a trial's logs while the next runs (bbw_sim.io.background), and the Parquet writer's reused
-buffer (bbw_sim.io.triallog.write_buffer)."""
+buffer (bbw_sim.io.files.write_buffer)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from bbw_sim.io.background import InOrder
-from bbw_sim.io.triallog import TrialLogWriter, check_complete, read_rows
+from bbw_sim.io.marker import check_complete
+from bbw_sim.io.triallog import TrialLogWriter, read_rows
 from bbw_sim.trial import COLUMNS, UNITS
 
 JOB_S = 0.02  # s, how long a test job takes (only to let the next one queue up behind it)
@@ -65,7 +66,7 @@ def test_parquet_logs_written_one_after_another_from_the_reused_buffer_read_back
     rng = np.random.default_rng(7)
     for k, n in enumerate((20_000, 300, 5_000)):
         data = rng.standard_normal((n, len(COLUMNS)))
-        log = TrialLogWriter(tmp_path / f"t{k}", columns=COLUMNS, row_format="parquet", units=UNITS)
+        log = TrialLogWriter(tmp_path / f"t{k}", columns=COLUMNS, rows_name="trial.parquet", units=UNITS)
         log.row_block(data)
         log.event("end", t_s=0.0)
         log.close()

@@ -26,8 +26,9 @@ import pytest
 from bbw_sim.errors import LogError, UserError
 from bbw_sim.io import diskspace
 from bbw_sim.io.rtlog import RealtimeLog
-from bbw_sim.io.triallog import (TrialLogWriter, check_complete, marker_name, read_events, read_marker,
-                                 read_rows)
+from bbw_sim.io.events import read_events
+from bbw_sim.io.marker import check_complete, marker_name, read_marker
+from bbw_sim.io.triallog import TrialLogWriter, read_rows
 
 REPO = Path(__file__).resolve().parents[2]
 HEALTH_TIMEOUT_S = 30.0  # s, generous: how long a test waits for health() to change (never a measured duration)
@@ -148,7 +149,7 @@ def test_a_trial_cut_by_an_error_gets_no_marker(tmp_path):
 def test_a_write_error_names_the_file_and_keeps_what_was_written(tmp_path):
     import errno
 
-    from bbw_sim.io.triallog import LogWriteError
+    from bbw_sim.io.files import LogWriteError
 
     class FailingFile:
         """Stands in for the CSV once the device fails (EIO)."""

@@ -16,7 +16,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from test_session import SMALL, SMALL_TRIALS, bbw
-from bbw_sim.io.triallog import check_complete, read_marker, read_rows, rows_file
+from bbw_sim.io.marker import check_complete, read_marker
+from bbw_sim.io.triallog import read_rows, rows_file
 from bbw_sim.timebase.simulated import run_logged_trial, run_trial
 from bbw_sim.trial import COLUMNS, UNITS, TrialSpec
 from bbw_sim.config import load_config

@@ -27,7 +27,8 @@ import yaml
 from attacker import SPOOF_STROKE_M
 from buswatch import MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frames, Listener, on_bus
 from conftest import DBC_PATH, REPO_ROOT
-from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.triallog import read_rows
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
 from bbw_sim.config import load_config
 from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _start_trial, _stop, bbw, wait_for_event

@@ -33,7 +33,9 @@ import yaml
 from buswatch import (MOTOR_COMMAND_ID, SIGNAL_REACTION_FRAMES, VISUAL_CUE_ID, Listener, assert_stopped_by_signal,
                       is_shutdown, on_bus, send_signal)
 from conftest import REPO_ROOT
-from bbw_sim.io.triallog import check_complete, marker_name, read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.marker import check_complete, marker_name
+from bbw_sim.io.triallog import read_rows
 
 START_TIMEOUT_S = 60.0  # s, for a process to get as far as the event waited for (a loaded 2-CPU VM)
 EXIT_TIMEOUT_S = 60.0  # s, for a process to end after its signal

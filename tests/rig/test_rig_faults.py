@@ -27,7 +27,8 @@ import pytest
 
 from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frame, Frames, Listener, on_bus)
 from conftest import REPO_ROOT
-from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.triallog import read_rows
 from bbw_sim.timebase.live.loop import SENT_STAMP
 from bbw_sim.timebase.live.link import PEDAL_STATE_ODD_FRAMES, REARM_WAIT_S, TORQUE_MISMATCH_TICKS
 from bbw_sim.config import load_config

@@ -26,7 +26,9 @@ from buswatch import Listener, on_bus
 from conftest import REPO_ROOT
 from bbw_sim.io.diskspace import MARGIN_ENV
 from bbw_sim.io.rtlog import WRITER_PROCESS_NAME
-from bbw_sim.io.triallog import marker_name, read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.marker import marker_name
+from bbw_sim.io.triallog import read_rows
 
 TRIAL_TIMEOUT_S = 90.0
 START_TIMEOUT_S = 30.0  # s, for the trial to log its first rows

@@ -21,7 +21,8 @@ import numpy as np
 
 from buswatch import MOTOR_FEEDBACK_ID, dbc
 from conftest import DBC_PATH
-from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.triallog import read_rows
 from test_rig_exits import bbw, finish, has_event, popen, wait_for
 
 RUN_BEFORE_STOP_S = 1.0  # s of trial before SIGSTOP

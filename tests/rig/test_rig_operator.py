@@ -18,7 +18,7 @@ import time
 
 from buswatch import Listener
 from conftest import REPO_ROOT
-from bbw_sim.io.triallog import read_events
+from bbw_sim.io.events import read_events
 from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _stop, bbw, on_bus, wait_for_event  # noqa: F401
 
 LATCHER = textwrap.dedent("""

@@ -16,7 +16,8 @@ import pytest
 
 from conftest import REPO_ROOT
 from bbw_sim.io.session import SessionFolder
-from bbw_sim.io.triallog import check_complete, read_rows
+from bbw_sim.io.marker import check_complete
+from bbw_sim.io.triallog import read_rows
 
 SMALL = textwrap.dedent("""\
     name: small

@@ -10,7 +10,7 @@ import sys
 import textwrap
 
 from conftest import CI_BUS, REPO_ROOT
-from bbw_sim.io.triallog import check_complete
+from bbw_sim.io.marker import check_complete
 
 TINY = textwrap.dedent("""\
     name: tiny

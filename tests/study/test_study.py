@@ -20,7 +20,8 @@ import pytest
 
 from conftest import REPO_ROOT
 from bbw_sim.analysis.study import AGREES, DIFFERS, NA, PAPER_CLAIMS, PAPER_TABLE1, SAME_DIRECTION
-from bbw_sim.io.triallog import check_complete, read_rows
+from bbw_sim.io.marker import check_complete
+from bbw_sim.io.triallog import read_rows
 from bbw_sim.study.subjects import subjects_of
 
 #: 1 practice trial, then Models 2 and 4 in both emergencies with the road question: 5 trials a driver.

@@ -27,7 +27,8 @@ import pytest
 from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, VISUAL_CUE_ID, Listener,
                       assert_stopped_by_signal, dbc, on_bus, send_signal)
 from conftest import REPO_ROOT
-from bbw_sim.io.triallog import read_events, read_rows
+from bbw_sim.io.events import read_events
+from bbw_sim.io.triallog import read_rows
 from bbw_sim.replay.check import check_trial, describe_difference
 from bbw_sim.timebase.simulated import run_trial
 from test_replay import edit

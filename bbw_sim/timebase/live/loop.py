@@ -26,7 +26,7 @@ before the log writer and the plant are started: a stop while the run waits for 
 ends it the same way as one in the middle of a trial (disable frames, SimFault shutdown, the
 trial's ``end`` event with outcome ``interrupted`` and ``stop_signal``).  A trial that never
 armed has no rows and no completion marker: a trial that did not start is incomplete
-(:func:`bbw_sim.io.triallog.check_complete` says so), as is one an exception cut.
+(:func:`bbw_sim.io.marker.check_complete` says so), as is one an exception cut.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ from ...display.channels import EventKind
 from ...errors import RigError, UserError
 from ...io.diskspace import check_free_space, trial_bytes_estimate
 from ...io.rtlog import RealtimeLog
-from ...io.triallog import LOG_FORMAT
+from ...io.events import LOG_FORMAT
 from ...phases import Phase
 from ...rig.bus import drain, load_protocol, open_bus
 from ...rig.protocol import FaultCode, PedalState, new_session
