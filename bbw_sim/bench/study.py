@@ -32,6 +32,7 @@ from typing import Any, Callable, Sequence
 
 from .. import console
 from ..errors import EXIT_USER_ERROR, UserError
+from ..io.triallog import CSV_ROWS, ROW_WRITERS
 from ..rt.procstat import usable_cpus
 from ..trial import SimConfig, TrialSpec
 from ..config import load_config
@@ -95,8 +96,8 @@ def _on_one_cpu(f: Callable[[], Any]) -> Any:
         os.sched_setaffinity(0, before)
 
 
-def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict[str, float]:
-    """One trial alone per situation, as bbw-sim trial runs it (its rows as ``row_format``); then the same
+def single_trials(cfg: SimConfig, folder: Path, rows_name: str = CSV_ROWS) -> dict[str, float]:
+    """One trial alone per situation, as bbw-sim trial runs it (its rows in ``rows_name``); then the same
     trials without a log and with a session's read-back (from the disk for a CSV, from memory for Parquet,
     as a session does): CPU microseconds per trial-step of each."""
     from ..analysis.phaseplane import trial_phase_plane
@@ -107,7 +108,7 @@ def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict
     # compiled (or loaded from numba's cache) and the log's libraries imported first: a trial alone in a
     # process of its own pays those once (about a second), which is not what a trial-step costs
     run_logged_trial(cfg, TrialSpec(BENCH_MODEL, SITUATIONS[0], BENCH_SEED, BENCH_DRIVER), folder / "warm-up",
-                     row_format=row_format)
+                     rows_name=rows_name)
     for k, situation in enumerate(SITUATIONS):
         spec = TrialSpec(BENCH_MODEL, situation, BENCH_SEED + k, BENCH_DRIVER)
         run_trial(cfg, spec)  # untimed: the first trials of a process also pay for fresh memory (page faults)
@@ -116,7 +117,7 @@ def single_trials(cfg: SimConfig, folder: Path, row_format: str = "csv") -> dict
         _r, _w, c = _timed(lambda: run_trial(cfg, spec, compiled=False))
         py_cpu += c
         out = folder / f"trial-{k}"
-        logged, w, c = _timed(lambda: run_logged_trial(cfg, spec, out, row_format=row_format))
+        logged, w, c = _timed(lambda: run_logged_trial(cfg, spec, out, rows_name=rows_name))
         steps += logged.result.rows
         wall += w
         cpu += c
@@ -151,14 +152,14 @@ def profile_session(cfg: SimConfig, protocol: str, folder: Path) -> tuple[list[t
     """One simulated driver's whole session under cProfile: (part, s) rows, total s, trial-steps."""
     from ..session.runner import run_session
     from ..study.chunks import quiet_output
-    from ..study.files import DEFAULT_ROW_FORMAT, logged_rows
+    from ..study.files import DEFAULT_ROWS_NAME, logged_rows
 
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     with quiet_output():
         prof.enable()
         run_session(cfg, subject="01", protocol=protocol, out=folder, seed=BENCH_SEED, resume=False,
-                    driver=BENCH_DRIVER, quiet=True, row_format=DEFAULT_ROW_FORMAT)
+                    driver=BENCH_DRIVER, quiet=True, rows_name=DEFAULT_ROWS_NAME)
         prof.disable()
     total = time.perf_counter() - t0
     _, steps = logged_rows(folder / "sub-01" / "ses-01")
@@ -192,8 +193,9 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
     root = Path(tempfile.mkdtemp(prefix="bbw-bench-study-")) if keep is None else keep
     root.mkdir(parents=True, exist_ok=True)
     try:
-        for fmt in ("csv", "parquet"):
-            one = single_trials(cfg, root / f"single-{fmt}", fmt)
+        for writer in ROW_WRITERS.values():
+            fmt = writer.format
+            one = single_trials(cfg, root / f"single-{fmt}", f"trial{writer.suffix}")
             per = one["cpu_us_per_step"] + one["readback_us_per_step"]  # what a session spends per trial-step
             console.figures_table(f"one trial alone, rows as trial.{fmt} (bbw-sim trial in simulated time, the four "
                                   f"situations, model 4); the share: of a session's CPU per trial-step", [

@@ -11,7 +11,9 @@ from . import _types as t
 
 #: --display: the subject's display (replay has no "off": without --display it shows nothing)
 DISPLAYS = ("auto", "window", "dummy", "off")
-#: --log-format: how a simulated trial's rows are written
+#: --log-format: how a simulated trial's rows are written: each the suffix of a rows file
+#: (bbw_sim.io.triallog.ROW_WRITERS, not imported here: parsing imports no verb machinery);
+#: :func:`rows_name` maps the choice to its file
 ROW_FORMATS = ("csv", "parquet")
 
 NO_PROGRESS = "no progress display"
@@ -58,6 +60,12 @@ def log_format(parser: argparse.ArgumentParser, help: str, *, default: str = "cs
     """--log-format, its default the first choice (as the help shows them)."""
     choices = (default, *(f for f in ROW_FORMATS if f != default))
     parser.add_argument("--log-format", choices=choices, default=default, help=help)
+
+
+def rows_name(log_format: str) -> str:
+    """The rows file a --log-format choice names (its choices are the suffixes of
+    bbw_sim.io.triallog.ROW_WRITERS): trial.csv or trial.parquet."""
+    return f"trial.{log_format}"
 
 
 def protocol(parser: argparse.ArgumentParser, help: str) -> None:

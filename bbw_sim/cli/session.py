@@ -47,4 +47,4 @@ def run(args: argparse.Namespace) -> int:
     return run_session(cfg, subject=args.subject, protocol=args.protocol, out=args.out, seed=args.seed,
                        resume=args.resume, rig=args.rig, with_plant=args.with_plant, display=args.display,
                        driver=args.driver, quiet=args.quiet, plot=args.plot, monitor=not args.no_monitor,
-                       monitor_udp=args.monitor_udp, row_format=args.log_format)
+                       monitor_udp=args.monitor_udp, rows_name=opt.rows_name(args.log_format))

@@ -38,4 +38,4 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config_dir, args.scenario, None)
     return run_study(cfg, drivers=args.drivers, seed=args.seed, out=args.out, protocol=args.protocol, vary=args.vary,
                      dask=args.dask, workers=args.workers, chunk_size=args.chunk_size, quiet=args.quiet,
-                     row_format=args.log_format)
+                     rows_name=opt.rows_name(args.log_format))

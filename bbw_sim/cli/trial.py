@@ -51,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
                         "in trial.csv")
     rc = run_single(cfg, spec, args.out, realtime=args.rig is not None, with_plant=args.with_plant,
                     quiet=args.quiet, display=args.display, record_frames=args.record_frames,
-                    monitor=not args.no_monitor, monitor_udp=args.monitor_udp, row_format=args.log_format)
+                    monitor=not args.no_monitor, monitor_udp=args.monitor_udp,
+                    rows_name=opt.rows_name(args.log_format))
     if args.plot:
         plot.run(argparse.Namespace(folder=args.out, png=None))
     return rc

@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from ..errors import UserError
-from ..io.session import STATUS_COMPLETE
 from ..io.files import fsync_folder
+from ..io.session import STATUS_COMPLETE
 from ..trial import SimConfig
-from .files import (DEFAULT_ROW_FORMAT, SESSION_LABEL, SESSIONS, STAGING, STOP_FILE, TOKEN_FILE, finished,
+from .files import (DEFAULT_ROWS_NAME, SESSION_LABEL, SESSIONS, STAGING, STOP_FILE, TOKEN_FILE, finished,
                     logged_rows, session_status)
 from .subjects import StudySubject
 
@@ -36,7 +36,7 @@ class ChunkJob:
     protocol: str  # DIR/protocol.yaml
     token: str
     subjects: tuple[StudySubject, ...]
-    row_format: str = DEFAULT_ROW_FORMAT
+    rows_name: str = DEFAULT_ROWS_NAME  # the trials' rows file (trial.parquet or trial.csv)
 
 
 @dataclass
@@ -100,7 +100,7 @@ def run_subject(job: ChunkJob, subject: StudySubject) -> SubjectResult:
 
     if status != STATUS_COMPLETE:
         rc = run_session(job.cfg, subject=subject.label, protocol=job.protocol, out=root, seed=subject.seed,
-                         resume=status is not None, driver=subject.index, quiet=True, row_format=job.row_format,
+                         resume=status is not None, driver=subject.index, quiet=True, rows_name=job.rows_name,
                          on_trial=keep_curve)
         if rc != 0:
             return SubjectResult(subject.label, "stopped", host=host)

@@ -37,9 +37,9 @@ TOKEN_FILE = ".study-token"  # what the client wrote: a worker that cannot read 
 STOP_FILE = ".stop"  # written when the study is stopped (Ctrl-C): a chunk starts no further subject
 SESSION_LABEL = "ses-01"  # each subject has one session (bbw_sim/io/session.py numbers them from 01)
 STATUS_RUNNING, STATUS_STOPPED, STATUS_COMPLETE_STUDY = "running", "stopped", "complete"
-#: The study's trial rows: Parquet (exact and about ten times cheaper to write and read than CSV;
-#: bbw_sim.io.triallog.ROW_FORMATS); --log-format csv for text logs.
-DEFAULT_ROW_FORMAT = "parquet"
+#: The study's trial rows file: Parquet (exact and about ten times cheaper to write and read than CSV;
+#: bbw_sim.io.triallog.ROW_WRITERS); --log-format csv for text logs.  study.json says its format as row_format.
+DEFAULT_ROWS_NAME = "trial.parquet"
 #: What study.json must hold as it is for the study in a folder to be resumed.
 SAME_STUDY_KEYS = ("drivers", "seed", "protocol_sha256", "config_resolved_sha256", "bbw_sim_version", "row_format")
 

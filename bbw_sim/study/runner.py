@@ -32,15 +32,16 @@ from ..errors import UserError
 from ..io.diskspace import MB
 from ..io.files import now_iso, write_atomic
 from ..io.session import update_participants
+from ..io.triallog import row_writer
 from ..models.population import draw_driver
 from ..rt.procstat import usable_cpus
 from ..session.protocol import load_protocol, plan, resolve_protocol
 from ..trial import SimConfig
 from . import workers as studyworkers
 from .chunks import ChunkJob, SubjectResult
-from .disk import TYPICAL_BYTES_PER_VALUE, check_disk
+from .disk import check_disk
 from .executors import check_dask_address, close_dask, dask_client, run_dask, run_inline, run_pool
-from .files import (ANALYSIS, DEFAULT_ROW_FORMAT, PROTOCOL_COPY, SESSIONS, STAGING, STATUS_COMPLETE_STUDY,
+from .files import (ANALYSIS, DEFAULT_ROWS_NAME, PROTOCOL_COPY, SESSIONS, STAGING, STATUS_COMPLETE_STUDY,
                     STATUS_STOPPED, STOP_FILE, STUDY_JSON, TOKEN_FILE, final_session, finished, log_event, manifest_of,
                     open_study, prepare_folder, write_manifest)
 from .progress import ProgressWatch, StudyReport
@@ -62,11 +63,13 @@ def start_workers(workers: int | None, dask: str | None) -> None:
 
 def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
           vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
-          quiet: bool = False, analyse: bool = True, row_format: str = DEFAULT_ROW_FORMAT) -> StudyReport:
+          quiet: bool = False, analyse: bool = True, rows_name: str = DEFAULT_ROWS_NAME) -> StudyReport:
     """Run (or resume) the study of ``drivers`` subjects; see the module's docstring.  Refusals are one
-    UserError line.  ``row_format``: the trials' rows as trial.parquet (the default) or trial.csv."""
-    if row_format not in TYPICAL_BYTES_PER_VALUE:
-        raise UserError(f"--log-format {row_format!r}: one of {', '.join(TYPICAL_BYTES_PER_VALUE)}")
+    UserError line.  ``rows_name``: the trials' rows file, trial.parquet (the default) or trial.csv."""
+    try:
+        writer = row_writer(rows_name)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     if drivers < 1:
         raise UserError(f"--drivers {drivers}: a study needs at least 1 driver")
     if drivers > MAX_STUDY_SUBJECTS:
@@ -86,14 +89,14 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     trials = len(plan(proto, 0))
     out = Path(out)
     if not (out / STUDY_JSON).is_file():
-        check_disk(out, cfg, trials, drivers, drivers, row_format)  # before anything is drawn or written
+        check_disk(out, cfg, trials, drivers, drivers, rows_name)  # before anything is drawn or written
     subjects = subjects_of(seed, drivers)
     info, resumed = open_study(out, manifest_of(cfg, subjects, seed, proto_src, vary, overrides)
-                               | {"row_format": row_format})
+                               | {"row_format": writer.format})
     left = [s for s in subjects if not finished(out, s)]
     where = f"Dask {dask}" if dask is not None else "in-process" if workers == 1 else f"{workers} worker processes"
     rep = StudyReport(out, drivers, trials, workers=workers, where=where, skipped=drivers - len(left))
-    rep.log_bytes_estimate = check_disk(out, cfg, trials, len(left), drivers, row_format)
+    rep.log_bytes_estimate = check_disk(out, cfg, trials, len(left), drivers, rows_name)
     client = dask_client(dask, workers) if dask is not None and left else None  # refused before any write
     try:
         prepare_folder(out, info, resumed, proto_src, vary)
@@ -102,7 +105,7 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
         (out / STOP_FILE).unlink(missing_ok=True)
         log_event(out, "resume" if resumed else "start", drivers=drivers, seed=seed, left=len(left), where=where)
         _ = (cfg.digest, cfg.resolved)  # computed here: a worker elsewhere reads no config file
-        jobs = [ChunkJob(cfg, str(out), str(out / PROTOCOL_COPY), token, tuple(left[i:i + chunk_size]), row_format)
+        jobs = [ChunkJob(cfg, str(out), str(out / PROTOCOL_COPY), token, tuple(left[i:i + chunk_size]), rows_name)
                 for i in range(0, len(left), chunk_size)]
         stopped = _run(out, cfg, subjects, jobs, rep, client, workers, quiet)
     finally:
@@ -227,10 +230,10 @@ def _analyse(out: Path, drivers: int, known: dict[tuple[str, str], Any] | None =
 
 def run_study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
               vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
-              quiet: bool = False, row_format: str = DEFAULT_ROW_FORMAT) -> int:
+              quiet: bool = False, rows_name: str = DEFAULT_ROWS_NAME) -> int:
     """``bbw-sim study``: run the study and print what it did; exit status 0, or 130 when stopped."""
     rep = study(cfg, drivers=drivers, seed=seed, out=out, protocol=protocol, vary=vary, dask=dask, workers=workers,
-                chunk_size=chunk_size, quiet=quiet, row_format=row_format)
+                chunk_size=chunk_size, quiet=quiet, rows_name=rows_name)
     rate = rep.steps / rep.drivers_wall_s if rep.drivers_wall_s > 0 else 0.0
     ran = (f"{rep.ran} driver(s) run ({rep.steps:,} trial-steps in {rep.drivers_wall_s:.1f} s wall, {rate:,.0f} "
            f"trial-steps/s, {rep.cpu_s:.1f} s CPU; {rep.where})")

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from ..io.triallog import CSV_ROWS
 from ..kernel import jit_enabled
 from ..models.driver import Mode
 from ..models.population import draw_driver
@@ -144,9 +145,10 @@ class LoggedTrial:
 
 
 def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: Path | None = None,
-                     row_format: str = "csv", defer_close: bool = False) -> LoggedTrial:
-    """``bbw-sim trial`` in simulated time: run one trial and write trial.csv (or, with ``row_format``
-    "parquet", trial.parquet) and trial.jsonl in ``out``, then the completion marker trial.complete.json.
+                     rows_name: str = CSV_ROWS, defer_close: bool = False) -> LoggedTrial:
+    """``bbw-sim trial`` in simulated time: run one trial and write its rows as ``rows_name`` (trial.csv or
+    trial.parquet, the writer chosen by the suffix: :func:`bbw_sim.io.triallog.row_writer`) and trial.jsonl
+    in ``out``, then the completion marker trial.complete.json.
 
     Refused (one line) when the file system of ``out`` has too little room for a trial's logs.  A write
     that fails (a full disk, an I/O error) is one :class:`~bbw_sim.errors.UserError` line: the rows
@@ -154,17 +156,21 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
     (outcome ``aborted``, ``abort_reason`` ``disk_full`` or ``log_write_failed``) is tried, and the
     trial gets no completion marker.
 
-    ``defer_close`` (a Parquet log, whose rows are in memory): return once the trial has run, with the
-    logs still open; the caller closes them with the result's ``close`` -- in another thread, while the
-    next trial runs (:class:`bbw_sim.io.background.InOrder`) -- or ``abandon``s them."""
+    ``defer_close`` (a log written whole at close, as Parquet is, whose rows are in memory): return once
+    the trial has run, with the logs still open; the caller closes them with the result's ``close`` -- in
+    another thread, while the next trial runs (:class:`bbw_sim.io.background.InOrder`) -- or ``abandon``s
+    them."""
     from ..errors import UserError
     from ..io.diskspace import check_free_space, trial_bytes_estimate
     from ..io.events import LOG_FORMAT
     from ..io.files import LogWriteError
-    from ..io.triallog import TrialLogWriter
+    from ..io.triallog import TrialLogWriter, row_writer
 
-    if defer_close and row_format != "parquet":
-        raise ValueError("defer_close needs row_format 'parquet': a CSV is read back from the disk once closed")
+    writer = row_writer(rows_name)
+    if defer_close and not writer.whole_at_close:
+        raise ValueError(f"defer_close needs a rows file written whole at close (trial.parquet), not {rows_name}: "
+                         f"a CSV is read back from the disk once closed")
+    keep = writer.exact  # the rows in memory are what the log holds: a read-back takes them, as one array
     check_free_space(out, trial_bytes_estimate(COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s))
     on_display = None
     if record_frames is not None:
@@ -174,12 +180,12 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         recorder = FrameRecorder(record_frames, cfg.vehicle.lead_car.width_m)
         on_display = lambda sim, t: recorder.add(snapshot_of(sim, t, False))  # noqa: E731
     t0 = time.perf_counter()
-    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS, rows_name=f"trial.{row_format}", units=UNITS)
+    log = TrialLogWriter(out, columns=COLUMNS, exact=EXACT_COLUMNS, rows_name=rows_name, units=UNITS)
     kept: list[np.ndarray] = []
 
     def on_rows(rows: np.ndarray) -> None:
         log.row_block(rows)
-        if row_format == "parquet":
+        if keep:
             kept.append(rows)
 
     def close() -> None:
@@ -197,7 +203,7 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
         sim = SimCore(cfg, spec)
         log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **sim.metadata(),
                   simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict())
-        result = run_trial(cfg, spec, on_row=log.row if row_format == "csv" else None, on_rows=on_rows, sim=sim,
+        result = run_trial(cfg, spec, on_row=None if keep else log.row, on_rows=on_rows, sim=sim,
                            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
         log.event("end", t_s=result.duration_s, **result.summary)
     except LogWriteError as exc:

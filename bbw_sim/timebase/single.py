@@ -5,12 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from .. import console
+from ..io.triallog import CSV_ROWS
 from ..trial import SimConfig, TrialSpec
 
 
 def run_single(cfg: SimConfig, spec: TrialSpec, out: Path, *, realtime: bool, with_plant: bool = False,
                quiet: bool = False, display: str | None = None, record_frames: Path | None = None,
-               monitor: bool = True, monitor_udp: tuple[str, int] | None = None, row_format: str = "csv") -> int:
+               monitor: bool = True, monitor_udp: tuple[str, int] | None = None, rows_name: str = CSV_ROWS) -> int:
     """Run one trial and print its outcome; the exit status (0, or 130 after Ctrl-C in real time).
     In real time ``monitor`` draws the experimenter's live panel (on a terminal) and ``monitor_udp``
     (host, port) streams it as UDP JSON."""
@@ -26,7 +27,7 @@ def run_single(cfg: SimConfig, spec: TrialSpec, out: Path, *, realtime: bool, wi
     from .simulated import run_logged_trial
 
     try:
-        done = run_logged_trial(cfg, spec, out, record_frames, row_format=row_format)
+        done = run_logged_trial(cfg, spec, out, record_frames, rows_name=rows_name)
     except OSError as exc:  # not a log write (those are one line already): e.g. a frame PNG
         where = f" {exc.filename}" if exc.filename else ""
         raise UserError(f"cannot write{where}: {exc.strerror or exc}: trial stopped; logs so far kept in {out}") \

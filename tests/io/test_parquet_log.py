@@ -29,7 +29,7 @@ NINE_DIGITS_REL = 5e-9  # what a 9-digit CSV print can differ from the float64 i
 @pytest.fixture(scope="module")
 def both(tmp_path_factory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("parquet")
-    run_logged_trial(load_config(), SPEC, root / "pq", row_format="parquet")
+    run_logged_trial(load_config(), SPEC, root / "pq", rows_name="trial.parquet")
     run_logged_trial(load_config(), SPEC, root / "csv")
     return root / "pq", root / "csv"
 
@@ -118,7 +118,7 @@ def test_a_session_in_parquet_scores_as_its_logs_say_and_analyses(tmp_path):
     proto.write_text(SMALL)
     with quiet_output():
         rc = run_session(load_config(), subject="01", protocol=str(proto), out=tmp_path / "logs", seed=5,
-                         resume=False, driver=3, quiet=True, row_format="parquet")
+                         resume=False, driver=3, quiet=True, rows_name="trial.parquet")
     assert rc == 0
     ses = tmp_path / "logs" / "sub-01" / "ses-01"
     trials = sorted(ses.glob("trial-*"))

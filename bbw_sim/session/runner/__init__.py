@@ -45,6 +45,7 @@ from ...errors import UserError
 from ...io.files import now_iso, sha256_file
 from ...io.session import (STATUS_ABORTED, STATUS_COMPLETE, STATUS_RUNNING, SessionFolder, trial_folder_name,
                            update_participants)
+from ...io.triallog import CSV_ROWS
 from ...trial import TrialSpec
 from ..protocol import MAX_PRACTICE_TRIALS, Protocol, breaks_after, load_protocol, resolve_protocol
 from ..scoring import Response
@@ -99,9 +100,9 @@ def _open(cfg: SimConfig, proto: Protocol, proto_path: Path, *, subject: str, ou
 
 
 def _mode(cfg: SimConfig, seed: int, *, with_plant: bool, display: str, quiet: bool, monitor: bool,
-          monitor_udp: tuple[str, int] | None, row_format: str) -> Mode:
+          monitor_udp: tuple[str, int] | None, rows_name: str) -> Mode:
     if cfg.rig is None:
-        return SimulatedSubject(cfg, seed, row_format)
+        return SimulatedSubject(cfg, seed, rows_name)
     if with_plant:
         return PlantSubject(cfg, seed, display, monitor, monitor_udp, quiet)
     return Person(cfg, display, monitor, monitor_udp, quiet)
@@ -110,7 +111,7 @@ def _mode(cfg: SimConfig, seed: int, *, with_plant: bool, display: str, quiet: b
 def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed: int, resume: bool,
                 rig: str = "sim", with_plant: bool = False, display: str = "auto", driver: int | None = None,
                 quiet: bool = False, plot: bool = False, monitor: bool = True,
-                monitor_udp: tuple[str, int] | None = None, row_format: str = "csv",
+                monitor_udp: tuple[str, int] | None = None, rows_name: str = CSV_ROWS,
                 on_trial: Callable[[dict[str, Any], PhasePlane], None] | None = None) -> int:
     """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal (any of
     :data:`bbw_sim.timebase.live.loop.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
@@ -120,8 +121,8 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     measures the system refuses are printed before the first trial.
     ``cfg.rig`` set: real time on that rig, a person on it who answers on the display
     (:class:`PersonAtDisplay`), or with ``with_plant`` the virtual plant and its simulated subject.
-    ``row_format`` (simulated time only): the trials' rows as trial.csv or trial.parquet
-    (:data:`bbw_sim.io.triallog.ROW_FORMATS`; a real-time trial always logs its rows as CSV).
+    ``rows_name`` (simulated time only): the trials' rows file, trial.csv or trial.parquet
+    (:data:`bbw_sim.io.triallog.ROW_WRITERS`; a real-time trial always logs its rows as CSV).
     ``on_trial(row, phase_plane)``: called with each scored trial's summary row and phase plane."""
     proto_path = resolve_protocol(protocol)
     proto = load_protocol(proto_path, cfg)
@@ -132,7 +133,7 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     done = {int(r["trial"]) for r in rows_done}
     practised = sum(1 for r in rows_done if r["block"] == "practice")
     mode = _mode(cfg, seed, with_plant=with_plant, display=display, quiet=quiet, monitor=monitor,
-                 monitor_udp=monitor_udp, row_format=row_format)
+                 monitor_udp=monitor_udp, rows_name=rows_name)
 
     def current_plan() -> list[Any]:
         return mode.plan(proto, seed, info, practised)

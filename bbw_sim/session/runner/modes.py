@@ -23,7 +23,7 @@ from ...config import SimConfig
 from ...errors import UserError
 from ...io.background import InOrder
 from ...io.session import SessionFolder, trial_folder_name
-from ...io.triallog import read_rows, rows_file
+from ...io.triallog import read_rows, row_writer, rows_file
 from ...timebase.simulated import run_logged_trial
 from ...trial import TrialSpec
 from ..protocol import PlannedTrial, Protocol, plan
@@ -128,19 +128,19 @@ class Mode:
 
 
 class SimulatedSubject(Mode):
-    """Simulated time: the simulated subject in-process, as fast as the core goes.  A Parquet log is
-    closed, its marker written and its summary row appended by a thread while the next trial runs, in
-    the same order (:class:`~bbw_sim.io.background.InOrder`); a CSV log is read back from the disk, so
-    it is closed first."""
+    """Simulated time: the simulated subject in-process, as fast as the core goes.  A log written whole at
+    close (``whole_at_close`` of the rows file's writer: Parquet) is closed, its marker written and its
+    summary row appended by a thread while the next trial runs, in the same order
+    (:class:`~bbw_sim.io.background.InOrder`); a CSV log is read back from the disk, so it is closed first."""
 
-    def __init__(self, cfg: SimConfig, seed: int, row_format: str) -> None:
+    def __init__(self, cfg: SimConfig, seed: int, rows_name: str) -> None:
         self.judge = SimulatedJudge(cfg, seed)
-        self.row_format = row_format
-        self.closer = InOrder("bbw-sim-trial-close") if row_format == "parquet" else None
+        self.rows_name = rows_name
+        self.closer = InOrder("bbw-sim-trial-close") if row_writer(rows_name).whole_at_close else None
         self.unclosed: list[Any] = []  # a trial run whose logs are neither closed nor handed to the closer
 
     def run_trial(self, cfg: SimConfig, p: PlannedTrial, spec: TrialSpec, folder: Path) -> Ran:
-        logged = run_logged_trial(cfg, spec, folder, row_format=self.row_format, defer_close=self.closer is not None)
+        logged = run_logged_trial(cfg, spec, folder, rows_name=self.rows_name, defer_close=self.closer is not None)
         if logged.close is not None:
             self.unclosed.append(logged)
         return Ran(logged.result.summary, logged.result.duration_s, logged=logged)
