@@ -71,16 +71,6 @@ def row_writer(name: str | Path) -> type[RowWriter]:
         raise ValueError(f"rows file {str(name)!r}: its suffix is one of {', '.join(ROW_WRITERS)}") from None
 
 
-# ------------------------------------------------------------------ reading
-class Rows(dict):
-    """What :func:`read_rows` returns: a dict of numpy arrays, one per column, and ``notes``
-    (one line each: what the reader dropped, e.g. a last row cut by a crash); ``exact``: the values
-    are the computed float64 (a Parquet log), not 9-digit prints (a CSV log)."""
-
-    notes: list[str]
-    exact: bool = False
-
-
 class TrialLogWriter:
     """Writes the rows file ``rows_name`` (``<stem>.csv`` or ``<stem>.parquet``: its writer by its suffix,
     :func:`row_writer`) and ``<stem>.jsonl`` in ``folder``; never overwrites.
@@ -155,6 +145,16 @@ class TrialLogWriter:
             self.close()
         else:
             self.close_incomplete()
+
+
+# ------------------------------------------------------------------ reading
+class Rows(dict):
+    """What :func:`read_rows` returns: a dict of numpy arrays, one per column, and ``notes``
+    (one line each: what the reader dropped, e.g. a last row cut by a crash); ``exact``: the values
+    are the computed float64 (a Parquet log), not 9-digit prints (a CSV log)."""
+
+    notes: list[str]
+    exact: bool = False
 
 
 def read_trial_events(folder: str | Path, notes: list[str] | None = None, stem: str = "trial") -> Events:
