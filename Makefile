@@ -23,8 +23,13 @@ demo: $(STAMP)
 
 # both cores: the timing-sensitive tests (the CI bus, schedulers, heartbeats) run one after the other on
 # one worker (tests/conftest.py TIMING_MODULES), the rest of the suite on the other
-test: $(STAMP)
+test: $(STAMP) lint
 	$(PY) -m pytest -q -n 2 --dist loadgroup
+
+# ruff (pyproject.toml [tool.ruff]): lint, and the code formatted as ruff format writes it
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # a developer's edit loop: everything that needs no CI bus and is not marked slow (tests/conftest.py)
 test-fast: $(STAMP)

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from rich.console import Console
 from rich.table import Table
@@ -26,26 +27,33 @@ def outcome_line(summary: dict[str, Any], meta: dict[str, Any]) -> str:
     """One line: model, situation, seed and what happened."""
     s = summary
     if s["outcome"] == "collision":
-        what = (f"COLLISION at {s['collision_speed_m_s'] * KMH_PER_M_S:.1f} km/h "
-                f"(closing {s['collision_relative_speed_m_s'] * KMH_PER_M_S:.1f} km/h)")
+        what = (
+            f"COLLISION at {s['collision_speed_m_s'] * KMH_PER_M_S:.1f} km/h "
+            f"(closing {s['collision_relative_speed_m_s'] * KMH_PER_M_S:.1f} km/h)"
+        )
     elif s["outcome"] == "stopped":
         what = f"stopped {s['stop_gap_m']:.2f} m behind the lead car"
     else:
         what = "timed out (never stopped)"
-    return (f"model {meta['model']} {meta['situation']} seed {meta['seed']}: {what}; "
-            f"ABS cycles {s['abs_cycles']}; peak stroke {s['peak_stroke_m'] * MM_PER_M:.1f} mm")
+    return (
+        f"model {meta['model']} {meta['situation']} seed {meta['seed']}: {what}; "
+        f"ABS cycles {s['abs_cycles']}; peak stroke {s['peak_stroke_m'] * MM_PER_M:.1f} mm"
+    )
 
 
-def print_outcome(summary: dict, meta: dict, out: Path, wall_s: float, sim_s: float, quiet: bool,
-                  extra: str | None = None) -> None:
+def print_outcome(
+    summary: dict, meta: dict, out: Path, wall_s: float, sim_s: float, quiet: bool, extra: str | None = None
+) -> None:
     line = outcome_line(summary, meta)
     if quiet:
         print(line)
         return
     _out.print(f"[bold]{line}[/bold]")
     speed = sim_s / wall_s if wall_s > 0 else math.inf
-    _out.print(f"  {sim_s:.2f} s of trial in {wall_s:.2f} s wall ({speed:.1f}x real time); "
-               f"log: {out / 'trial.csv'}, {out / 'trial.jsonl'}")
+    _out.print(
+        f"  {sim_s:.2f} s of trial in {wall_s:.2f} s wall ({speed:.1f}x real time); "
+        f"log: {out / 'trial.csv'}, {out / 'trial.jsonl'}"
+    )
     if extra:
         _out.print(f"  {extra}")
 
@@ -120,11 +128,26 @@ def realtime_warnings(lines: Iterable[str]) -> None:
 
 
 def _session_bar(console: Console, disable: bool) -> Any:
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                    TextColumn("left"), TimeRemainingColumn(), console=console, disable=disable, transient=False)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("left"),
+        TimeRemainingColumn(),
+        console=console,
+        disable=disable,
+        transient=False,
+    )
 
 
 class SessionProgress:
@@ -144,7 +167,7 @@ class SessionProgress:
         self._p = _session_bar(_out, quiet)
         self._task = self._p.add_task("session", total=total, completed=done)
 
-    def __enter__(self) -> "SessionProgress":
+    def __enter__(self) -> SessionProgress:
         if self._p is not None:
             self._p.__enter__()
         return self
@@ -181,8 +204,12 @@ def _value(d: dict[str, Any], key: str, fmt: str, unit: str, scale: float = 1.0)
     return "-" if v is None else f"{v * scale:{fmt}} {unit}"
 
 
-def monitor_panel(d: dict[str, Any] | None, warnings: Iterable[str] = (), udp_label: str | None = None,
-                  udp_counts: tuple[int, int] | None = None) -> Any:
+def monitor_panel(
+    d: dict[str, Any] | None,
+    warnings: Iterable[str] = (),
+    udp_label: str | None = None,
+    udp_counts: tuple[int, int] | None = None,
+) -> Any:
     """The experimenter's live panel from one readout of :func:`bbw_sim.timebase.live.monitor.readout`
     (None: nothing from the loop yet); red with a fault, yellow with real-time warnings."""
     from rich.console import Group
@@ -199,29 +226,59 @@ def monitor_panel(d: dict[str, Any] | None, warnings: Iterable[str] = (), udp_la
         title = "live monitor · waiting for the loop"
     else:
         title = f"live monitor · trial {d.get('trial', 0)} · {d['state_name']} · {d['phase_name']}"
-        grid.add_row("trial time", _value(d, "trial_t_s", ".2f", "s"), "speed",
-                     _value(d, "speed_m_s", ".1f", "km/h", KMH_PER_M_S), "gap", _value(d, "gap_m", ".1f", "m"))
-        grid.add_row("stroke", _value(d, "stroke_mm", ".1f", "mm"), "pad force", _value(d, "pad_force_n", ".0f", "N"),
-                     "feel force", _value(d, "feel_force_n", ".0f", "N"))
-        grid.add_row("torque cmd", _value(d, "torque_cmd_nm", "+.2f", "N·m"), "applied",
-                     _value(d, "torque_applied_nm", "+.2f", "N·m"), "PedalState age",
-                     _value(d, "pedal_state_age_ms", ".1f", "ms"))
-        grid.add_row("lateness", _value(d, "lateness_us", ".0f", "µs"), "worst",
-                     _value(d, "worst_lateness_us", ".0f", "µs"), "overruns", str(d.get("overruns", 0)))
+        grid.add_row(
+            "trial time",
+            _value(d, "trial_t_s", ".2f", "s"),
+            "speed",
+            _value(d, "speed_m_s", ".1f", "km/h", KMH_PER_M_S),
+            "gap",
+            _value(d, "gap_m", ".1f", "m"),
+        )
+        grid.add_row(
+            "stroke",
+            _value(d, "stroke_mm", ".1f", "mm"),
+            "pad force",
+            _value(d, "pad_force_n", ".0f", "N"),
+            "feel force",
+            _value(d, "feel_force_n", ".0f", "N"),
+        )
+        grid.add_row(
+            "torque cmd",
+            _value(d, "torque_cmd_nm", "+.2f", "N·m"),
+            "applied",
+            _value(d, "torque_applied_nm", "+.2f", "N·m"),
+            "PedalState age",
+            _value(d, "pedal_state_age_ms", ".1f", "ms"),
+        )
+        grid.add_row(
+            "lateness",
+            _value(d, "lateness_us", ".0f", "µs"),
+            "worst",
+            _value(d, "worst_lateness_us", ".0f", "µs"),
+            "overruns",
+            str(d.get("overruns", 0)),
+        )
         names = [n for n in (d.get("fault_name"), d.get("rig_fault_name") and f"rig: {d['rig_fault_name']}") if n]
         fault = bool(names)
-        extra.append(Text(f"fault: {', '.join(names)}" if fault else "fault: none",
-                          style="bold red" if fault else "green"))
+        extra.append(
+            Text(f"fault: {', '.join(names)}" if fault else "fault: none", style="bold red" if fault else "green")
+        )
         if d.get("state") == MONITOR_STATE_OPERATOR:
             fault = True
-            extra.append(Text("the rig has latched a fault only the operator may clear: check the rig, then press "
-                              "Enter in this terminal to re-arm it (Ctrl-C stops)", style="bold red"))
+            extra.append(
+                Text(
+                    "the rig has latched a fault only the operator may clear: check the rig, then press "
+                    "Enter in this terminal to re-arm it (Ctrl-C stops)",
+                    style="bold red",
+                )
+            )
     for w in warnings:
         extra.append(Text(f"real time: {w}", style="yellow"))
     if udp_label is not None:
         sent, failed = udp_counts or (0, 0)
-        extra.append(Text(f"UDP JSON -> {udp_label}: {sent} datagrams" + (f", {failed} failed" if failed else ""),
-                          style="dim"))
+        extra.append(
+            Text(f"UDP JSON -> {udp_label}: {sent} datagrams" + (f", {failed} failed" if failed else ""), style="dim")
+        )
     style = "red" if fault else "yellow" if warnings else "green"
     return Panel(Group(grid, *extra), title=title, title_align="left", border_style=style, expand=False)
 
@@ -240,10 +297,11 @@ class MonitorScreen:
         self._task: Any = None
         self._shown: dict[str, Any] | None = None
         self._udp: tuple[int, int] | None = None
-        self._live = Live(console=self._console, auto_refresh=False, transient=False, redirect_stdout=False,
-                          redirect_stderr=False)
+        self._live = Live(
+            console=self._console, auto_refresh=False, transient=False, redirect_stdout=False, redirect_stderr=False
+        )
 
-    def __enter__(self) -> "MonitorScreen":
+    def __enter__(self) -> MonitorScreen:
         self._live.start()
         self._draw()
         return self
@@ -289,18 +347,36 @@ class StudyProgress:
     output redirected (to nothing), and the bar must not follow them there."""
 
     def __init__(self, drivers: int, trials: int, quiet: bool = False) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-            TimeRemainingColumn
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
 
         self.quiet = quiet
         self._console = Console(file=sys.stdout, highlight=False, soft_wrap=True)
-        self._p = Progress(TextColumn("study"), BarColumn(), TextColumn("drivers {task.fields[drivers]}/" f"{drivers}"),
-                           TextColumn("· trials"), MofNCompleteColumn(), TextColumn("· {task.fields[rate]} trial-steps/s"),
-                           TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(), console=self._console,
-                           disable=quiet, transient=False, redirect_stdout=False, redirect_stderr=False)
+        self._p = Progress(
+            TextColumn("study"),
+            BarColumn(),
+            TextColumn(f"drivers {{task.fields[drivers]}}/{drivers}"),
+            TextColumn("· trials"),
+            MofNCompleteColumn(),
+            TextColumn("· {task.fields[rate]} trial-steps/s"),
+            TimeElapsedColumn(),
+            TextColumn("left"),
+            TimeRemainingColumn(),
+            console=self._console,
+            disable=quiet,
+            transient=False,
+            redirect_stdout=False,
+            redirect_stderr=False,
+        )
         self._task = self._p.add_task("study", total=trials, drivers=0, rate="-")
 
-    def __enter__(self) -> "StudyProgress":
+    def __enter__(self) -> StudyProgress:
         self._p.__enter__()
         return self
 
@@ -308,8 +384,12 @@ class StudyProgress:
         self._p.__exit__(*exc)
 
     def update(self, drivers_done: int, trials_done: int, steps_per_s: float) -> None:
-        self._p.update(self._task, completed=trials_done, drivers=drivers_done,
-                       rate=f"{steps_per_s:,.0f}" if steps_per_s > 0 else "-")
+        self._p.update(
+            self._task,
+            completed=trials_done,
+            drivers=drivers_done,
+            rate=f"{steps_per_s:,.0f}" if steps_per_s > 0 else "-",
+        )
 
     def line(self, text: str) -> None:
         """A line above the bar (plain text: labels and paths are never read as markup)."""

@@ -33,8 +33,9 @@ import hashlib
 import inspect
 import os
 import types
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, TypeVar
+from typing import Any, TypeVar
 
 F = TypeVar("F", bound=Callable[..., Any])
 

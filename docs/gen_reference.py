@@ -36,10 +36,11 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # the repository's bbw_sim, installed or not
     sys.path.insert(0, str(ROOT))
 
+from pydantic import BaseModel  # noqa: E402
+
 import bbw_sim.cli  # noqa: E402
 import bbw_sim.config.schema as schema  # noqa: E402
 import bbw_sim.trial.row as row  # noqa: E402
-from pydantic import BaseModel  # noqa: E402
 
 #: The file each top-level schema validates: (schema name, the files, the folder they live in, the
 #: packaged file whose comments give the defaults' sources).  Folder names are those of a lab folder
@@ -64,13 +65,36 @@ OTHER_FILES: list[tuple[str, str, str]] = [
 
 #: Units read from a key's name, longest suffix first (units are part of every key name that could be
 #: read two ways; see the schema module's docstring).
-SUFFIX_UNITS: list[tuple[str, str]] = sorted([
-    ("_m", "m"), ("_s", "s"), ("_kg", "kg"), ("_n", "N"), ("_nm", "N·m"), ("_hz", "Hz"), ("_pa", "Pa"),
-    ("_m_s", "m/s"), ("_m_s2", "m/s²"), ("_n_per_m", "N/m"), ("_n_s_per_m", "N·s/m"), ("_nm_per_s", "N·m/s"),
-    ("_nm_per_pa", "N·m/Pa"), ("_1_s", "1/s"), ("_kg_m2", "kg·m²"), ("_m2", "m²"), ("_rad", "rad"),
-    ("_deg", "deg"), ("_px", "px"), ("_n_s", "N·s"), ("_s_per_m", "s/m"), ("_jnd", "JND"),
-    ("_m_s2_per_m", "(m/s²)/m"), ("_m_per_m_s2_s", "m/(m/s³)"), ("_fraction", "–"),
-], key=lambda p: -len(p[0]))
+SUFFIX_UNITS: list[tuple[str, str]] = sorted(
+    [
+        ("_m", "m"),
+        ("_s", "s"),
+        ("_kg", "kg"),
+        ("_n", "N"),
+        ("_nm", "N·m"),
+        ("_hz", "Hz"),
+        ("_pa", "Pa"),
+        ("_m_s", "m/s"),
+        ("_m_s2", "m/s²"),
+        ("_n_per_m", "N/m"),
+        ("_n_s_per_m", "N·s/m"),
+        ("_nm_per_s", "N·m/s"),
+        ("_nm_per_pa", "N·m/Pa"),
+        ("_1_s", "1/s"),
+        ("_kg_m2", "kg·m²"),
+        ("_m2", "m²"),
+        ("_rad", "rad"),
+        ("_deg", "deg"),
+        ("_px", "px"),
+        ("_n_s", "N·s"),
+        ("_s_per_m", "s/m"),
+        ("_jnd", "JND"),
+        ("_m_s2_per_m", "(m/s²)/m"),
+        ("_m_per_m_s2_s", "m/(m/s³)"),
+        ("_fraction", "–"),
+    ],
+    key=lambda p: -len(p[0]),
+)
 #: A leading unit in a packaged file's comment ("# N*m, push limit ...").
 _ATOM = r"(?:m|s|N|kg|Pa|Hz|px|deg|rad|bit|JND|min|g)"
 COMMENT_UNIT = re.compile(rf"^\s*([-–]|(?:1/)?{_ATOM}(?:[*/^]?(?:{_ATOM}|\d))*)\s*,")
@@ -117,7 +141,7 @@ def yaml_comments(path: Path) -> dict[str, str]:
             parent = ".".join(k for _, k in stack)
             items[parent] = items.get(parent, -1) + 1
             stack.append((indent, f"[{items[parent]}]"))
-            raw = raw[:indent] + "  " + raw[indent + 2:]
+            raw = raw[:indent] + "  " + raw[indent + 2 :]
             indent += 2
         m = re.match(r"^(\s*)([^\s#:\-][^:#]*?):(?:\s+(.*?))?\s*$", raw)
         if not m:
@@ -145,7 +169,7 @@ def _split_comment(text: str) -> tuple[str, str, str]:
         if ch in "'\"" and quote in (None, ch):
             quote = None if quote else ch
         elif ch == "#" and quote is None and (i == 0 or text[i - 1].isspace()):
-            return text[:i].strip(), "#", text[i + 1:].strip()
+            return text[:i].strip(), "#", text[i + 1 :].strip()
     return text.strip(), "", ""
 
 
@@ -215,7 +239,9 @@ def describe_type(ann: Any, metadata: list[Any] | None = None) -> str:
     if origin is dict:
         return "mapping"
     rng = _range(_constraints(metadata))
-    name = {float: "number", int: "integer", bool: "true/false", str: "text"}.get(ann, getattr(ann, "__name__", str(ann)))
+    name = {float: "number", int: "integer", bool: "true/false", str: "text"}.get(
+        ann, getattr(ann, "__name__", str(ann))
+    )
     if ann is Any:
         name = "any"
     return f"{name}, {rng}" if rng else name
@@ -232,8 +258,14 @@ def _models_in(ann: Any) -> list[type[BaseModel]]:
 
 
 def _schemas() -> dict[str, type[BaseModel]]:
-    return {n: c for n, c in vars(schema).items() if isinstance(c, type) and issubclass(c, BaseModel)
-            and c.__module__ == schema.__name__ and not n.startswith("_")}
+    return {
+        n: c
+        for n, c in vars(schema).items()
+        if isinstance(c, type)
+        and issubclass(c, BaseModel)
+        and c.__module__ == schema.__name__
+        and not n.startswith("_")
+    }
 
 
 def check_files() -> None:
@@ -243,11 +275,15 @@ def check_files() -> None:
     top = set(models) - nested
     named = {s for s, *_ in FILES}
     if top - named:
-        raise RuntimeError(f"docs/gen_reference.py: schema(s) {sorted(top - named)} of bbw_sim.config.schema "
-                           f"validate no file named in FILES: say which file each validates")
+        raise RuntimeError(
+            f"docs/gen_reference.py: schema(s) {sorted(top - named)} of bbw_sim.config.schema "
+            f"validate no file named in FILES: say which file each validates"
+        )
     if named - set(models):
-        raise RuntimeError(f"docs/gen_reference.py: FILES names {sorted(named - set(models))}, "
-                           f"which bbw_sim.config.schema does not define")
+        raise RuntimeError(
+            f"docs/gen_reference.py: FILES names {sorted(named - set(models))}, "
+            f"which bbw_sim.config.schema does not define"
+        )
 
 
 def _unit(key: str, comment: str) -> str:
@@ -325,9 +361,15 @@ def _only_kind(data: Any, dotted: str, kind: Any) -> Any:
 OTHER_COMMENTS: dict[str, dict[str, str]] = {}
 
 
-def field_rows(model: type[BaseModel], prefix: str, data: Any, comments: dict[str, str],
-               code_comments: dict[tuple[str, str], str], shared: set[type[BaseModel]],
-               rows: list[tuple[str, ...]]) -> None:
+def field_rows(
+    model: type[BaseModel],
+    prefix: str,
+    data: Any,
+    comments: dict[str, str],
+    code_comments: dict[tuple[str, str], str],
+    shared: set[type[BaseModel]],
+    rows: list[tuple[str, ...]],
+) -> None:
     for name, field in model.model_fields.items():
         key = field.alias or name
         path = f"{prefix}{key}"
@@ -339,17 +381,21 @@ def field_rows(model: type[BaseModel], prefix: str, data: Any, comments: dict[st
             if len(inner) > 1:  # a discriminated union: each kind on its own
                 for m in inner:
                     kind = get_args(m.model_fields["kind"].annotation)[0] if "kind" in m.model_fields else m.__name__
-                    rows.append((f"`{path}.{step}` with `kind: {kind}`", _md((m.__doc__ or "").strip()), "", "", "", ""))
-                    field_rows(m, f"{path}.{step}.", _only_kind(data, path, kind), comments, code_comments, shared,
-                               rows)
+                    rows.append(
+                        (f"`{path}.{step}` with `kind: {kind}`", _md((m.__doc__ or "").strip()), "", "", "", "")
+                    )
+                    field_rows(
+                        m, f"{path}.{step}.", _only_kind(data, path, kind), comments, code_comments, shared, rows
+                    )
             else:
                 field_rows(inner[0], f"{path}.{step}.", data, comments, code_comments, shared, rows)
             continue
         if inner and inner[0] not in shared and origin is not dict:
             field_rows(inner[0], f"{path}.", data, comments, code_comments, shared, rows)
             continue
-        type_text = (f"[{inner[0].__name__}](#{inner[0].__name__.lower()})" if inner
-                     else describe_type(ann, field.metadata))
+        type_text = (
+            f"[{inner[0].__name__}](#{inner[0].__name__.lower()})" if inner else describe_type(ann, field.metadata)
+        )
         if not inner and field.metadata and get_origin(ann) in (Union, types.UnionType):
             type_text = describe_type(ann, field.metadata)
         if field.is_required():
@@ -362,7 +408,7 @@ def field_rows(model: type[BaseModel], prefix: str, data: Any, comments: dict[st
         comment_texts = []
         for lbl, _ in values:
             concrete = path
-            for part in (str(lbl).split(".") if lbl else []):
+            for part in str(lbl).split(".") if lbl else []:
                 concrete = re.sub(r"<(?:name|N)>", part, concrete, count=1)
             c = comments.get(concrete)
             if c and c not in comment_texts:
@@ -382,13 +428,16 @@ def field_rows(model: type[BaseModel], prefix: str, data: Any, comments: dict[st
             packaged = ", ".join(f"{lbl}: `{_fmt(v)}`" for lbl, v in values[:6]) + (" …" if len(values) > 6 else "")
         else:
             packaged = "–"
-        rows.append((f"`{path}`", type_text, _unit(key, (comment_texts or [code])[0]) or "–", required, packaged,
-                     _md(source)))
+        rows.append(
+            (f"`{path}`", type_text, _unit(key, (comment_texts or [code])[0]) or "–", required, packaged, _md(source))
+        )
 
 
 def _table(rows: list[tuple[str, ...]]) -> str:
-    head = "| key | type and allowed values | unit | required | packaged value | meaning and source |\n" \
-           "|---|---|---|---|---|---|\n"
+    head = (
+        "| key | type and allowed values | unit | required | packaged value | meaning and source |\n"
+        "|---|---|---|---|---|---|\n"
+    )
     return head + "\n".join("| " + " | ".join(r) + " |" for r in rows) + "\n"
 
 
@@ -409,9 +458,9 @@ def configuration_page() -> str:
         "by `bbw-sim init LAB` (then `--config-dir LAB/config`, `--scenario LAB/scenarios/paper.yaml`, "
         "`--rig LAB/config/rig.yaml`). How to change a value is in [Configuration](../configuration.md).\n",
         "How to read the tables: *type and allowed values* is what loading accepts (strict types: "
-        "`true` is not a number, `\"2\"` is not an integer; an integer is a valid number). *unit* comes "
+        '`true` is not a number, `"2"` is not an integer; an integer is a valid number). *unit* comes '
         "from the key's name. *packaged value* is the value in the packaged file. *meaning and source* "
-        "is the comment beside the key in the packaged file (the paper, a reference, or \"our choice\"), "
+        'is the comment beside the key in the packaged file (the paper, a reference, or "our choice"), '
         "and the schema's own note where it has one. `<name>` stands for any name you choose "
         "(a road surface, a feel), `<N>` for a model number.\n",
     ]
@@ -423,8 +472,10 @@ def configuration_page() -> str:
         rows: list[tuple[str, ...]] = []
         field_rows(model, "", data, comments, code_comments, shared, rows)
         out.append(f"## {folder}/{files.split(',')[0].split(' ')[0]}\n")
-        out.append(f"Files: {', '.join(f'`{folder}/{f.strip()}`' if '(' not in f else f'`{folder}/' + f.split(' ', 1)[0] + '` ' + f.split(' ', 1)[1] for f in files.split(','))}. "
-                   f"Schema `{schema_name}`. " + _md(inspect.cleandoc(model.__doc__ or "")) + "\n")
+        out.append(
+            f"Files: {', '.join(f'`{folder}/{f.strip()}`' if '(' not in f else f'`{folder}/' + f.split(' ', 1)[0] + '` ' + f.split(' ', 1)[1] for f in files.split(','))}. "
+            f"Schema `{schema_name}`. " + _md(inspect.cleandoc(model.__doc__ or "")) + "\n"
+        )
         out.append(_table(rows))
     if shared:
         out.append("## Value types used by several keys\n")
@@ -434,16 +485,23 @@ def configuration_page() -> str:
             out.append(f"### {m.__name__}\n\n" + _md(inspect.cleandoc(m.__doc__ or "")) + "\n")
             out.append(_table(rows))
     out.append("## Files validated by other schemas\n")
-    out.append("These files are checked as strictly, by schemas of the display and of the session; "
-               "their keys and comments are listed here from the packaged files.\n")
+    out.append(
+        "These files are checked as strictly, by schemas of the display and of the session; "
+        "their keys and comments are listed here from the packaged files.\n"
+    )
     for name, folder, what in OTHER_FILES:
         path = defaults_dir(folder) / name
         comments = yaml_comments(path)
         flat = _flatten(yaml.safe_load(path.read_text(encoding="utf-8")))
         out.append(f"### {folder}/{name}\n\n{what[0].upper() + what[1:]}.\n")
-        out.append("| key | unit | packaged value | meaning and source |\n|---|---|---|---|\n" + "\n".join(
-            f"| `{k}` | {_unit(k.split('.')[-1], comments.get(k, '')) or '–'} | `{_md(_fmt(v))}` | {_md(comments.get(k, ''))} |"
-            for k, v in flat) + "\n")
+        out.append(
+            "| key | unit | packaged value | meaning and source |\n|---|---|---|---|\n"
+            + "\n".join(
+                f"| `{k}` | {_unit(k.split('.')[-1], comments.get(k, '')) or '–'} | `{_md(_fmt(v))}` | {_md(comments.get(k, ''))} |"
+                for k, v in flat
+            )
+            + "\n"
+        )
     return "\n".join(out)
 
 
@@ -469,8 +527,12 @@ def log_columns_table() -> str:
     for i, col in enumerate(row.COLUMNS, 1):
         unit = row.UNITS[col] or "–"
         meaning = comments.get(("LogRow", col), "")
-        meaning = re.sub(r"^[^,]*?,\s*", "", meaning, count=1) if "," in meaning.split(" ")[0] + "," and \
-            meaning.split(",")[0].strip() in {row.UNITS[col], row.UNITS[col].replace("*", "·"), "-", "int", "0/1"} else meaning
+        meaning = (
+            re.sub(r"^[^,]*?,\s*", "", meaning, count=1)
+            if "," in meaning.split(" ")[0] + ","
+            and meaning.split(",")[0].strip() in {row.UNITS[col], row.UNITS[col].replace("*", "·"), "-", "int", "0/1"}
+            else meaning
+        )
         exact = " Written to 17 significant digits (exact)." if col in getattr(row, "EXACT_COLUMNS", ()) else ""
         lines.append(f"| {i} | `{col}` | {unit.replace('*', '·')} | {_md(meaning)}{exact} |")
     return "\n".join(lines) + "\n"
@@ -508,15 +570,18 @@ def _option_rows(parser: argparse.ArgumentParser) -> list[str]:
 
 def cli_page() -> str:
     parser = bbw_sim.cli.build_parser()
-    out = ["# Command-line reference\n",
-           "Generated when the documentation is built, from the program's own argument parser, so it "
-           "lists exactly what `bbw-sim` accepts. `bbw-sim --help` and `bbw-sim VERB --help` print the "
-           "same on the terminal. Options of `bbw-sim` itself (`--config-dir`, `--scenario`) go before "
-           "the verb.\n",
-           "```text\n" + parser.format_usage().strip() + "\n```\n",
-           (parser.description or "") + "\n",
-           "| option | what it does | choices | default | |\n|---|---|---|---|---|",
-           *_option_rows(parser), ""]
+    out = [
+        "# Command-line reference\n",
+        "Generated when the documentation is built, from the program's own argument parser, so it "
+        "lists exactly what `bbw-sim` accepts. `bbw-sim --help` and `bbw-sim VERB --help` print the "
+        "same on the terminal. Options of `bbw-sim` itself (`--config-dir`, `--scenario`) go before "
+        "the verb.\n",
+        "```text\n" + parser.format_usage().strip() + "\n```\n",
+        (parser.description or "") + "\n",
+        "| option | what it does | choices | default | |\n|---|---|---|---|---|",
+        *_option_rows(parser),
+        "",
+    ]
 
     def walk(p: argparse.ArgumentParser, prefix: str, level: int) -> None:
         for name, help_text, sub in _subparsers(p):

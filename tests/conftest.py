@@ -52,8 +52,9 @@ def small_disk(tmp_path):
     where.mkdir()
     if shutil.which("mount") is None:
         _skip_or_fail("no mount command: cannot make a small disk")
-    p = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={SMALL_DISK}", "tmpfs", str(where)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={SMALL_DISK}", "tmpfs", str(where)], capture_output=True, text=True
+    )
     if p.returncode != 0:
         _skip_or_fail(f"cannot mount a {SMALL_DISK} tmpfs (root needed): {p.stderr.strip()}")
     try:
@@ -94,21 +95,48 @@ def bus(tmp_path_factory):
 #: process): with ``-n 2`` (pytest-xdist, ``--dist loadgroup``) they all run on one worker, one after the
 #: other, as in a serial run; the rest of the suite shares the other core.  Every test using the CI bus
 #: is in that group too.
-TIMING_MODULES = frozenset({
-    "test_rt_scheduler", "test_rt_clock", "test_rt_stats", "test_log_integrity", "test_display_runner",
-    "test_display_estop_loop", "test_monitor", "test_rig_rearm", "test_rig_fuzz_loop", "test_rig_cli_errors",
-    "test_rig_bus", "test_microbench", "test_ring",
-})
+TIMING_MODULES = frozenset(
+    {
+        "test_rt_scheduler",
+        "test_rt_clock",
+        "test_rt_stats",
+        "test_log_integrity",
+        "test_display_runner",
+        "test_display_estop_loop",
+        "test_monitor",
+        "test_rig_rearm",
+        "test_rig_fuzz_loop",
+        "test_rig_cli_errors",
+        "test_rig_bus",
+        "test_microbench",
+        "test_ring",
+    }
+)
 TIMING_GROUP = "timing"
 
 
 #: Modules that take most of the suite's time without the bus (a wheel built and installed, whole studies
 #: and sessions, every model and situation): ``make test-fast`` leaves them out (marker ``slow``).
-SLOW_MODULES = frozenset({
-    "test_session", "test_study", "test_analyze", "test_packaging", "test_replay", "test_replay_view",
-    "test_parquet_log", "test_export", "test_subject", "test_trial_cli", "test_csv_input", "test_drivercheck",
-    "test_table1_paper", "test_fit", "test_driver_mechanism", "test_c_reference",
-})
+SLOW_MODULES = frozenset(
+    {
+        "test_session",
+        "test_study",
+        "test_analyze",
+        "test_packaging",
+        "test_replay",
+        "test_replay_view",
+        "test_parquet_log",
+        "test_export",
+        "test_subject",
+        "test_trial_cli",
+        "test_csv_input",
+        "test_drivercheck",
+        "test_table1_paper",
+        "test_fit",
+        "test_driver_mechanism",
+        "test_c_reference",
+    }
+)
 
 
 def _on_the_bus(item) -> bool:

@@ -61,10 +61,11 @@ import json
 import math
 import os
 import re
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any
 
 from .. import __version__
 from ..errors import LogError, UserError
@@ -187,8 +188,11 @@ def _json_file(p: Path, data: bytes) -> Any:
 def _columns_json_units(p: Path, data: bytes) -> dict[str, str]:
     doc = _json_file(p, data)
     cols = doc.get("trial.csv", {}) if isinstance(doc, dict) else {}
-    return {c: str(d["unit"]) for c, d in cols.items()
-            if isinstance(d, dict) and isinstance(d.get("unit"), str) and d["unit"] != "-"}
+    return {
+        c: str(d["unit"])
+        for c, d in cols.items()
+        if isinstance(d, dict) and isinstance(d.get("unit"), str) and d["unit"] != "-"
+    }
 
 
 def _session_trials(ses: Path, summary: bytes, notes: list[str]) -> list[_Trial]:
@@ -238,8 +242,9 @@ def _source(path: Path, units: Mapping[str, str]) -> _Source:
     if rows_file(path).is_file() or (path / TRIAL_JSONL).is_file():
         for name in (rows_file(path).name, TRIAL_JSONL):
             if not (path / name).is_file():
-                raise LogError(f"{path / name} is missing: a trial folder holds {TRIAL_CSV} (or trial.parquet) "
-                               f"and {TRIAL_JSONL}")
+                raise LogError(
+                    f"{path / name} is missing: a trial folder holds {TRIAL_CSV} (or trial.parquet) and {TRIAL_JSONL}"
+                )
         found = dict(units)
         cols = path.parent / "columns.json"  # a trial inside a session: the units the session recorded
         if (path.parent / "session.json").is_file() and cols.is_file():
@@ -253,8 +258,9 @@ def _source(path: Path, units: Mapping[str, str]) -> _Source:
         if not isinstance(session, dict):
             raise LogError(f"{path / 'session.json'} line 1 is not a JSON object (corrupt file)")
         if session.get("status") != "complete":
-            notes.append(f"{path}: session status {session.get('status')!r} (not complete): its completed "
-                         f"trials are exported")
+            notes.append(
+                f"{path}: session status {session.get('status')!r} (not complete): its completed trials are exported"
+            )
         found = dict(units)
         if "columns.json" in files:
             found |= _columns_json_units(path / "columns.json", files["columns.json"])
@@ -262,8 +268,10 @@ def _source(path: Path, units: Mapping[str, str]) -> _Source:
         return _Source("session", path, trials, files, session, found, notes)
     if not path.exists():
         raise UserError(f"{path} does not exist: export a trial folder or a session folder")
-    raise UserError(f"{path} is neither a trial folder ({TRIAL_CSV} + {TRIAL_JSONL}) nor a session folder "
-                    f"(session.json + summary.csv, e.g. logs/sub-01/ses-01)")
+    raise UserError(
+        f"{path} is neither a trial folder ({TRIAL_CSV} + {TRIAL_JSONL}) nor a session folder "
+        f"(session.json + summary.csv, e.g. logs/sub-01/ses-01)"
+    )
 
 
 def _parquet_header(path: Path) -> list[str]:
@@ -274,8 +282,10 @@ def _parquet_header(path: Path) -> list[str]:
     except OSError as exc:
         raise LogError(f"cannot read {path}: {exc.strerror or exc}") from None
     except Exception as exc:  # pyarrow's own errors: not a whole Parquet file
-        raise LogError(f"{path} is not a readable Parquet file (corrupt or truncated log): "
-                       f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        raise LogError(
+            f"{path} is not a readable Parquet file (corrupt or truncated log): "
+            f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+        ) from None
     if len(set(names)) != len(names) or not all(names):
         raise LogError(f"{path}: its columns are not distinct names (corrupt log)")
     if TIME_COLUMN not in names:
@@ -351,9 +361,16 @@ def _write_new(out: Path, write: Callable[[Any], None]) -> None:
 
 
 def _info(src: _Source, fmt: str, notes: list[str]) -> dict[str, Any]:
-    return {"format": EXPORT_FORMAT, "kind": src.kind, "source": str(src.path.resolve()), "as": fmt,
-            "exporter": f"bbw-sim {__version__}", "trials": [t.folder.name for t in src.trials],
-            "units": {c: src.units.get(c, "") for c in src.columns}, "notes": notes}
+    return {
+        "format": EXPORT_FORMAT,
+        "kind": src.kind,
+        "source": str(src.path.resolve()),
+        "as": fmt,
+        "exporter": f"bbw-sim {__version__}",
+        "trials": [t.folder.name for t in src.trials],
+        "units": {c: src.units.get(c, "") for c in src.columns},
+        "notes": notes,
+    }
 
 
 def _iter_trials(src: _Source, notes: list[str], bar: Any) -> Iterator[_TrialData]:
@@ -402,14 +419,16 @@ def _start_time(src: _Source) -> _dt.datetime:
         except ValueError:
             pass
     mtime = rows_file(src.path).stat().st_mtime if src.kind == "trial" else src.path.stat().st_mtime
-    return _dt.datetime.fromtimestamp(mtime, _dt.timezone.utc).astimezone()
+    return _dt.datetime.fromtimestamp(mtime, _dt.UTC).astimezone()
 
 
 def _describe(src: _Source, first: dict[str, Any] | None) -> str:
     if src.kind == "session":
         s = src.session
-        return (f"bbw-sim session sub-{s.get('subject')} ses-{s.get('session')}: {len(src.trials)} trials, "
-                f"protocol {s.get('protocol_name')}, seed {s.get('seed')}, status {s.get('status')}")
+        return (
+            f"bbw-sim session sub-{s.get('subject')} ses-{s.get('session')}: {len(src.trials)} trials, "
+            f"protocol {s.get('protocol_name')}, seed {s.get('seed')}, status {s.get('status')}"
+        )
     m = first or {}
     return f"bbw-sim trial {src.path.name}: model {m.get('model')}, {m.get('situation')}, seed {m.get('seed')}"
 
@@ -429,38 +448,64 @@ def _write_mf4(src: _Source, f: Any, bar: Any, notes: list[str]) -> tuple[int, i
             first = first or d.meta
             t = d.rows[TIME_COLUMN]
             rows += len(t)
-            signals = [Signal(samples=v, timestamps=t, name=c, unit=src.units.get(c, ""),
-                              conversion=phase if c == PHASE_COLUMN else None)
-                       for c, v in d.rows.items()]
+            signals = [
+                Signal(
+                    samples=v,
+                    timestamps=t,
+                    name=c,
+                    unit=src.units.get(c, ""),
+                    conversion=phase if c == PHASE_COLUMN else None,
+                )
+                for c, v in d.rows.items()
+            ]
             group = mdf.append(signals, acq_name=name, comment=json.dumps(d.meta, allow_nan=True))
             timed = [e for e in d.events if isinstance(e.get("t_s"), (int, float)) and math.isfinite(e["t_s"])]
             if len(timed) < len(d.events):
-                notes.append(f"{d.trial.folder / TRIAL_JSONL}: {len(d.events) - len(timed)} event(s) without a "
-                             f"time, kept in the attached {TRIAL_JSONL} only")
+                notes.append(
+                    f"{d.trial.folder / TRIAL_JSONL}: {len(d.events) - len(timed)} event(s) without a "
+                    f"time, kept in the attached {TRIAL_JSONL} only"
+                )
             if timed:
                 et = np.array([float(e["t_s"]) for e in timed])
-                mdf.append([Signal(np.array([e["event"].encode() for e in timed]), et, name="event",
-                                   encoding="utf-8"),
-                            Signal(np.array([json.dumps(e).encode() for e in timed]), et, name="event_json",
-                                   encoding="utf-8")],
-                           acq_name=f"{name} events", comment=f"the events of {name} (trial.jsonl)")
+                mdf.append(
+                    [
+                        Signal(np.array([e["event"].encode() for e in timed]), et, name="event", encoding="utf-8"),
+                        Signal(
+                            np.array([json.dumps(e).encode() for e in timed]), et, name="event_json", encoding="utf-8"
+                        ),
+                    ],
+                    acq_name=f"{name} events",
+                    comment=f"the events of {name} (trial.jsonl)",
+                )
             for e in timed:
                 ev = EventBlock(scope_0_addr=0)
                 ev.name, ev.comment, ev.value, ev.scopes = str(e["event"]), json.dumps(e), float(e["t_s"]), [group]
                 mdf.events.append(ev)
             # asammdf keeps only the last part of a path: a session's are named <folder>.jsonl
-            mdf.attach(d.trial.jsonl, file_name=TRIAL_JSONL if src.kind == "trial" else f"{name}.jsonl",
-                       comment=f"{name}/{TRIAL_JSONL}: the trial's metadata and events",
-                       mime="application/x-ndjson")
+            mdf.attach(
+                d.trial.jsonl,
+                file_name=TRIAL_JSONL if src.kind == "trial" else f"{name}.jsonl",
+                comment=f"{name}/{TRIAL_JSONL}: the trial's metadata and events",
+                mime="application/x-ndjson",
+            )
         for n, data in src.files.items():
-            mdf.attach(data, file_name=n, comment=f"the session's {n}",
-                       mime="text/csv" if n.endswith(".csv") else "application/json")
-        mdf.attach(json.dumps(_info(src, "mf4", notes), indent=1).encode(), file_name=EXPORT_INFO,
-                   comment="what bbw-sim exported, from where", mime="application/json")
+            mdf.attach(
+                data,
+                file_name=n,
+                comment=f"the session's {n}",
+                mime="text/csv" if n.endswith(".csv") else "application/json",
+            )
+        mdf.attach(
+            json.dumps(_info(src, "mf4", notes), indent=1).encode(),
+            file_name=EXPORT_INFO,
+            comment="what bbw-sim exported, from where",
+            mime="application/json",
+        )
         h = mdf.header
         h.description = _describe(src, first)
-        meta = ({k: v for k, v in src.session.items() if k != "config_resolved"} if src.kind == "session"
-                else (first or {}))
+        meta = (
+            {k: v for k, v in src.session.items() if k != "config_resolved"} if src.kind == "session" else (first or {})
+        )
         h._common_properties.update(_properties(meta))  # asammdf has no public setter for other properties
         h.project = "bbw-sim"  # MDF's own properties last: they win over a key of the same name
         if src.kind == "session":
@@ -482,9 +527,18 @@ def _write_parquet(src: _Source, f: Any, bar: Any, notes: list[str]) -> tuple[in
 
     columns = src.columns
     session = src.kind == "session"
-    fields = ([pa.field("trial", pa.int32(), nullable=False,
-                        metadata={"unit": "", "description": "trial index in the session (summary.csv)"})]
-              if session else [])
+    fields = (
+        [
+            pa.field(
+                "trial",
+                pa.int32(),
+                nullable=False,
+                metadata={"unit": "", "description": "trial index in the session (summary.csv)"},
+            )
+        ]
+        if session
+        else []
+    )
     fields += [pa.field(c, pa.float64(), metadata={"unit": src.units.get(c, "")}) for c in columns]
     trials = [{"trial": t.index, "folder": t.folder.name, "metadata": t.meta, "events": t.events} for t in src.trials]
     # the notes known before the rows are read (every incomplete trial is among them; a torn last row,
@@ -495,8 +549,13 @@ def _write_parquet(src: _Source, f: Any, bar: Any, notes: list[str]) -> tuple[in
             meta[name] = src.files[name].decode("utf-8", "replace")
     rows = 0
     # floats byte-stream split and not dictionary-encoded: a third smaller and faster than the defaults here
-    with pq.ParquetWriter(f, pa.schema(fields, metadata=meta), compression=PARQUET_COMPRESSION,
-                          use_dictionary=False, use_byte_stream_split=True) as writer:
+    with pq.ParquetWriter(
+        f,
+        pa.schema(fields, metadata=meta),
+        compression=PARQUET_COMPRESSION,
+        use_dictionary=False,
+        use_byte_stream_split=True,
+    ) as writer:
         for d in _iter_trials(src, notes, bar):  # one row group per trial
             n = len(d.rows[TIME_COLUMN])
             rows += n
@@ -520,8 +579,14 @@ FORMATS: dict[str, tuple[str, Callable[[_Source, Any, Any, list[str]], tuple[int
 }
 
 
-def export(path: str | Path, fmt: str, out: str | Path | None = None, *, units: Mapping[str, str] | None = None,
-           progress: Callable[[int], Any] | None = None) -> Exported:
+def export(
+    path: str | Path,
+    fmt: str,
+    out: str | Path | None = None,
+    *,
+    units: Mapping[str, str] | None = None,
+    progress: Callable[[int], Any] | None = None,
+) -> Exported:
     """Write the trial or session folder ``path`` as one new ``fmt`` file (``out``, default
     ``PATH/trial.<ext>`` or ``PATH/session.<ext>``).  ``units``: column -> unit (the program's
     ``bbw_sim.trial.UNITS``).  ``progress(total)``, for a session: a context manager with

@@ -43,9 +43,10 @@ from __future__ import annotations
 import math
 import os
 import re
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -78,11 +79,24 @@ MM_PER_M = 1000.0
 
 #: The feels ``--feel`` fits: the pedal.yaml ``kind`` each is written as, and its equation.
 KINDS = {"linear": "linear_eq10", "booster": "booster_eq8"}
-EQUATIONS = {"linear": "eq. 10, F = C1 x + C2 dx/dt",
-             "booster": "eq. 8, F = -C1/(C2 + C3 x) + C4/(C5 - C3 x) + C6 + C7 x + C8 dx/dt + C9 dx/dt|dx/dt|"}
+EQUATIONS = {
+    "linear": "eq. 10, F = C1 x + C2 dx/dt",
+    "booster": "eq. 8, F = -C1/(C2 + C3 x) + C4/(C5 - C3 x) + C6 + C7 x + C8 dx/dt + C9 dx/dt|dx/dt|",
+}
 #: The unit of each parameter (the keys of pedal.yaml's linear_eq10 and booster_eq8 entries).
-UNITS = {"c1_n_per_m": "N/m", "c2_n_s_per_m": "N*s/m", "c1": "N*m", "c2": "m", "c3": "-", "c4": "N*m",
-         "c5": "m", "c6": "N", "c7": "N/m", "c8": "N*s/m", "c9": "N*s^2/m^2"}
+UNITS = {
+    "c1_n_per_m": "N/m",
+    "c2_n_s_per_m": "N*s/m",
+    "c1": "N*m",
+    "c2": "m",
+    "c3": "-",
+    "c4": "N*m",
+    "c5": "m",
+    "c6": "N",
+    "c7": "N/m",
+    "c8": "N*s/m",
+    "c9": "N*s^2/m^2",
+}
 DEFAULT_NAME = "measured"
 #: A feel's name: a plain YAML key (letters, digits, _ and -, starting with a letter).
 FEEL_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*")
@@ -135,8 +149,10 @@ def csv_of(log: Path) -> Path:
     if log.is_dir():
         csv = rows_file(log)
         if not csv.is_file():
-            raise UserError(f"{log}: no {TRIAL_CSV} in this folder (a LOG is a trial folder holding {TRIAL_CSV} "
-                            f"or trial.parquet, or a CSV file)")
+            raise UserError(
+                f"{log}: no {TRIAL_CSV} in this folder (a LOG is a trial folder holding {TRIAL_CSV} "
+                f"or trial.parquet, or a CSV file)"
+            )
         return csv
     if not log.exists():
         raise UserError(f"{log}: no such file or folder")
@@ -157,16 +173,21 @@ def choose_force(force: str, tables: Sequence[tuple[Path, dict[str, np.ndarray]]
     if force == "pad":
         for csv, rows in tables:
             if pad in rows and not _finite_somewhere(rows, pad):
-                raise UserError(f"{csv}: {pad} is nan on every row (no pad force sensor in this log): "
-                                f"use --force pedal")
+                raise UserError(
+                    f"{csv}: {pad} is nan on every row (no pad force sensor in this log): use --force pedal"
+                )
         return pad, f"{pad} (--force pad): the foot's force on the pad, measured"
     if force != "auto":
         raise UserError(f"unknown --force {force!r}: choose one of {', '.join(FORCE_CHOICES)}")
     if all(_finite_somewhere(rows, WALL) and _finite_somewhere(rows, pad) for _, rows in tables):
-        return pad, (f"{pad} (auto: real-time rig logs with a pad force sensor: what the foot felt, "
-                     f"the motor's lag and friction included)")
-    return pedal, (f"{pedal} (auto: the force the rendered feel commanded; {pad} is fitted by default only "
-                   f"from real-time rig logs with a pad force sensor)")
+        return pad, (
+            f"{pad} (auto: real-time rig logs with a pad force sensor: what the foot felt, "
+            f"the motor's lag and friction included)"
+        )
+    return pedal, (
+        f"{pedal} (auto: the force the rendered feel commanded; {pad} is fitted by default only "
+        f"from real-time rig logs with a pad force sensor)"
+    )
 
 
 def select_rows(rows: dict[str, np.ndarray], force_column: str, max_stroke_m: float) -> np.ndarray:
@@ -183,7 +204,9 @@ def select_rows(rows: dict[str, np.ndarray], force_column: str, max_stroke_m: fl
     return ok
 
 
-def selection_text(force_column: str, max_stroke_m: float, columns: Iterable[str] = (STIFFNESS, ENABLED, VIBRATION)) -> str:
+def selection_text(
+    force_column: str, max_stroke_m: float, columns: Iterable[str] = (STIFFNESS, ENABLED, VIBRATION)
+) -> str:
     """One line saying which rows were kept, naming only the optional columns the logs have."""
     have = set(columns)
     parts = [f"{PRESSED_STROKE_M * MM_PER_M:g} mm < stroke <= {max_stroke_m * MM_PER_M:g} mm"]
@@ -213,8 +236,10 @@ def load_points(logs: Iterable[Path], force: str = "auto", *, max_stroke_m: floa
     for csv, rows in tables:
         missing = [c for c in (STROKE, VELOCITY, column) if c not in rows]
         if missing:
-            raise UserError(f"{csv}: no column {', '.join(repr(c) for c in missing)} (a LOG needs {STROKE}, "
-                            f"{VELOCITY} and {column})")
+            raise UserError(
+                f"{csv}: no column {', '.join(repr(c) for c in missing)} (a LOG needs {STROKE}, "
+                f"{VELOCITY} and {column})"
+            )
         ok = select_rows(rows, column, max_stroke_m)
         f = rows[column]
         if VIBRATION in rows:
@@ -224,9 +249,17 @@ def load_points(logs: Iterable[Path], force: str = "auto", *, max_stroke_m: floa
         vs.append(rows[VELOCITY][ok])
         fs.append(f[ok])
         rows_read += rows[STROKE].size
-    return Points(np.concatenate(xs), np.concatenate(vs), np.concatenate(fs), tuple(c for c, _ in tables), column,
-                  reason, rows_read, selection_text(column, max_stroke_m, {c for _, r in tables for c in r}),
-                  tuple(notes))
+    return Points(
+        np.concatenate(xs),
+        np.concatenate(vs),
+        np.concatenate(fs),
+        tuple(c for c, _ in tables),
+        column,
+        reason,
+        rows_read,
+        selection_text(column, max_stroke_m, {c for _, r in tables for c in r}),
+        tuple(notes),
+    )
 
 
 @dataclass(frozen=True)
@@ -263,14 +296,18 @@ class FeelFit:
 
     def summary_lines(self) -> list[str]:
         p, f = self.points, self.fit
-        lines = [f"fitted {f.rows} of {p.rows_read} rows of {p.where} ({p.selection})",
-                 f"force fitted: {p.force_reason}",
-                 f"residual RMS {f.rms_residual_n:.4g} N, R^2 {f.r_squared:.6f}, {f.dof} residual degrees of "
-                 f"freedom; {CONFIDENCE * PERCENT:g} % intervals from Student's t (they assume independent "
-                 f"residuals: on 1 kHz samples of a smooth movement a lower bound of the uncertainty)"]
+        lines = [
+            f"fitted {f.rows} of {p.rows_read} rows of {p.where} ({p.selection})",
+            f"force fitted: {p.force_reason}",
+            f"residual RMS {f.rms_residual_n:.4g} N, R^2 {f.r_squared:.6f}, {f.dof} residual degrees of "
+            f"freedom; {CONFIDENCE * PERCENT:g} % intervals from Student's t (they assume independent "
+            f"residuals: on 1 kHz samples of a smooth movement a lower bound of the uncertainty)",
+        ]
         if f.at_bound:
-            lines.append(f"on a bound of the search (a pole at the edge of the pedal's travel): "
-                         f"{', '.join(f.at_bound)}; their intervals mean little")
+            lines.append(
+                f"on a bound of the search (a pole at the edge of the pedal's travel): "
+                f"{', '.join(f.at_bound)}; their intervals mean little"
+            )
         return lines
 
     def yaml_text(self) -> str:
@@ -281,18 +318,26 @@ class FeelFit:
         free = f.free or (True,) * len(f.names)
         head = [f"# bbw-sim fit --feel {self.kind}: {EQUATIONS[self.kind]}", "# identified from:"]
         head += [f"#   {_one_line(str(s))}" for s in p.sources]
-        head += [f"# force fitted: {p.force_reason}",
-                 f"# rows: {f.rows} of {p.rows_read} ({p.selection})",
-                 f"# residual RMS {f.rms_residual_n:.4g} N, R^2 {f.r_squared:.6f}; "
-                 f"{CONFIDENCE * PERCENT:g} % confidence intervals (Student's t, {f.dof} dof) beside the values",
-                 "# A pedal.yaml feel: paste the lines below under `feels:` in LAB/config/pedal.yaml (bbw-sim init LAB),",
-                 f"# set `feel: {self.name}` for the models that should render it in LAB/config/models.yaml, and run",
-                 "# bbw-sim --config-dir LAB/config ...  (bbw-sim surface THIS_FILE draws it)"]
-        body = [f"{YAML_INDENT}{self.name}:", _commented(f"{YAML_INDENT * 2}kind: {KINDS[self.kind]}", EQUATIONS[self.kind])]
+        head += [
+            f"# force fitted: {p.force_reason}",
+            f"# rows: {f.rows} of {p.rows_read} ({p.selection})",
+            f"# residual RMS {f.rms_residual_n:.4g} N, R^2 {f.r_squared:.6f}; "
+            f"{CONFIDENCE * PERCENT:g} % confidence intervals (Student's t, {f.dof} dof) beside the values",
+            "# A pedal.yaml feel: paste the lines below under `feels:` in LAB/config/pedal.yaml (bbw-sim init LAB),",
+            f"# set `feel: {self.name}` for the models that should render it in LAB/config/models.yaml, and run",
+            "# bbw-sim --config-dir LAB/config ...  (bbw-sim surface THIS_FILE draws it)",
+        ]
+        body = [
+            f"{YAML_INDENT}{self.name}:",
+            _commented(f"{YAML_INDENT * 2}kind: {KINDS[self.kind]}", EQUATIONS[self.kind]),
+        ]
         for n, v, a, b, is_free in zip(f.names, f.params, lo, hi, free):
             d = significant_digits(v, (b - a) / 2.0)
-            why = (f"{UNITS[n]}, {CONFIDENCE * PERCENT:g}% CI [{a:.{d}g}, {b:.{d}g}]" if is_free
-                   else f"{UNITS[n]}, held (eq. 8 is unchanged when C1..C5 are scaled together)")
+            why = (
+                f"{UNITS[n]}, {CONFIDENCE * PERCENT:g}% CI [{a:.{d}g}, {b:.{d}g}]"
+                if is_free
+                else f"{UNITS[n]}, held (eq. 8 is unchanged when C1..C5 are scaled together)"
+            )
             body.append(_commented(f"{YAML_INDENT * 2}{n}: {float(v)!r}", why))
         return "\n".join(head + body) + "\n"
 
@@ -320,17 +365,21 @@ def fit_points(points: Points, kind: str, *, max_stroke_m: float, name: str = DE
     n_params = 2 if kind == "linear" else 8
     need = n_params + MIN_RESIDUAL_DOF
     if points.x.size < need:
-        raise UserError(f"{points.where}: only {points.x.size} rows show the pedal pressed ({points.selection}); "
-                        f"the {kind} fit needs at least {need}: log a trial in which the pedal is pressed")
+        raise UserError(
+            f"{points.where}: only {points.x.size} rows show the pedal pressed ({points.selection}); "
+            f"the {kind} fit needs at least {need}: log a trial in which the pedal is pressed"
+        )
     try:
         if kind == "linear":
             fit = fit_linear_feel(points.x, points.xd, points.force)
         else:
             fit = fit_booster_feel(points.x, points.xd, points.force, domain=(0.0, max_stroke_m))
     except SingularFitError as exc:
-        raise UserError(f"{points.where}: singular fit: the {exc.rows} rows fitted do not determine "
-                        f"{', '.join(exc.names)} (x and dx/dt never vary independently enough): log presses "
-                        f"of different depths at different speeds") from None
+        raise UserError(
+            f"{points.where}: singular fit: the {exc.rows} rows fitted do not determine "
+            f"{', '.join(exc.names)} (x and dx/dt never vary independently enough): log presses "
+            f"of different depths at different speeds"
+        ) from None
     except FitError as exc:
         raise UserError(f"{points.where}: {exc}") from None
     if not np.all(np.isfinite(fit.params)) or not np.all(np.isfinite(fit.std_errors())):
@@ -363,14 +412,24 @@ class FitOutcome:
 
 def render_hint(name: str, out: Path | None) -> tuple[str, ...]:
     what = f"{out}'s lines" if out is not None else "the lines above"
-    return (f"to render it with Models 1-5: bbw-sim init LAB (once), paste {what} under `feels:` in "
-            f"LAB/config/pedal.yaml, set `feel: {name}` for those models in LAB/config/models.yaml "
-            f"(models.<N>.feel), then run e.g. bbw-sim --config-dir LAB/config trial --model 3 "
-            f"--situation emergency-wet --out runs/t1",)
+    return (
+        f"to render it with Models 1-5: bbw-sim init LAB (once), paste {what} under `feels:` in "
+        f"LAB/config/pedal.yaml, set `feel: {name}` for those models in LAB/config/models.yaml "
+        f"(models.<N>.feel), then run e.g. bbw-sim --config-dir LAB/config trial --model 3 "
+        f"--situation emergency-wet --out runs/t1",
+    )
 
 
-def fit_logs(logs: Sequence[Path], kind: str, *, force: str = "auto", out: Path | None = None,
-             name: str = DEFAULT_NAME, max_stroke_m: float, check_feels: CheckFeels) -> FitOutcome:
+def fit_logs(
+    logs: Sequence[Path],
+    kind: str,
+    *,
+    force: str = "auto",
+    out: Path | None = None,
+    name: str = DEFAULT_NAME,
+    max_stroke_m: float,
+    check_feels: CheckFeels,
+) -> FitOutcome:
     """``bbw-sim fit``: read the logs, fit, check the entry against the pedal schema, write FEEL.yaml."""
     if not FEEL_NAME.fullmatch(name):
         raise UserError(f"bad --name {name!r}: a feel's name is letters, digits, _ and -, starting with a letter")
@@ -385,8 +444,13 @@ def fit_logs(logs: Sequence[Path], kind: str, *, force: str = "auto", out: Path 
         check_feels(where, {name: feel.entry()})
     except ConfigError as exc:
         key = exc.key.rsplit(".", 1)[-1]
-        return FitOutcome(feel, None, f"{points.where}: the fitted {key} = {exc.value!r} is not one pedal.yaml "
-                                      f"accepts ({exc.allowed}); nothing written", points.notes)
+        return FitOutcome(
+            feel,
+            None,
+            f"{points.where}: the fitted {key} = {exc.value!r} is not one pedal.yaml "
+            f"accepts ({exc.allowed}); nothing written",
+            points.notes,
+        )
     if out is not None:
         write_new(out, feel.yaml_text())
     return FitOutcome(feel, out, None, points.notes, render_hint(name, out))

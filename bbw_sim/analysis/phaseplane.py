@@ -42,12 +42,16 @@ class PhasePlane:
     def normalised(self, stroke_scale_m: float) -> dict[str, float]:
         """The three characteristics with strokes in units of ``stroke_scale_m`` (and time in s)."""
         s = stroke_scale_m
-        return {"area": self.area_m2_s / (s * s), "peak_depression": self.peak_depression_m / s,
-                "peak_speed": self.peak_speed_m_s / s}
+        return {
+            "area": self.area_m2_s / (s * s),
+            "peak_depression": self.peak_depression_m / s,
+            "peak_speed": self.peak_speed_m_s / s,
+        }
 
 
-def phase_plane(t_s: np.ndarray, stroke_m: np.ndarray, stop_index: int | None = None,
-                onset_m: float = ONSET_STROKE_M) -> PhasePlane:
+def phase_plane(
+    t_s: np.ndarray, stroke_m: np.ndarray, stop_index: int | None = None, onset_m: float = ONSET_STROKE_M
+) -> PhasePlane:
     """The phase plane of one trial from its logged time and stroke; ``stop_index`` is the row at
     which the car stopped (default: the end).  A trial without braking gives empty arrays and zeros."""
     t = np.asarray(t_s, dtype=float)
@@ -80,7 +84,7 @@ def curve_key(session: str | Path, folder: str) -> tuple[str, str]:
     return os.path.realpath(session), folder
 
 
-def trial_phase_plane(rows: "dict[str, np.ndarray]") -> PhasePlane:
+def trial_phase_plane(rows: dict[str, np.ndarray]) -> PhasePlane:
     """The phase plane of a logged trial (its ``t_s``, ``pedal_stroke_m`` and ``phase`` columns),
     from brake onset to the first row at which the car stopped (phase STOPPED)."""
     stopped = np.flatnonzero(np.asarray(rows["phase"]) == int(Phase.STOPPED))

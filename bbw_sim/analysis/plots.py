@@ -37,13 +37,17 @@ def plot_trial(folder: str | Path, out: str | Path, stem: str = "trial") -> Path
     ev = read_events(folder / f"{stem}.jsonl")
     missing = [c for c in ("t_s", "pedal_stroke_m", "speed_m_s", "gap_m") if c not in d]
     if not ev or ev[0].get("event") != "trial" or missing or d["t_s"].size == 0:
-        raise LogError(f"{folder} does not hold a readable trial log (corrupt or truncated: "
-                       f"{'missing columns ' + ', '.join(missing) if missing else 'no trial metadata or no rows'})")
+        raise LogError(
+            f"{folder} does not hold a readable trial log (corrupt or truncated: "
+            f"{'missing columns ' + ', '.join(missing) if missing else 'no trial metadata or no rows'})"
+        )
     meta, end = ev[0], ev[-1]
     t = d["t_s"]
     fig, ax = plt.subplots(3, 2, figsize=FIGURE_SIZE_IN, dpi=FIGURE_DPI, constrained_layout=True)
-    title = (f"model {meta['model']} ({meta.get('model_description', '')}), {meta['situation']}, seed {meta['seed']}: "
-             f"{end.get('outcome')}")
+    title = (
+        f"model {meta['model']} ({meta.get('model_description', '')}), {meta['situation']}, seed {meta['seed']}: "
+        f"{end.get('outcome')}"
+    )
     fig.suptitle(title, fontsize=10)
     a = ax[0, 0]
     a.plot(t, d["pedal_stroke_m"] * MM_PER_M, label="stroke")
@@ -65,8 +69,15 @@ def plot_trial(folder: str | Path, out: str | Path, stem: str = "trial") -> Path
     a.plot(t, d["master_pressure_pa"] * MPA_PER_PA, lw=0.8, label="master cylinder P*")
     on = d["abs_active"] > 0
     if on.any():
-        a.fill_between(t, 0, np.where(on, np.nanmax(d["master_pressure_pa"]) * MPA_PER_PA, 0), color="orange",
-                       alpha=0.2, step="mid", label="ABS active")
+        a.fill_between(
+            t,
+            0,
+            np.where(on, np.nanmax(d["master_pressure_pa"]) * MPA_PER_PA, 0),
+            color="orange",
+            alpha=0.2,
+            step="mid",
+            label="ABS active",
+        )
     a.set_ylabel("MPa")
     a.set_xlabel("t (s)")
     a.legend(loc="upper left", fontsize=8)
@@ -101,7 +112,7 @@ def plot_trial(folder: str | Path, out: str | Path, stem: str = "trial") -> Path
     return out
 
 
-def _save_new(fig: "matplotlib.figure.Figure", out: Path) -> None:
+def _save_new(fig: matplotlib.figure.Figure, out: Path) -> None:
     """Write ``fig`` to ``out``, which must not exist yet: a figure never overwrites a file."""
     fmt = out.suffix.lstrip(".").lower() or "png"
     if fmt not in fig.canvas.get_supported_filetypes():
@@ -146,8 +157,10 @@ def plot_session(folder: str | Path, out: str | Path) -> Path:
     def by_model(key: str, sel=lambda r: True) -> list[list[float]]:
         return [[float(r[key]) for r in rows if int(r["model"]) == m and r[key] != "" and sel(r)] for m in models]
 
-    for ax, key, title, ylabel in ((axes[0], "road_score", "road-condition awareness (Fig. 13)", "score per trial"),
-                                   (axes[1], "adaptation_score", "situation adaptation (Fig. 14)", "rate per trial")):
+    for ax, key, title, ylabel in (
+        (axes[0], "road_score", "road-condition awareness (Fig. 13)", "score per trial"),
+        (axes[1], "adaptation_score", "situation adaptation (Fig. 14)", "rate per trial"),
+    ):
         data = by_model(key)
         means = [np.mean(d) if d else np.nan for d in data]
         ax.bar([str(m) for m in models], means, color="tab:blue", alpha=0.6)
@@ -162,8 +175,14 @@ def plot_session(folder: str | Path, out: str | Path) -> Path:
     for j, (road, colour) in enumerate((("dry", "tab:blue"), ("wet", "tab:red"))):
         data = by_model("peak_stroke_m", lambda r, road=road: r["lead_event"] == "emergency" and r["road"] == road)
         means = [np.mean(d) * MM_PER_M if d else np.nan for d in data]
-        ax.bar(np.arange(len(models)) + (j - 0.5) * width, means, width, color=colour, alpha=0.6,
-               label="wet/icy" if road == "wet" else road)
+        ax.bar(
+            np.arange(len(models)) + (j - 0.5) * width,
+            means,
+            width,
+            color=colour,
+            alpha=0.6,
+            label="wet/icy" if road == "wet" else road,
+        )
     ax.set_xticks(range(len(models)), [str(m) for m in models])
     ax.set_title("emergencies: peak depression (Table 1)")
     ax.set_xlabel("model")

@@ -32,19 +32,26 @@ import json
 import math
 import os
 import sys
+from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable
-
+from typing import Any
 
 from ..errors import LogError, UserError
 from ..io.triallog import read_rows, rows_file
 from .phaseplane import KnownCurves, curve_key, fig12_curve, trial_phase_plane
 from .table1 import CSV_COLUMNS, TABLE1_MODELS, csv_rows, markdown, table1
 
-NUMERIC = ("trial", "experiment", "model", "adaptation_score", "peak_stroke_m", "peak_stroke_rate_m_s",
-           "phase_plane_area_m2_s")
+NUMERIC = (
+    "trial",
+    "experiment",
+    "model",
+    "adaptation_score",
+    "peak_stroke_m",
+    "peak_stroke_rate_m_s",
+    "phase_plane_area_m2_s",
+)
 OPTIONAL_NUMERIC = ("road_score", "response")
 REQUIRED = ("block", "situation", "road", "lead_event", "folder") + NUMERIC + OPTIONAL_NUMERIC
 TRIAL_COLUMNS = ("t_s", "pedal_stroke_m", "phase")  # what Fig. 12 reads from a trial.csv
@@ -195,7 +202,6 @@ def figures(a: Analysed, known: KnownCurves | None = None) -> tuple[dict[str, by
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
     from matplotlib.collections import LineCollection
 
     problems: list[str] = []
@@ -239,14 +245,24 @@ def figures(a: Analysed, known: KnownCurves | None = None) -> tuple[dict[str, by
 
 def _other_figures(a: Analysed, plt: Any, out: dict[str, bytes]) -> None:
     """Figs. 13 and 14 into ``out``."""
-    for name, key, title in (("fig13_road_awareness.png", "road_score", "Fig. 13: road condition awareness"),
-                             ("fig14_situation_adaptation.png", "adaptation_score", "Fig. 14: situation adaptation")):
+    for name, key, title in (
+        ("fig13_road_awareness.png", "road_score", "Fig. 13: road condition awareness"),
+        ("fig14_situation_adaptation.png", "adaptation_score", "Fig. 14: situation adaptation"),
+    ):
         fig, ax = plt.subplots(figsize=(6.5, 4))
         models = sorted({t["model"] for t in a.trials})
         for subject in sorted({t["subject"] for t in a.trials}):
-            sums = [sum(t[key] for t in a.trials if t["subject"] == subject and t["model"] == m
-                        and t[key] is not None and not (isinstance(t[key], float) and math.isnan(t[key])))
-                    for m in models]
+            sums = [
+                sum(
+                    t[key]
+                    for t in a.trials
+                    if t["subject"] == subject
+                    and t["model"] == m
+                    and t[key] is not None
+                    and not (isinstance(t[key], float) and math.isnan(t[key]))
+                )
+                for m in models
+            ]
             ax.plot(models, sums, "o-", label=f"sub-{subject}")
         ax.set_xticks(models)
         ax.set_xlabel("model")
@@ -290,14 +306,20 @@ def _report(a: Analysed, cells: list, pngs: dict[str, bytes]) -> str:
     rows = "".join(
         f"<tr><td>{esc(c.group)}</td><td>{c.model}</td><td>{esc(c.quantity)}</td><td>{_cell(c.dry_mean, c.dry_ci)}"
         f"</td><td>{c.dry_n}</td><td>{_cell(c.wet_mean, c.wet_ci)}</td><td>{c.wet_n}</td><td>{c.p:.2g}</td></tr>"
-        for c in cells)
-    figs = "".join(f'<figure><img alt="{esc(n)}" src="data:image/png;base64,{base64.b64encode(b).decode()}">'
-                   f"<figcaption>{esc(n)}</figcaption></figure>" for n, b in pngs.items())
+        for c in cells
+    )
+    figs = "".join(
+        f'<figure><img alt="{esc(n)}" src="data:image/png;base64,{base64.b64encode(b).decode()}">'
+        f"<figcaption>{esc(n)}</figcaption></figure>"
+        for n, b in pngs.items()
+    )
     sessions = "".join(
         f"<tr><td>{esc(str(s.get('subject')))}</td><td>{esc(str(s.get('session')))}</td><td>{esc(str(s.get('status')))}"
         f"</td><td>{esc(str(s.get('protocol_name')))}</td><td>{esc(str(s.get('seed')))}</td>"
         f"<td><code>{esc(json.dumps(s.get('config_sha256', {}), sort_keys=True))}</code></td>"
-        f"<td>{esc(s['path'])}</td></tr>" for s in a.sessions)
+        f"<td>{esc(s['path'])}</td></tr>"
+        for s in a.sessions
+    )
     problems = "".join(f"<li>{esc(p)}</li>" for p in a.problems) or "<li>none</li>"
     return f"""<!doctype html><html><head><meta charset="utf-8"><title>bbw-sim analysis</title>
 <style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;

@@ -30,9 +30,10 @@ from __future__ import annotations
 import csv
 import html
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -51,7 +52,8 @@ TABLE1_SOURCE = "Park (2005), Table 1 and sec. 4.4"
 #: Table 1 as printed (normalised units the paper does not state): (model, quantity) -> (dry mean,
 #: dry 95 % CI, wet/icy mean, wet/icy 95 % CI, p of the unpaired two-tailed Student t-test).
 PAPER_TABLE1: dict[tuple[int, str], tuple[float, float, float, float, float]] = {
-    (model, quantity): cell for model, cells in table1.PAPER_TABLE1.items() for quantity, cell in cells.items()}
+    (model, quantity): cell for model, cells in table1.PAPER_TABLE1.items() for quantity, cell in cells.items()
+}
 #: summary.csv columns of the two scores (sec. 4.3)
 AWARENESS, ADAPTATION = "road_score", "adaptation_score"
 SCORE_NAMES = {AWARENESS: "road-condition awareness (Fig. 13)", ADAPTATION: "situation adaptation (Fig. 14)"}
@@ -75,26 +77,62 @@ class Claim:
 
 
 PAPER_CLAIMS: tuple[Claim, ...] = (
-    Claim("awareness: Models 3 and 4 above Models 1, 2 and 5, for each driver", "each_driver_above", AWARENESS,
-          PROPOSED, CONVENTIONAL, "for each driver the ratings were considerably higher for Models 3 and 4",
-          "Park (2005), sec. 4.4, Fig. 13"),
-    Claim("awareness: Model 4 read correctly in most situations", "mostly_correct", AWARENESS, (4,), (),
-          "Especially in Model 4, the drivers recognized the road conditions correctly in most situations",
-          "Park (2005), sec. 4.4, Fig. 13"),
-    Claim("adaptation: Models 3 and 4 rated highest", "population_above", ADAPTATION, PROPOSED, CONVENTIONAL,
-          "Model 3 and Model 4 had high ratings", "Park (2005), sec. 4.4, Fig. 14"),
-    Claim("adaptation: Models 3 and 4 vary less among drivers than Model 1", "spread_below", ADAPTATION, PROPOSED,
-          (1,), "Model 3 and Model 4 had high ratings with small variations among the drivers",
-          "Park (2005), sec. 4.4, Fig. 14"),
-    Claim("adaptation: Model 1 varies most among drivers", "largest_spread", ADAPTATION, (1,), (2, 3, 4, 5),
-          "Model 1 showed the largest variation among drivers", "Park (2005), sec. 4.4, Fig. 14"),
+    Claim(
+        "awareness: Models 3 and 4 above Models 1, 2 and 5, for each driver",
+        "each_driver_above",
+        AWARENESS,
+        PROPOSED,
+        CONVENTIONAL,
+        "for each driver the ratings were considerably higher for Models 3 and 4",
+        "Park (2005), sec. 4.4, Fig. 13",
+    ),
+    Claim(
+        "awareness: Model 4 read correctly in most situations",
+        "mostly_correct",
+        AWARENESS,
+        (4,),
+        (),
+        "Especially in Model 4, the drivers recognized the road conditions correctly in most situations",
+        "Park (2005), sec. 4.4, Fig. 13",
+    ),
+    Claim(
+        "adaptation: Models 3 and 4 rated highest",
+        "population_above",
+        ADAPTATION,
+        PROPOSED,
+        CONVENTIONAL,
+        "Model 3 and Model 4 had high ratings",
+        "Park (2005), sec. 4.4, Fig. 14",
+    ),
+    Claim(
+        "adaptation: Models 3 and 4 vary less among drivers than Model 1",
+        "spread_below",
+        ADAPTATION,
+        PROPOSED,
+        (1,),
+        "Model 3 and Model 4 had high ratings with small variations among the drivers",
+        "Park (2005), sec. 4.4, Fig. 14",
+    ),
+    Claim(
+        "adaptation: Model 1 varies most among drivers",
+        "largest_spread",
+        ADAPTATION,
+        (1,),
+        (2, 3, 4, 5),
+        "Model 1 showed the largest variation among drivers",
+        "Park (2005), sec. 4.4, Fig. 14",
+    ),
 )
 #: The paper's statement that Models 3 and 4 score above Model 2 (no test reported), per score.
 AGAINST_BASELINE_SOURCE = {
-    AWARENESS: ("It is evident from the ratings that the drivers perceived road conditions easily in Models 3 and 4",
-                "Park (2005), sec. 4.4, Fig. 13"),
-    ADAPTATION: ("the proposed designs appeared to help the driver's situation adaptability",
-                 "Park (2005), sec. 4.4, Fig. 14"),
+    AWARENESS: (
+        "It is evident from the ratings that the drivers perceived road conditions easily in Models 3 and 4",
+        "Park (2005), sec. 4.4, Fig. 13",
+    ),
+    ADAPTATION: (
+        "the proposed designs appeared to help the driver's situation adaptability",
+        "Park (2005), sec. 4.4, Fig. 14",
+    ),
 }
 
 
@@ -137,8 +175,9 @@ def table1_effects(cells: Iterable[Cell]) -> list[Effect]:
                 continue
             sig = c.p < ALPHA
             ours_dir = _direction(c.wet_mean - c.dry_mean)
-            ours = (f"wet/icy {ours_dir} ({c.dry_mean:.3g} -> {c.wet_mean:.3g} {units[label]}), {_p(c.p)}"
-                    + (" (significant)" if sig else ""))
+            ours = f"wet/icy {ours_dir} ({c.dry_mean:.3g} -> {c.wet_mean:.3g} {units[label]}), {_p(c.p)}" + (
+                " (significant)" if sig else ""
+            )
             if sig != sig_paper:
                 verdict = DIFFERS
             elif sig and ours_dir != dir_paper:
@@ -177,11 +216,17 @@ def against_baseline(trials: Sequence[dict[str, Any]]) -> list[Effect]:
             both = _complete(means, (model, BASELINE))
             d = np.array([ms[model] - ms[BASELINE] for ms in both.values()])
             if d.size < 2:
-                out.append(Effect("against Model 2", name, paper, f"{d.size} driver(s) with both models", NA, source,
-                                  quote))
+                out.append(
+                    Effect("against Model 2", name, paper, f"{d.size} driver(s) with both models", NA, source, quote)
+                )
                 continue
-            p = float(stats.ttest_rel([ms[model] for ms in both.values()],
-                                      [ms[BASELINE] for ms in both.values()]).pvalue) if np.any(d != 0) else 1.0
+            p = (
+                float(
+                    stats.ttest_rel([ms[model] for ms in both.values()], [ms[BASELINE] for ms in both.values()]).pvalue
+                )
+                if np.any(d != 0)
+                else 1.0
+            )
             mean = float(d.mean())
             ours = f"Model {model} {_direction(mean)} by {mean:+.2f} points per trial (n = {d.size} drivers), {_p(p)}"
             verdict = DIFFERS if _direction(mean) != UP else AGREES if p < ALPHA else SAME_DIRECTION
@@ -216,8 +261,9 @@ def claim_effect(claim: Claim, trials: Sequence[dict[str, Any]]) -> Effect:
     if claim.kind == "each_driver_above":
         above = sum(1 for ms in full.values() if min(ms[m] for m in claim.models) > max(ms[m] for m in claim.others))
         share = above / len(full)
-        return effect(f"for {above} of {len(full)} drivers; mean per trial {_fmt_models(pop)}",
-                      AGREES if share > 0.5 else DIFFERS)
+        return effect(
+            f"for {above} of {len(full)} drivers; mean per trial {_fmt_models(pop)}", AGREES if share > 0.5 else DIFFERS
+        )
     if claim.kind == "population_above":
         ok = min(pop[m] for m in claim.models) > max(pop[m] for m in claim.others)
         return effect(f"mean per trial {_fmt_models(pop)}", AGREES if ok else DIFFERS)
@@ -249,31 +295,42 @@ REPORT_ANCHOR = "<h2>Sessions</h2>"  # bbw_sim.analysis.sessions' report: the co
 def tally(effects: Sequence[Effect]) -> str:
     """'7 agree, 2 same direction only, 3 differ, 1 n/a'."""
     n = {v: sum(1 for e in effects if e.verdict == v) for v in (AGREES, SAME_DIRECTION, DIFFERS, NA)}
-    return (f"{n[AGREES]} agree, {n[SAME_DIRECTION]} same direction only (p >= {ALPHA}), {n[DIFFERS]} differ, "
-            f"{n[NA]} n/a")
+    return (
+        f"{n[AGREES]} agree, {n[SAME_DIRECTION]} same direction only (p >= {ALPHA}), {n[DIFFERS]} differ, {n[NA]} n/a"
+    )
 
 
 def markdown(effects: Sequence[Effect], drivers: int) -> str:
-    lines = [f"# The study against the paper ({drivers} simulated drivers)", "",
-             f"Verdicts: {tally(effects)}.  Significance at p < {ALPHA} (the paper's bold face); Table 1's values "
-             f"are compared by direction and significance only (the paper's are normalised, ours in SI units).  "
-             f"Scores are each driver's mean per trial.  The paper's findings are data "
-             f"(bbw_sim/analysis/study.py), nothing is tuned to them.", "",
-             "| | effect | paper | ours | verdict |", "|---|---|---|---|---|"]
+    lines = [
+        f"# The study against the paper ({drivers} simulated drivers)",
+        "",
+        f"Verdicts: {tally(effects)}.  Significance at p < {ALPHA} (the paper's bold face); Table 1's values "
+        f"are compared by direction and significance only (the paper's are normalised, ours in SI units).  "
+        f"Scores are each driver's mean per trial.  The paper's findings are data "
+        f"(bbw_sim/analysis/study.py), nothing is tuned to them.",
+        "",
+        "| | effect | paper | ours | verdict |",
+        "|---|---|---|---|---|",
+    ]
     for e in effects:
-        said = f" \"{e.quote}\"" if e.quote else ""
+        said = f' "{e.quote}"' if e.quote else ""
         lines.append(f"| {e.section} | {e.name} | {e.paper}{said} ({e.source}) | {e.ours} | {e.verdict} |")
     return "\n".join(lines) + "\n"
 
 
 def report_section(effects: Sequence[Effect], drivers: int) -> str:
     esc = html.escape
-    rows = "".join(f"<tr><td>{esc(e.section)}</td><td>{esc(e.name)}</td><td>{esc(e.paper)}<br><small>"
-                   f"{esc(chr(34) + e.quote + chr(34) + ' ') if e.quote else ''}{esc(e.source)}</small></td><td>{esc(e.ours)}</td><td>{esc(e.verdict)}</td></tr>" for e in effects)
-    return (f"<h2>Against the paper ({drivers} simulated drivers)</h2>\n<p>{esc(tally(effects))}. Significance at "
-            f"p &lt; {ALPHA}; Table 1 by direction and significance only (the paper's values are normalised, ours in "
-            f"SI units); scores as each driver's mean per trial.</p>\n<table><tr><th></th><th>effect</th><th>paper"
-            f"</th><th>ours</th><th>verdict</th></tr>{rows}</table>\n")
+    rows = "".join(
+        f"<tr><td>{esc(e.section)}</td><td>{esc(e.name)}</td><td>{esc(e.paper)}<br><small>"
+        f"{esc(chr(34) + e.quote + chr(34) + ' ') if e.quote else ''}{esc(e.source)}</small></td><td>{esc(e.ours)}</td><td>{esc(e.verdict)}</td></tr>"
+        for e in effects
+    )
+    return (
+        f"<h2>Against the paper ({drivers} simulated drivers)</h2>\n<p>{esc(tally(effects))}. Significance at "
+        f"p &lt; {ALPHA}; Table 1 by direction and significance only (the paper's values are normalised, ours in "
+        f"SI units); scores as each driver's mean per trial.</p>\n<table><tr><th></th><th>effect</th><th>paper"
+        f"</th><th>ours</th><th>verdict</th></tr>{rows}</table>\n"
+    )
 
 
 def write_comparison(effects: Sequence[Effect], out: str | Path, drivers: int) -> list[Path]:

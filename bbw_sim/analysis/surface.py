@@ -22,16 +22,26 @@ backend: no screen needed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..errors import UserError
 from ..models.pedal_feel import BoosterFeel, LinearFeel, Surface, surface_from_config
-from .fit import (DEFAULT_NAME, FEEL_SUFFIXES, MM_PER_M, CheckFeels, FeelFit, Points, feel_statistics,
-                  fit_points, load_points)
+from .fit import (
+    DEFAULT_NAME,
+    FEEL_SUFFIXES,
+    MM_PER_M,
+    CheckFeels,
+    FeelFit,
+    Points,
+    feel_statistics,
+    fit_points,
+    load_points,
+)
 
 FEEL_PREFIX = "pedal:"
 FIGURE_SUFFIXES = (".png", ".svg", ".pdf")
@@ -82,8 +92,10 @@ class SurfaceOutcome:
     def summary(self) -> str:
         what = f"wrote {self.path}: the impedance surface of {self.label}"
         if self.points_total:
-            what += (f" with {self.points_drawn} of {self.points_total} measured points "
-                     f"(residual RMS {self.rms_n:.4g} N, R^2 {self.r_squared:.6f})")
+            what += (
+                f" with {self.points_drawn} of {self.points_total} measured points "
+                f"(residual RMS {self.rms_n:.4g} N, R^2 {self.r_squared:.6f})"
+            )
         return what
 
 
@@ -94,7 +106,7 @@ def is_feel_source(text: str) -> bool:
 def resolve_feel(text: str, pedal: Any, pedal_path: Path, check_feels: CheckFeels) -> tuple[Any, str]:
     """(the feel's config entry, a label) of ``pedal:NAME`` or a FEEL.yaml."""
     if text.startswith(FEEL_PREFIX):
-        name = text[len(FEEL_PREFIX):]
+        name = text[len(FEEL_PREFIX) :]
         if name not in pedal.feels:
             raise UserError(f"unknown feel {name!r} in {pedal_path}; known: {', '.join(sorted(pedal.feels))}")
         cfg = pedal.feels[name]
@@ -104,9 +116,11 @@ def resolve_feel(text: str, pedal: Any, pedal_path: Path, check_feels: CheckFeel
         raise UserError(f"{path}: no such feel file" + (" (it is a folder)" if path.is_dir() else ""))
     feels = check_feels(path, None)
     if len(feels) != 1:
-        raise UserError(f"{path}: holds {len(feels)} feels ({', '.join(sorted(feels)) or 'none'}); a FEEL file "
-                        f"holds one, as bbw-sim fit writes it")
-    (name, cfg), = feels.items()
+        raise UserError(
+            f"{path}: holds {len(feels)} feels ({', '.join(sorted(feels)) or 'none'}); a FEEL file "
+            f"holds one, as bbw-sim fit writes it"
+        )
+    ((name, cfg),) = feels.items()
     return cfg, f"feel '{name}' of {path} ({KINDS_SHOWN.get(cfg.kind, cfg.kind)})"
 
 
@@ -133,8 +147,11 @@ def drawn_indices(x: np.ndarray, xd: np.ndarray, f: np.ndarray, most: int = MAX_
     cells = np.zeros(n, dtype=np.int64)
     for a in (x, xd, f):
         span = float(a.max() - a.min())
-        k = (np.floor((a - a.min()) / span * DRAW_CELLS_PER_AXIS).astype(np.int64) if span > 0.0
-             else np.zeros(n, dtype=np.int64))
+        k = (
+            np.floor((a - a.min()) / span * DRAW_CELLS_PER_AXIS).astype(np.int64)
+            if span > 0.0
+            else np.zeros(n, dtype=np.int64)
+        )
         cells = cells * (DRAW_CELLS_PER_AXIS + 1) + np.clip(k, 0, DRAW_CELLS_PER_AXIS)
     order = np.argsort(cells, kind="stable")  # by cell, in log order within each
     _, start, inverse, counts = np.unique(cells[order], return_index=True, return_inverse=True, return_counts=True)
@@ -159,8 +176,16 @@ def _span(lo: float, hi: float, least: float) -> tuple[float, float]:
     return mid - least / 2.0, mid + least / 2.0
 
 
-def draw_surface(sources: Sequence[str], out: Path, *, feel: str | None = None, force: str = "auto", pedal: Any,
-                 pedal_path: Path, check_feels: CheckFeels) -> SurfaceOutcome:
+def draw_surface(
+    sources: Sequence[str],
+    out: Path,
+    *,
+    feel: str | None = None,
+    force: str = "auto",
+    pedal: Any,
+    pedal_path: Path,
+    check_feels: CheckFeels,
+) -> SurfaceOutcome:
     """``bbw-sim surface``: draw a feel's impedance surface, with the logs' points (module docstring)."""
     out = Path(out)
     if out.suffix.lower() not in FIGURE_SUFFIXES:
@@ -176,8 +201,10 @@ def draw_surface(sources: Sequence[str], out: Path, *, feel: str | None = None, 
     if not feel_sources and not logs:
         raise UserError("nothing to draw: give a FEEL (FEEL.yaml or pedal:NAME) or LOGs")
     if not feel_sources and feel is None:
-        raise UserError("surface LOG... fits the logs first: say which feel with --feel linear|booster, "
-                        "or give a FEEL to draw (FEEL.yaml or pedal:NAME)")
+        raise UserError(
+            "surface LOG... fits the logs first: say which feel with --feel linear|booster, "
+            "or give a FEEL to draw (FEEL.yaml or pedal:NAME)"
+        )
     max_stroke = float(pedal.max_stroke_m)
     points: Points | None = load_points(logs, force, max_stroke_m=max_stroke) if logs else None
     fitted: FeelFit | None = None
@@ -188,7 +215,9 @@ def draw_surface(sources: Sequence[str], out: Path, *, feel: str | None = None, 
         assert points is not None and feel is not None
         fitted = fit_points(points, feel, max_stroke_m=max_stroke, name=DEFAULT_NAME)
         surface = surface_of_fit(fitted)
-        label = f"the {feel} fit ({KINDS_SHOWN['linear_eq10' if feel == 'linear' else 'booster_eq8']}) of {points.where}"
+        label = (
+            f"the {feel} fit ({KINDS_SHOWN['linear_eq10' if feel == 'linear' else 'booster_eq8']}) of {points.where}"
+        )
     if points is not None and points.x.size == 0:
         raise UserError(f"{points.where}: no row shows the pedal pressed ({points.selection}): nothing to draw")
     rms = r2 = math.nan
@@ -199,12 +228,29 @@ def draw_surface(sources: Sequence[str], out: Path, *, feel: str | None = None, 
         rms, r2 = feel_statistics(model, points.force)
         idx = drawn_indices(points.x, points.xd, points.force)
     _draw(out, surface, label, points, idx, model, rms, r2, max_stroke)
-    return SurfaceOutcome(out, label, fitted, 0 if points is None else int(points.x.size), int(idx.size), rms, r2,
-                          () if points is None else points.notes)
+    return SurfaceOutcome(
+        out,
+        label,
+        fitted,
+        0 if points is None else int(points.x.size),
+        int(idx.size),
+        rms,
+        r2,
+        () if points is None else points.notes,
+    )
 
 
-def _draw(out: Path, surface: Surface, label: str, points: Points | None, idx: np.ndarray, model: np.ndarray,
-          rms: float, r2: float, max_stroke_m: float) -> None:
+def _draw(
+    out: Path,
+    surface: Surface,
+    label: str,
+    points: Points | None,
+    idx: np.ndarray,
+    model: np.ndarray,
+    rms: float,
+    r2: float,
+    max_stroke_m: float,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -218,14 +264,23 @@ def _draw(out: Path, surface: Surface, label: str, points: Points | None, idx: n
         (x0, x1), (v0, v1) = (0.0, max_stroke_m), DEFAULT_RATE_RANGE_M_S
     xs, vs = np.meshgrid(np.linspace(x0, x1, GRID_POINTS), np.linspace(v0, v1, GRID_POINTS))
     fz = forces(surface, xs, vs)
-    fig = plt.figure(figsize=FIGURE_SIZE_IN if points is not None else FIGURE_SIZE_ALONE_IN, dpi=FIGURE_DPI,
-                     constrained_layout=True)
+    fig = plt.figure(
+        figsize=FIGURE_SIZE_IN if points is not None else FIGURE_SIZE_ALONE_IN, dpi=FIGURE_DPI, constrained_layout=True
+    )
     ax = fig.add_subplot(1, 2 if points is not None else 1, 1, projection="3d")
     ax.plot_surface(xs * MM_PER_M, vs, fz, cmap="viridis", alpha=SURFACE_ALPHA, linewidth=0, antialiased=True)
     ax.plot_wireframe(xs * MM_PER_M, vs, fz, color="k", linewidth=WIRE_WIDTH, label="impedance surface (model)")
     if points is not None:
-        ax.scatter(points.x[idx] * MM_PER_M, points.xd[idx], points.force[idx], marker="*", s=POINT_SIZE,
-                   color="crimson", depthshade=False, label=f"measured ({points.force_column})")
+        ax.scatter(
+            points.x[idx] * MM_PER_M,
+            points.xd[idx],
+            points.force[idx],
+            marker="*",
+            s=POINT_SIZE,
+            color="crimson",
+            depthshade=False,
+            label=f"measured ({points.force_column})",
+        )
     ax.set_xlabel("stroke x (mm)")
     ax.set_ylabel("stroke rate dx/dt (m/s)")
     ax.set_zlabel("pedal force F (N)")
@@ -240,8 +295,9 @@ def _draw(out: Path, surface: Surface, label: str, points: Points | None, idx: n
         a2.plot([lo, hi], [lo, hi], "k--", linewidth=IDENTITY_WIDTH, label="F measured = F model")
         a2.set_xlabel("F(x, dx/dt) of the feel (N)")
         a2.set_ylabel(f"measured force, {points.force_column} (N)")
-        a2.set_title(f"{points.x.size} points ({idx.size} drawn): residual RMS {rms:.3g} N, R^2 {r2:.5f}",
-                     fontsize=TITLE_FONT)
+        a2.set_title(
+            f"{points.x.size} points ({idx.size} drawn): residual RMS {rms:.3g} N, R^2 {r2:.5f}", fontsize=TITLE_FONT
+        )
         a2.legend(loc="upper left", fontsize=LEGEND_FONT)
         a2.grid(True, alpha=GRID_ALPHA)
     try:

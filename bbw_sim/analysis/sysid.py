@@ -77,8 +77,10 @@ class SingularFitError(FitError):
     def __init__(self, names: tuple[str, ...], rows: int) -> None:
         self.names = names
         self.rows = rows
-        super().__init__(f"singular fit: the {rows} rows do not determine {', '.join(names)} "
-                         f"(the data never vary them independently)")
+        super().__init__(
+            f"singular fit: the {rows} rows do not determine {', '.join(names)} "
+            f"(the data never vary them independently)"
+        )
 
 
 @dataclass(frozen=True)
@@ -131,8 +133,9 @@ class Fit:
         return self.params - h, self.params + h
 
 
-def fit_statistics(jac: np.ndarray, residuals: np.ndarray, force: np.ndarray,
-                   names: tuple[str, ...]) -> tuple[np.ndarray, float]:
+def fit_statistics(
+    jac: np.ndarray, residuals: np.ndarray, force: np.ndarray, names: tuple[str, ...]
+) -> tuple[np.ndarray, float]:
     """(covariance of the free parameters, R^2) from the Jacobian of the residuals at the solution.
 
     The Jacobian's columns are scaled to unit length before its SVD, so the singular test does not
@@ -168,8 +171,14 @@ def fit_linear_feel(x: np.ndarray, xd: np.ndarray, force: np.ndarray) -> Fit:
     return Fit(coef, float(np.sqrt(np.mean(res**2))), LINEAR_NAMES, (True, True), cov, int(x.size), r2)
 
 
-def fit_booster_feel(x: np.ndarray, xd: np.ndarray, force: np.ndarray, c3: float = BOOSTER_C3_DEFAULT,
-                     guess: np.ndarray | None = None, domain: tuple[float, float] | None = None) -> Fit:
+def fit_booster_feel(
+    x: np.ndarray,
+    xd: np.ndarray,
+    force: np.ndarray,
+    c3: float = BOOSTER_C3_DEFAULT,
+    guess: np.ndarray | None = None,
+    domain: tuple[float, float] | None = None,
+) -> Fit:
     """Eq. 8 with C3 held fixed; returns all nine coefficients (C3 as given).
 
     ``domain`` (m, lowest and highest stroke) is where the fitted surface must stay finite: both
@@ -186,21 +195,39 @@ def fit_booster_feel(x: np.ndarray, xd: np.ndarray, force: np.ndarray, c3: float
     lo_x, hi_x = (min(xmin, domain[0]), max(xmax, domain[1])) if domain is not None else (xmin, xmax)
     if guess is None:
         span = max(xmax - xmin, GUESS_MIN_SPAN_M)
-        guess = np.array([GUESS_C1_N_M, c3 * (GUESS_VACUUM_POLE_SPAN * (xmax - xmin) + GUESS_POLE_OFFSET_M)
-                          - c3 * lo_x, GUESS_C4_N_M, c3 * hi_x * GUESS_APPLY_POLE_FACTOR + GUESS_POLE_OFFSET_M,
-                          0.0, (force.max() - force.min()) / span, GUESS_C8_N_S_M, GUESS_C9_N_S2_M2])
+        guess = np.array(
+            [
+                GUESS_C1_N_M,
+                c3 * (GUESS_VACUUM_POLE_SPAN * (xmax - xmin) + GUESS_POLE_OFFSET_M) - c3 * lo_x,
+                GUESS_C4_N_M,
+                c3 * hi_x * GUESS_APPLY_POLE_FACTOR + GUESS_POLE_OFFSET_M,
+                0.0,
+                (force.max() - force.min()) / span,
+                GUESS_C8_N_S_M,
+                GUESS_C9_N_S2_M2,
+            ]
+        )
 
     def model(p: np.ndarray) -> np.ndarray:
         c1, c2, c4, c5, c6, c7, c8, c9 = p
         return booster_force_array((c1, c2, c3, c4, c5, c6, c7, c8, c9), x, xd)
 
     # the poles must stay outside the domain: C2 + C3 x > 0 and C5 - C3 x > 0 on it
-    lo = np.array([-np.inf, -c3 * lo_x + POLE_MARGIN_M, -np.inf, c3 * hi_x + POLE_MARGIN_M,
-                   -np.inf, -np.inf, -np.inf, -np.inf])
+    lo = np.array(
+        [-np.inf, -c3 * lo_x + POLE_MARGIN_M, -np.inf, c3 * hi_x + POLE_MARGIN_M, -np.inf, -np.inf, -np.inf, -np.inf]
+    )
     hi = np.full(len(free_names), np.inf)
     g = np.clip(guess, lo + GUESS_INSIDE, hi)
-    sol = least_squares(lambda p: model(p) - force, g, bounds=(lo, hi), x_scale="jac", max_nfev=BOOSTER_MAX_NFEV,
-                        xtol=BOOSTER_TOL, ftol=BOOSTER_TOL, gtol=BOOSTER_TOL)
+    sol = least_squares(
+        lambda p: model(p) - force,
+        g,
+        bounds=(lo, hi),
+        x_scale="jac",
+        max_nfev=BOOSTER_MAX_NFEV,
+        xtol=BOOSTER_TOL,
+        ftol=BOOSTER_TOL,
+        gtol=BOOSTER_TOL,
+    )
     c1, c2, c4, c5, c6, c7, c8, c9 = sol.x
     params = np.array([c1, c2, c3, c4, c5, c6, c7, c8, c9])
     rms = float(np.sqrt(np.mean(sol.fun**2)))

@@ -11,8 +11,8 @@ variances, Student's, not Welch's); :func:`table1` applies them to trial records
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
 from scipy import stats
@@ -47,8 +47,9 @@ def compare(dry: Sequence[float], wet: Sequence[float]) -> float:
     return float(stats.ttest_ind(np.asarray(dry, float), np.asarray(wet, float)).pvalue)
 
 
-def p_from_summary(dry_mean: float, dry_ci: float, dry_n: int, wet_mean: float, wet_ci: float, wet_n: int,
-                   level: float = CONFIDENCE) -> float:
+def p_from_summary(
+    dry_mean: float, dry_ci: float, dry_n: int, wet_mean: float, wet_ci: float, wet_n: int, level: float = CONFIDENCE
+) -> float:
     """:func:`compare`'s p from what a table prints instead of the samples: each group's mean, the
     half-width of its Student-t confidence interval (:func:`mean_ci`) and n.  The SD is recovered
     from the half-width, ``ci = t_{(1+level)/2, n-1} sd / sqrt(n)``; nan if either n < 2."""
@@ -58,8 +59,11 @@ def p_from_summary(dry_mean: float, dry_ci: float, dry_n: int, wet_mean: float, 
     def sd(ci: float, n: int) -> float:
         return ci * math.sqrt(n) / float(stats.t.ppf(0.5 + level / 2, n - 1))
 
-    return float(stats.ttest_ind_from_stats(dry_mean, sd(dry_ci, dry_n), dry_n, wet_mean, sd(wet_ci, wet_n), wet_n,
-                                            equal_var=True).pvalue)
+    return float(
+        stats.ttest_ind_from_stats(
+            dry_mean, sd(dry_ci, dry_n), dry_n, wet_mean, sd(wet_ci, wet_n), wet_n, equal_var=True
+        ).pvalue
+    )
 
 
 @dataclass(frozen=True)
@@ -103,8 +107,10 @@ def markdown(cells: Sequence[Cell], paper: dict | None = None) -> str:
     lines = [head, rule]
     units = {label: unit for label, unit, _f in QUANTITIES.values()}
     for c in cells:
-        line = (f"| {c.group} | {c.model} | {c.quantity} ({units[c.quantity]}) | {_fmt(c.dry_mean, c.dry_ci, c.dry_n)} | "
-                f"{_fmt(c.wet_mean, c.wet_ci, c.wet_n)} | {c.p:.2g} |")
+        line = (
+            f"| {c.group} | {c.model} | {c.quantity} ({units[c.quantity]}) | {_fmt(c.dry_mean, c.dry_ci, c.dry_n)} | "
+            f"{_fmt(c.wet_mean, c.wet_ci, c.wet_n)} | {c.p:.2g} |"
+        )
         if paper:
             pd_, pcd, pw, pcw, pp = paper[c.model][c.quantity]
             line += f" {pd_} ± {pcd} | {pw} ± {pcw} | {pp:.2g} |"
@@ -122,17 +128,27 @@ CSV_COLUMNS = ("group", "model", "quantity", "dry_mean", "dry_ci95", "dry_n", "w
 
 
 def csv_rows(cells: Sequence[Cell]) -> list[list]:
-    return [[c.group, c.model, c.quantity, c.dry_mean, c.dry_ci, c.dry_n, c.wet_mean, c.wet_ci, c.wet_n, c.p]
-            for c in cells]
+    return [
+        [c.group, c.model, c.quantity, c.dry_mean, c.dry_ci, c.dry_n, c.wet_mean, c.wet_ci, c.wet_n, c.p] for c in cells
+    ]
 
 
 #: Table 1 of the paper (Park 2005; normalised units it does not state): model -> quantity -> (dry mean, dry CI,
 #: wet mean, wet CI, p)
 PAPER_TABLE1 = {
-    2: {"area": (3.430, 0.862, 3.123, 0.589, 0.5332), "peak depression": (0.984, 0.071, 1.002, 0.089, 0.7376),
-        "peak depression speed": (5.392, 1.170, 5.259, 0.988, 0.8702)},
-    3: {"area": (3.849, 0.463, 3.591, 0.320, 0.3418), "peak depression": (1.142, 0.055, 1.203, 0.015, 0.03123),
-        "peak depression speed": (3.085, 0.504, 4.316, 0.269, 0.00006111)},
-    4: {"area": (4.135, 0.759, 6.072, 0.877, 0.001208), "peak depression": (1.103, 0.068, 1.189, 0.020, 0.00004163),
-        "peak depression speed": (6.588, 1.241, 7.570, 1.095, 0.2211)},
+    2: {
+        "area": (3.430, 0.862, 3.123, 0.589, 0.5332),
+        "peak depression": (0.984, 0.071, 1.002, 0.089, 0.7376),
+        "peak depression speed": (5.392, 1.170, 5.259, 0.988, 0.8702),
+    },
+    3: {
+        "area": (3.849, 0.463, 3.591, 0.320, 0.3418),
+        "peak depression": (1.142, 0.055, 1.203, 0.015, 0.03123),
+        "peak depression speed": (3.085, 0.504, 4.316, 0.269, 0.00006111),
+    },
+    4: {
+        "area": (4.135, 0.759, 6.072, 0.877, 0.001208),
+        "peak depression": (1.103, 0.068, 1.189, 0.020, 0.00004163),
+        "peak depression speed": (6.588, 1.241, 7.570, 1.095, 0.2211),
+    },
 }

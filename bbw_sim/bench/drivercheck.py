@@ -46,24 +46,36 @@ class Job:
 
 
 def run_job(job: Job) -> dict:
-    from ..trial import TrialSpec
     from ..config import load_config
     from ..timebase.simulated import run_trial
+    from ..trial import TrialSpec
 
     cfg = load_config()
     t, x, phase = [], [], []
-    r = run_trial(cfg, TrialSpec(job.model, f"{job.lead}-{job.road}", job.seed, job.driver),
-                  on_row=lambda row: (t.append(row.t_s), x.append(row.pedal_stroke_m), phase.append(row.phase)))
+    r = run_trial(
+        cfg,
+        TrialSpec(job.model, f"{job.lead}-{job.road}", job.seed, job.driver),
+        on_row=lambda row: (t.append(row.t_s), x.append(row.pedal_stroke_m), phase.append(row.phase)),
+    )
     pp = trial_phase_plane({"t_s": np.asarray(t), "pedal_stroke_m": np.asarray(x), "phase": np.asarray(phase)})
-    return {"model": job.model, "road": job.road, "lead": job.lead, "driver": job.driver, "trial": job.trial,
-            "phase_plane_area_m2_s": pp.area_m2_s, "peak_stroke_m": pp.peak_depression_m,
-            "peak_stroke_rate_m_s": pp.peak_speed_m_s,
-            "emergency": r.summary.get("driver_emergency_t_s") is not None,
-            # the reach came at the first look after the reaction time, not after some normal braking
-            "reach_at_once": r.summary.get("driver_emergency_t_s") is not None
-            and r.summary["driver_emergency_t_s"] - r.summary["driver_act_t_s"] < 1.5 * cfg.driver.decision.perception_period_s,
-            "collided": r.summary["outcome"] == "collision",
-            "x": pp.x_m[::FIGURE_DECIMATE], "v": pp.v_m_s[::FIGURE_DECIMATE]}
+    return {
+        "model": job.model,
+        "road": job.road,
+        "lead": job.lead,
+        "driver": job.driver,
+        "trial": job.trial,
+        "phase_plane_area_m2_s": pp.area_m2_s,
+        "peak_stroke_m": pp.peak_depression_m,
+        "peak_stroke_rate_m_s": pp.peak_speed_m_s,
+        "emergency": r.summary.get("driver_emergency_t_s") is not None,
+        # the reach came at the first look after the reaction time, not after some normal braking
+        "reach_at_once": r.summary.get("driver_emergency_t_s") is not None
+        and r.summary["driver_emergency_t_s"] - r.summary["driver_act_t_s"]
+        < 1.5 * cfg.driver.decision.perception_period_s,
+        "collided": r.summary["outcome"] == "collision",
+        "x": pp.x_m[::FIGURE_DECIMATE],
+        "v": pp.v_m_s[::FIGURE_DECIMATE],
+    }
 
 
 def table(results: list[dict]) -> str:
@@ -81,11 +93,20 @@ def figure(results: list[dict], png: str) -> None:
     fig, axes = plt.subplots(1, len(MODELS), figsize=(12, 3.8), sharex=True, sharey=True)
     for ax, model in zip(axes, MODELS):
         for road, style, colour in (("dry", "-", "tab:blue"), ("wet", ":", "tab:red")):
-            sel = [r for r in results if r["model"] == model and r["road"] == road and r["trial"] == 0
-                   and r["driver"] <= FIGURE_DRIVERS]
+            sel = [
+                r
+                for r in results
+                if r["model"] == model and r["road"] == road and r["trial"] == 0 and r["driver"] <= FIGURE_DRIVERS
+            ]
             for i, r in enumerate(sel):
-                ax.plot(r["x"] * 1e3, r["v"], style, color=colour, lw=1.0,
-                        label=("dry" if road == "dry" else "wet/icy") if i == 0 else None)
+                ax.plot(
+                    r["x"] * 1e3,
+                    r["v"],
+                    style,
+                    color=colour,
+                    lw=1.0,
+                    label=("dry" if road == "dry" else "wet/icy") if i == 0 else None,
+                )
         ax.axhline(0.0, color="0.6", lw=0.6)
         ax.set_title(f"Model {model}")
         ax.set_xlabel("pedal stroke (mm)")
@@ -100,11 +121,16 @@ def figure(results: list[dict], png: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bbw_sim.bench.drivercheck", description=__doc__.splitlines()[0])
     ap.add_argument("--drivers", type=int, default=10, help="simulated drivers, 1..N (default 10)")
-    ap.add_argument("--trials", type=int, default=4, help="emergency trials per driver and road (default 4, as the paper)")
+    ap.add_argument(
+        "--trials", type=int, default=4, help="emergency trials per driver and road (default 4, as the paper)"
+    )
     ap.add_argument("--jobs", type=int, default=2, help="processes (default 2)")
     ap.add_argument("--figure", default=None, metavar="PNG", help="also draw the phase planes (Fig. 12) here")
-    ap.add_argument("--reach-at-once", action="store_true",
-                    help="also print the table of only the trials whose emergency reach came at the first look")
+    ap.add_argument(
+        "--reach-at-once",
+        action="store_true",
+        help="also print the table of only the trials whose emergency reach came at the first look",
+    )
     a = ap.parse_args(argv)
     drivers = range(1, a.drivers + 1)  # drawn drivers (driver 0 is the population mean)
     jobs = [Job(m, road, d, k) for m in MODELS for road in ROADS for d in drivers for k in range(a.trials)]
@@ -126,13 +152,19 @@ def main(argv: list[str] | None = None) -> int:
     for model in MODELS:
         for road in ROADS:
             sel = [r for r in emergencies if r["model"] == model and r["road"] == road]
-            print(f"\nModel {model} {road}: emergency reach in {sum(r['emergency'] for r in sel)}/{len(sel)} trials "
-                  f"({sum(r['reach_at_once'] for r in sel)} at once, the others after normal braking), "
-                  f"collisions {sum(r['collided'] for r in sel)}", end="")
+            print(
+                f"\nModel {model} {road}: emergency reach in {sum(r['emergency'] for r in sel)}/{len(sel)} trials "
+                f"({sum(r['reach_at_once'] for r in sel)} at once, the others after normal braking), "
+                f"collisions {sum(r['collided'] for r in sel)}",
+                end="",
+            )
     for road in ROADS:
         sel = [r for r in results if r["lead"] == "gentle" and r["road"] == road]
-        print(f"\nGentle {road} (Model 2): emergency reach in {sum(r['emergency'] for r in sel)}/{len(sel)} trials, "
-              f"collisions {sum(r['collided'] for r in sel)}", end="")
+        print(
+            f"\nGentle {road} (Model 2): emergency reach in {sum(r['emergency'] for r in sel)}/{len(sel)} trials, "
+            f"collisions {sum(r['collided'] for r in sel)}",
+            end="",
+        )
     print()
     if a.figure:
         figure(emergencies, a.figure)

@@ -27,14 +27,13 @@ from __future__ import annotations
 import itertools
 import statistics
 import time
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 from .. import console
-from ..config import default_path
+from ..config import default_path, load_config
 from ..display import EStopFlag, Phase, SharedSnapshot, Snapshot
 from ..rig import protocol as P
 from ..trial import PlantCore, SimCore, TrialSpec
-from ..config import load_config
 
 REPEATS = 7  # timed batches per codec/display figure; the median of the batch means is reported
 LOOPS = 2000  # calls per batch: long enough that the clock's own cost (~0.1 us) does not matter
@@ -86,8 +85,11 @@ def _codec_figures() -> list[Figure]:
     mc_msgs, next_mc = _feed(lambda: mc_sender.encode_motor_command(TORQUE_NM, True))
     sim_rx, rig_rx = sim.receiver(), rig.receiver()
     ours = {lay.frame_id for lay in sim.layouts.values()}
-    junk = [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False, check=False)
-            for i in range(UNRELATED_FIRST_ID, STANDARD_ID_END) if i not in ours][:UNRELATED_IDS]
+    junk = [
+        can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False, check=False)
+        for i in range(UNRELATED_FIRST_ID, STANDARD_ID_END)
+        if i not in ours
+    ][:UNRELATED_IDS]
     next_junk = itertools.cycle(junk).__next__
     ignore_rx = sim.receiver()
 
@@ -98,10 +100,16 @@ def _codec_figures() -> list[Figure]:
     values = {"torque_nm": TORQUE_NM, "enable": 1, "pedal_counter": 0, "session": 1, "counter": 3, "checksum": 0}
     us = "us"
     figures = [
-        ("encode MotorCommand (ours, incl. can.Message)",
-         _batched_us(lambda: sim.encode_motor_command(TORQUE_NM, True)), us),
-        ("encode PedalState (ours, incl. can.Message)",
-         _batched_us(lambda: rig.encode_pedal_state(STROKE_M, FORCE_N, motor_enabled=True)), us),
+        (
+            "encode MotorCommand (ours, incl. can.Message)",
+            _batched_us(lambda: sim.encode_motor_command(TORQUE_NM, True)),
+            us,
+        ),
+        (
+            "encode PedalState (ours, incl. can.Message)",
+            _batched_us(lambda: rig.encode_pedal_state(STROKE_M, FORCE_N, motor_enabled=True)),
+            us,
+        ),
         ("validate+decode PedalState (ours)", _batched_us(lambda: sim_rx.decode(next_ps())), us),
         ("validate+decode MotorCommand (ours)", _batched_us(lambda: rig_rx.decode(next_mc())), us),
         ("ignore an unrelated frame ID (ours)", _batched_us(lambda: ignore_rx.decode(next_junk())), us),
@@ -110,9 +118,11 @@ def _codec_figures() -> list[Figure]:
         ("cantools: decode MotorCommand (no checks)", _batched_us(lambda: mc_db.decode(mc_data)), us),
     ]
     if sim_rx.counts.rejected or rig_rx.counts.rejected or ignore_rx.counts.accepted or ignore_rx.counts.rejected:
-        raise RuntimeError("microbench: the validator did not take the path being timed "
-                           f"(PedalState {sim_rx.counts.as_dict()}, MotorCommand {rig_rx.counts.as_dict()}, "
-                           f"unrelated {ignore_rx.counts.as_dict()})")
+        raise RuntimeError(
+            "microbench: the validator did not take the path being timed "
+            f"(PedalState {sim_rx.counts.as_dict()}, MotorCommand {rig_rx.counts.as_dict()}, "
+            f"unrelated {ignore_rx.counts.as_dict()})"
+        )
     return figures
 
 
@@ -123,29 +133,49 @@ def _display_figures() -> list[Figure]:
     us = "us"
     return [
         ("SharedSnapshot.write (no display process)", _batched_us(lambda: shared.write(snap)), us),
-        ("Snapshot(...) + SharedSnapshot.write",
-         _batched_us(lambda: shared.write(Snapshot(1.0, 20.0, 0.09, 20.0, Phase.BRAKING, True, False, 0, 3))), us),
+        (
+            "Snapshot(...) + SharedSnapshot.write",
+            _batched_us(lambda: shared.write(Snapshot(1.0, 20.0, 0.09, 20.0, Phase.BRAKING, True, False, 0, 3))),
+            us,
+        ),
         ("EStopFlag.is_set", _batched_us(flag.is_set), us),
     ]
 
 
 def _monitor_figures() -> list[Figure]:
     """The live loop's monitor write, as in :meth:`bbw_sim.timebase.live.LiveLoop.tick`, and a bare tick."""
-    from ..rt.monitor import SharedMonitor
     from ..rt import RateScheduler, RealtimeOptions, SimulatedClock
-    from ..trial import LogRow
+    from ..rt.monitor import SharedMonitor
     from ..timebase.live.link import FAULT_NUMBERS
+    from ..trial import LogRow
 
     mon = SharedMonitor()
     row = LogRow(*([1.0] * len(LogRow._fields)))
-    sched = RateScheduler(SimulatedClock(), 1000.0, capacity_ticks=SCHED_TICKS,
-                          realtime=RealtimeOptions(manage_gc=False))  # the loop alone, no gc.collect per run
+    sched = RateScheduler(
+        SimulatedClock(), 1000.0, capacity_ticks=SCHED_TICKS, realtime=RealtimeOptions(manage_gc=False)
+    )  # the loop alone, no gc.collect per run
     faults = FAULT_NUMBERS
 
     def write() -> None:
-        mon.write(12.5, 3.0, 2, 1, row.phase, row.pedal_stroke_m, row.pad_force_n, row.pedal_force_n,
-                  row.motor_torque_nm, row.torque_applied_nm, row.pedal_state_age_s, row.speed_m_s, row.gap_m,
-                  faults.get(None, 99), None or 0, sched.take_lateness_max(), sched.overruns_so_far)
+        mon.write(
+            12.5,
+            3.0,
+            2,
+            1,
+            row.phase,
+            row.pedal_stroke_m,
+            row.pad_force_n,
+            row.pedal_force_n,
+            row.motor_torque_nm,
+            row.torque_applied_nm,
+            row.pedal_state_age_s,
+            row.speed_m_s,
+            row.gap_m,
+            faults.get(None, 99),
+            None or 0,
+            sched.take_lateness_max(),
+            sched.overruns_so_far,
+        )
 
     sched.add_task("control", lambda t: None, 1000.0)
     ticks = []

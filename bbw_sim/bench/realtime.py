@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from .. import console
-from . import micro as microbench
 from ..errors import UserError
 from ..io.files import write_new
 from ..trial import SimConfig, TrialSpec
+from . import micro as microbench
 
 TARGETS = {  # what the 1 kHz loop must meet on the rig
     "lateness_p99_us": 50.0,
@@ -41,8 +41,18 @@ def _back_to_back(model: int, situation: str) -> Any:
         seed += 1
 
 
-def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, with_plant: bool,
-              display_on: bool, fifo: bool, out: Path | None, json_path: Path | None) -> int:
+def run_bench(
+    cfg: SimConfig,
+    *,
+    model: int,
+    situation: str,
+    seconds: float,
+    with_plant: bool,
+    display_on: bool,
+    fifo: bool,
+    out: Path | None,
+    json_path: Path | None,
+) -> int:
     """Back-to-back trials through :meth:`LiveLoop.run` for ``seconds``; print the figures."""
     from ..timebase.live import LiveLoop
     from ..timebase.live.loop import realtime_warnings
@@ -62,12 +72,15 @@ def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, wit
         from ..display.loopside import LoopDisplay
 
         display = LoopDisplay.start(*display_parts(cfg))
-    console.info(f"bench: {seconds:.0f} s of back-to-back trials (model {model}, {situation}) on "
-                 f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}, display {'on' if display else 'off'}, logging on")
+    console.info(
+        f"bench: {seconds:.0f} s of back-to-back trials (model {model}, {situation}) on "
+        f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}, display {'on' if display else 'off'}, logging on"
+    )
     try:
         driver = LiveLoop(cfg, with_plant=True, display=display, fifo=fifo, plant_stats=plant_stats)
-        rep = driver.run(_back_to_back(model, situation), lambda i, s: out / "run" / f"trial-{i + 1:04d}",
-                         seconds=seconds)
+        rep = driver.run(
+            _back_to_back(model, situation), lambda i, s: out / "run" / f"trial-{i + 1:04d}", seconds=seconds
+        )
         display_cpu = math.nan
         if display is not None:
             display_cpu = display.cpu_fraction()
@@ -120,8 +133,14 @@ def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, wit
         v = fig[key]
         tgt = TARGETS.get(key)
         verdict = "" if tgt is None or not math.isfinite(v) else ("ok" if v <= tgt else f"MISSED x{v / tgt:.1f}")
-        rows.append((name, (fmt.format(v) + f" {unit}") if math.isfinite(v) else "n/a",
-                     f"<= {tgt:g} {unit}" if tgt is not None else "", verdict))
+        rows.append(
+            (
+                name,
+                (fmt.format(v) + f" {unit}") if math.isfinite(v) else "n/a",
+                f"<= {tgt:g} {unit}" if tgt is not None else "",
+                verdict,
+            )
+        )
 
     row("tick lateness p50", "lateness_p50_us", fmt="{:.1f}")
     row("tick lateness p99", "lateness_p99_us", fmt="{:.1f}")
@@ -137,13 +156,26 @@ def run_bench(cfg: SimConfig, *, model: int, situation: str, seconds: float, wit
     for who in ("simulator", "plant", "display", "log_writer"):
         v = fig[f"cpu_{who}"]
         rows.append((f"CPU {who.replace('_', ' ')}", f"{v * 100:.0f} %" if math.isfinite(v) else "n/a", "", ""))
-    rows.append(("frames rejected (sim / plant)",
-                 f"{fig['frames_rejected_simulator']} / {fig['frames_rejected_plant']}", "", ""))
-    rows.append(("watchdog faults (sim / plant)",
-                 f"{fig['watchdog_faults_simulator']} / {fig['watchdog_faults_plant']}", "", ""))
+    rows.append(
+        (
+            "frames rejected (sim / plant)",
+            f"{fig['frames_rejected_simulator']} / {fig['frames_rejected_plant']}",
+            "",
+            "",
+        )
+    )
+    rows.append(
+        (
+            "watchdog faults (sim / plant)",
+            f"{fig['watchdog_faults_simulator']} / {fig['watchdog_faults_plant']}",
+            "",
+            "",
+        )
+    )
     console.figures_table("bbw-sim bench", rows)
-    console.info(f"{fig['ticks_run']} ticks, {fig['trials']} trials, {fig['round_trip_samples']} round trips; "
-                 f"bus {fig['bus']}")
+    console.info(
+        f"{fig['ticks_run']} ticks, {fig['trials']} trials, {fig['round_trip_samples']} round trips; bus {fig['bus']}"
+    )
     for line in fig["setup"]:
         console.info(f"  {line}")
     costs = microbench.measure()  # after the live run: it must not compete with the loop for the CPU

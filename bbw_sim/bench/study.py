@@ -27,15 +27,16 @@ import pstats
 import shutil
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .. import console
+from ..config import load_config
 from ..errors import EXIT_USER_ERROR, UserError
 from ..io.triallog import CSV_ROWS, ROW_WRITERS
 from ..rt.procstat import usable_cpus
 from ..trial import SimConfig, TrialSpec
-from ..config import load_config
 
 #: The target: this many drivers through the whole protocol ...
 TARGET_DRIVERS = 16
@@ -107,8 +108,9 @@ def single_trials(cfg: SimConfig, folder: Path, rows_name: str = CSV_ROWS) -> di
     steps = wall = cpu = core_cpu = back_cpu = py_cpu = 0.0
     # compiled (or loaded from numba's cache) and the log's libraries imported first: a trial alone in a
     # process of its own pays those once (about a second), which is not what a trial-step costs
-    run_logged_trial(cfg, TrialSpec(BENCH_MODEL, SITUATIONS[0], BENCH_SEED, BENCH_DRIVER), folder / "warm-up",
-                     rows_name=rows_name)
+    run_logged_trial(
+        cfg, TrialSpec(BENCH_MODEL, SITUATIONS[0], BENCH_SEED, BENCH_DRIVER), folder / "warm-up", rows_name=rows_name
+    )
     for k, situation in enumerate(SITUATIONS):
         spec = TrialSpec(BENCH_MODEL, situation, BENCH_SEED + k, BENCH_DRIVER)
         run_trial(cfg, spec)  # untimed: the first trials of a process also pay for fresh memory (page faults)
@@ -129,10 +131,16 @@ def single_trials(cfg: SimConfig, folder: Path, rows_name: str = CSV_ROWS) -> di
 
         _, _w, c = _timed(back)
         back_cpu += c
-    return {"steps": steps, "wall_s": wall, "steps_per_s": steps / wall, "cpu_us_per_step": cpu / steps * US_PER_S,
-            "core_us_per_step": core_cpu / steps * US_PER_S, "python_us_per_step": py_cpu / steps * US_PER_S,
-            "log_us_per_step": (cpu - core_cpu) / steps * US_PER_S,
-            "readback_us_per_step": back_cpu / steps * US_PER_S}
+    return {
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / wall,
+        "cpu_us_per_step": cpu / steps * US_PER_S,
+        "core_us_per_step": core_cpu / steps * US_PER_S,
+        "python_us_per_step": py_cpu / steps * US_PER_S,
+        "log_us_per_step": (cpu - core_cpu) / steps * US_PER_S,
+        "readback_us_per_step": back_cpu / steps * US_PER_S,
+    }
 
 
 def _shares(stats: pstats.Stats, parts: dict[tuple[str, str], str], total: float, rest: str) -> list[tuple[str, float]]:
@@ -158,12 +166,25 @@ def profile_session(cfg: SimConfig, protocol: str, folder: Path) -> tuple[list[t
     t0 = time.perf_counter()
     with quiet_output():
         prof.enable()
-        run_session(cfg, subject="01", protocol=protocol, out=folder, seed=BENCH_SEED, resume=False,
-                    driver=BENCH_DRIVER, quiet=True, rows_name=DEFAULT_ROWS_NAME)
+        run_session(
+            cfg,
+            subject="01",
+            protocol=protocol,
+            out=folder,
+            seed=BENCH_SEED,
+            resume=False,
+            driver=BENCH_DRIVER,
+            quiet=True,
+            rows_name=DEFAULT_ROWS_NAME,
+        )
         prof.disable()
     total = time.perf_counter() - t0
     _, steps = logged_rows(folder / "sub-01" / "ses-01")
-    return _shares(pstats.Stats(prof), PARTS, total, "the rest (session bookkeeping, the driver loop, ...)"), total, steps
+    return (
+        _shares(pstats.Stats(prof), PARTS, total, "the rest (session bookkeeping, the driver loop, ...)"),
+        total,
+        steps,
+    )
 
 
 def profile_analysis(sessions: Path, folder: Path) -> tuple[list[tuple[str, float]], float]:
@@ -188,8 +209,10 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
     cfg = load_config()
     cpus = usable_cpus()
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
-    console.info(f"bench-study: {cpus} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the start "
-                 f"(a busy machine is slower: these are this machine's figures now, not a timed test)")
+    console.info(
+        f"bench-study: {cpus} cores, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the start "
+        f"(a busy machine is slower: these are this machine's figures now, not a timed test)"
+    )
     root = Path(tempfile.mkdtemp(prefix="bbw-bench-study-")) if keep is None else keep
     root.mkdir(parents=True, exist_ok=True)
     try:
@@ -197,30 +220,62 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
             fmt = writer.format
             one = single_trials(cfg, root / f"single-{fmt}", f"trial{writer.suffix}")
             per = one["cpu_us_per_step"] + one["readback_us_per_step"]  # what a session spends per trial-step
-            console.figures_table(f"one trial alone, rows as trial.{fmt} (bbw-sim trial in simulated time, the four "
-                                  f"situations, model 4); the share: of a session's CPU per trial-step", [
-                ("trial-steps per second (wall)", f"{one['steps_per_s']:,.0f}", "", ""),
-                ("CPU per trial-step, the trial with its log", f"{one['cpu_us_per_step']:.2f} µs", "", ""),
-                ("  the core alone (run_trial, no log; compiled)", f"{one['core_us_per_step']:.2f} µs",
-                 f"{one['core_us_per_step'] / per:.0%}", ""),
-                ("  (the same core stepped tick by tick in Python, as the real-time loop does)",
-                 f"{one['python_us_per_step']:.1f} µs", "", ""),
-                (f"  the log (trial.{fmt}: formatting, writing, fsync, marker)", f"{one['log_us_per_step']:.2f} µs",
-                 f"{one['log_us_per_step'] / per:.0%}", ""),
-                ("a session's read-back after the trial (the rows, judge, phase plane)",
-                 f"{one['readback_us_per_step']:.2f} µs", f"{one['readback_us_per_step'] / per:.0%}", ""),
-            ])
+            console.figures_table(
+                f"one trial alone, rows as trial.{fmt} (bbw-sim trial in simulated time, the four "
+                f"situations, model 4); the share: of a session's CPU per trial-step",
+                [
+                    ("trial-steps per second (wall)", f"{one['steps_per_s']:,.0f}", "", ""),
+                    ("CPU per trial-step, the trial with its log", f"{one['cpu_us_per_step']:.2f} µs", "", ""),
+                    (
+                        "  the core alone (run_trial, no log; compiled)",
+                        f"{one['core_us_per_step']:.2f} µs",
+                        f"{one['core_us_per_step'] / per:.0%}",
+                        "",
+                    ),
+                    (
+                        "  (the same core stepped tick by tick in Python, as the real-time loop does)",
+                        f"{one['python_us_per_step']:.1f} µs",
+                        "",
+                        "",
+                    ),
+                    (
+                        f"  the log (trial.{fmt}: formatting, writing, fsync, marker)",
+                        f"{one['log_us_per_step']:.2f} µs",
+                        f"{one['log_us_per_step'] / per:.0%}",
+                        "",
+                    ),
+                    (
+                        "a session's read-back after the trial (the rows, judge, phase plane)",
+                        f"{one['readback_us_per_step']:.2f} µs",
+                        f"{one['readback_us_per_step'] / per:.0%}",
+                        "",
+                    ),
+                ],
+            )
         parts, total, steps = profile_session(cfg, protocol, root / "profile")
-        console.figures_table(f"one driver's {protocol} session under cProfile: {steps:,} trial-steps in {total:.1f} s "
-                              f"(the profiler slows small calls most: read the shares, not the seconds)",
-                              _pct(parts, total))
-        r1 = _on_one_cpu(lambda: study(cfg, drivers=one_core_drivers, seed=BENCH_SEED, out=root / "one-core",
-                                       protocol=protocol, workers=1, quiet=True))
+        console.figures_table(
+            f"one driver's {protocol} session under cProfile: {steps:,} trial-steps in {total:.1f} s "
+            f"(the profiler slows small calls most: read the shares, not the seconds)",
+            _pct(parts, total),
+        )
+        r1 = _on_one_cpu(
+            lambda: study(
+                cfg,
+                drivers=one_core_drivers,
+                seed=BENCH_SEED,
+                out=root / "one-core",
+                protocol=protocol,
+                workers=1,
+                quiet=True,
+            )
+        )
         aparts, atotal = profile_analysis(root / "one-core" / "sessions", root / "analysis-profile")
-        console.figures_table(f"the analysis of the {one_core_drivers}-driver study under cProfile ({atotal:.1f} s)",
-                              _pct(aparts, atotal))
-        rn = study(cfg, drivers=drivers, seed=BENCH_SEED, out=root / "all-cores", protocol=protocol, workers=cpus,
-                   quiet=True)
+        console.figures_table(
+            f"the analysis of the {one_core_drivers}-driver study under cProfile ({atotal:.1f} s)", _pct(aparts, atotal)
+        )
+        rn = study(
+            cfg, drivers=drivers, seed=BENCH_SEED, out=root / "all-cores", protocol=protocol, workers=cpus, quiet=True
+        )
     finally:
         if keep is None:
             shutil.rmtree(root, ignore_errors=True)
@@ -229,27 +284,48 @@ def run(drivers: int, one_core_drivers: int, protocol: str, keep: Path | None) -
     wall = rn.drivers_wall_s + rn.analysis_wall_s
     scaled = wall * TARGET_DRIVERS / drivers
     verdict = "met" if scaled <= TARGET_WALL_S else f"missed: {scaled / TARGET_WALL_S:.1f}x the target"
-    console.figures_table("the study", [
-        ("one trial alone: trial-steps/s", f"{one['steps_per_s']:,.0f}", "", ""),
-        (f"study on one core ({one_core_drivers} drivers, in-process, held to one CPU): trial-steps/s",
-         f"{one_rate:,.0f}", "", ""),
-        (f"study on {cpus} cores ({drivers} drivers, {cpus} worker processes): trial-steps/s", f"{all_rate:,.0f}",
-         "", ""),
-        ("  speed-up over one core", f"{all_rate / one_rate:.2f}x", f"{cpus}x", ""),
-        (f"{drivers}-driver study: drivers (sessions with their logs)", f"{rn.drivers_wall_s:.1f} s", "", ""),
-        (f"{drivers}-driver study: analysis (Table 1, Figs. 12-14, report, comparison)",
-         f"{rn.analysis_wall_s:.1f} s", "", ""),
-        (f"{drivers}-driver study: wall time" + ("" if drivers == TARGET_DRIVERS else
-                                                f" (scaled to {TARGET_DRIVERS} drivers: {scaled:.1f} s)"),
-         f"{wall:.1f} s", f"<= {TARGET_WALL_S:g} s", verdict),
-        (f"{drivers}-driver study: trial-steps, CPU", f"{rn.steps:,}, {rn.cpu_s:.1f} s", "", ""),
-    ])
-    console.info(f"bench-study: one trial {one['steps_per_s']:,.0f} trial-steps/s; study on one core {one_rate:,.0f}, "
-                 f"on {cpus} cores {all_rate:,.0f} trial-steps/s; {drivers} drivers in {wall:.1f} s wall "
-                 f"({rn.drivers_wall_s:.1f} s sessions + {rn.analysis_wall_s:.1f} s analysis; target "
-                 f"{TARGET_WALL_S:g} s for {TARGET_DRIVERS}: {verdict}); CPU per trial-step: core "
-                 f"{one['core_us_per_step']:.1f} µs, log {one['log_us_per_step']:.1f} µs, read-back "
-                 f"{one['readback_us_per_step']:.1f} µs")
+    console.figures_table(
+        "the study",
+        [
+            ("one trial alone: trial-steps/s", f"{one['steps_per_s']:,.0f}", "", ""),
+            (
+                f"study on one core ({one_core_drivers} drivers, in-process, held to one CPU): trial-steps/s",
+                f"{one_rate:,.0f}",
+                "",
+                "",
+            ),
+            (
+                f"study on {cpus} cores ({drivers} drivers, {cpus} worker processes): trial-steps/s",
+                f"{all_rate:,.0f}",
+                "",
+                "",
+            ),
+            ("  speed-up over one core", f"{all_rate / one_rate:.2f}x", f"{cpus}x", ""),
+            (f"{drivers}-driver study: drivers (sessions with their logs)", f"{rn.drivers_wall_s:.1f} s", "", ""),
+            (
+                f"{drivers}-driver study: analysis (Table 1, Figs. 12-14, report, comparison)",
+                f"{rn.analysis_wall_s:.1f} s",
+                "",
+                "",
+            ),
+            (
+                f"{drivers}-driver study: wall time"
+                + ("" if drivers == TARGET_DRIVERS else f" (scaled to {TARGET_DRIVERS} drivers: {scaled:.1f} s)"),
+                f"{wall:.1f} s",
+                f"<= {TARGET_WALL_S:g} s",
+                verdict,
+            ),
+            (f"{drivers}-driver study: trial-steps, CPU", f"{rn.steps:,}, {rn.cpu_s:.1f} s", "", ""),
+        ],
+    )
+    console.info(
+        f"bench-study: one trial {one['steps_per_s']:,.0f} trial-steps/s; study on one core {one_rate:,.0f}, "
+        f"on {cpus} cores {all_rate:,.0f} trial-steps/s; {drivers} drivers in {wall:.1f} s wall "
+        f"({rn.drivers_wall_s:.1f} s sessions + {rn.analysis_wall_s:.1f} s analysis; target "
+        f"{TARGET_WALL_S:g} s for {TARGET_DRIVERS}: {verdict}); CPU per trial-step: core "
+        f"{one['core_us_per_step']:.1f} µs, log {one['log_us_per_step']:.1f} µs, read-back "
+        f"{one['readback_us_per_step']:.1f} µs"
+    )
     return 0
 
 

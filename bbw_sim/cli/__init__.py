@@ -36,11 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
     plant, bench, session, analyze, replay, fit, surface, export, study and init (:data:`VERBS`)."""
     p = _Parser(prog="bbw-sim", description="Haptic brake-pedal driving simulator (Park 2005, EH-BBW pedal impedance).")
     p.add_argument("--version", action="version", version=f"bbw-sim {__version__}")
-    p.add_argument("--config-dir", type=non_empty_path, default=None,
-                   help="folder of the YAML config, e.g. LAB/config after 'bbw-sim init LAB' "
-                        "(default: the packaged one)")
-    p.add_argument("--scenario", type=non_empty_path, default=None,
-                   help="scenario YAML (default: the packaged paper.yaml)")
+    p.add_argument(
+        "--config-dir",
+        type=non_empty_path,
+        default=None,
+        help="folder of the YAML config, e.g. LAB/config after 'bbw-sim init LAB' (default: the packaged one)",
+    )
+    p.add_argument(
+        "--scenario", type=non_empty_path, default=None, help="scenario YAML (default: the packaged paper.yaml)"
+    )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for verb in VERBS:
         verb.add_parser(sub)
@@ -60,4 +64,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         notice("interrupted")
         return 130
-

@@ -27,8 +27,10 @@ def pedal_feels(config_dir: Path | None) -> tuple[object, Path, object]:
     def check(where: Path, data: object = None) -> object:
         feels = read_yaml(where) if data is None else data
         if isinstance(feels, dict) and "feels" in feels:
-            raise UserError(f"{where} is a whole pedal.yaml, not a FEEL file: draw one of its feels with "
-                            f"--config-dir {where.parent} and pedal:NAME")
+            raise UserError(
+                f"{where} is a whole pedal.yaml, not a FEEL file: draw one of its feels with "
+                f"--config-dir {where.parent} and pedal:NAME"
+            )
         return validate(PedalConfig, {**raw, "feels": feels}, where).feels
 
     return pedal, path, check

@@ -47,8 +47,9 @@ def no_fifo(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-fifo", action="store_true", help="do not ask for SCHED_FIFO")
 
 
-def display(parser: argparse.ArgumentParser, help: str, *, choices: tuple[str, ...] = DISPLAYS,
-            default: str | None = None) -> None:
+def display(
+    parser: argparse.ArgumentParser, help: str, *, choices: tuple[str, ...] = DISPLAYS, default: str | None = None
+) -> None:
     parser.add_argument("--display", choices=choices, default=default, help=help)
 
 
@@ -78,18 +79,35 @@ def quiet(parser: argparse.ArgumentParser, help: str = NO_PROGRESS) -> None:
 
 def monitor(parser: argparse.ArgumentParser) -> None:
     """--monitor-udp and --no-monitor: the live monitor of a real-time trial or session."""
-    parser.add_argument("--monitor-udp", type=t.host_port, default=None, metavar="HOST:PORT",
-                        help="real time: also stream the live monitor as UDP JSON to HOST:PORT (PlotJuggler's "
-                             "UDP Server, JSON protocol; README 'Watching a trial live')")
-    parser.add_argument("--no-monitor", action="store_true",
-                        help="real time: no live monitor panel on the terminal (it shows when stdout is one)")
+    parser.add_argument(
+        "--monitor-udp",
+        type=t.host_port,
+        default=None,
+        metavar="HOST:PORT",
+        help="real time: also stream the live monitor as UDP JSON to HOST:PORT (PlotJuggler's "
+        "UDP Server, JSON protocol; README 'Watching a trial live')",
+    )
+    parser.add_argument(
+        "--no-monitor",
+        action="store_true",
+        help="real time: no live monitor panel on the terminal (it shows when stdout is one)",
+    )
 
 
 def feel(parser: argparse.ArgumentParser, required: bool) -> None:
     """``fit`` and ``surface``: which feel is fitted (eq. 10 or eq. 8) and to which logged force."""
-    parser.add_argument("--feel", choices=("linear", "booster"), required=required, default=None,
-                        help="linear: eq. 10, F = C1 x + C2 dx/dt; booster: eq. 8 (C3 held at 1)"
-                             + ("" if required else "; with LOGs and no FEEL: the feel to fit and draw"))
-    parser.add_argument("--force", choices=("auto", "pedal", "pad"), default="auto",
-                        help="the force fitted: pedal_force_n (the rendered feel's), pad_force_n (the rig's force "
-                             "sensor); auto (default): pad for real-time rig logs with a pad force, else pedal")
+    parser.add_argument(
+        "--feel",
+        choices=("linear", "booster"),
+        required=required,
+        default=None,
+        help="linear: eq. 10, F = C1 x + C2 dx/dt; booster: eq. 8 (C3 held at 1)"
+        + ("" if required else "; with LOGs and no FEEL: the feel to fit and draw"),
+    )
+    parser.add_argument(
+        "--force",
+        choices=("auto", "pedal", "pad"),
+        default="auto",
+        help="the force fitted: pedal_force_n (the rendered feel's), pad_force_n (the rig's force "
+        "sensor); auto (default): pad for real-time rig logs with a pad force, else pedal",
+    )

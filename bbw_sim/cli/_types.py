@@ -38,8 +38,9 @@ def positive_int(text: str) -> int:
 def seed(text: str) -> int:
     """A random seed: 0 to 2^63-1."""
     if not _ASCII_DIGITS.fullmatch(text):
-        raise argparse.ArgumentTypeError(f"bad seed {text!r}: a seed is an integer from 0 to 2^63-1 "
-                                         f"(ASCII digits only)")
+        raise argparse.ArgumentTypeError(
+            f"bad seed {text!r}: a seed is an integer from 0 to 2^63-1 (ASCII digits only)"
+        )
     v = int(text, 10)
     if not 0 <= v < 2**63:
         raise argparse.ArgumentTypeError(f"bad seed {v}: a seed is an integer from 0 to 2^63-1")
@@ -96,14 +97,14 @@ def host_port(text: str) -> tuple[str, int]:
     m = _HOST_PORT.fullmatch(text)
     port = int(m["port"], 10) if m else 0
     if m is None or not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"bad HOST:PORT {text!r}: e.g. 127.0.0.1:9870 or [::1]:9870, "
-                                         f"the port 1-65535")
+        raise argparse.ArgumentTypeError(f"bad HOST:PORT {text!r}: e.g. 127.0.0.1:9870 or [::1]:9870, the port 1-65535")
     host = m["v6"] or m["host"]
     try:
         socket.getaddrinfo(host, port, 0, socket.SOCK_DGRAM)
     except (OSError, UnicodeError) as exc:
-        raise argparse.ArgumentTypeError(f"bad HOST:PORT {text!r}: cannot resolve {host!r} "
-                                         f"({getattr(exc, 'strerror', None) or exc})") from None
+        raise argparse.ArgumentTypeError(
+            f"bad HOST:PORT {text!r}: cannot resolve {host!r} ({getattr(exc, 'strerror', None) or exc})"
+        ) from None
     return host, port
 
 

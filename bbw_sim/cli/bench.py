@@ -18,8 +18,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     b.add_argument("--situation", default="emergency-dry", help="situation of the back-to-back trials")
     b.add_argument("--no-display", action="store_true", help="run without the display process")
     opt.no_fifo(b)
-    b.add_argument("--out", type=non_empty_path, default=None,
-                   help="keep the bench's logs here (default: a temp folder)")
+    b.add_argument(
+        "--out", type=non_empty_path, default=None, help="keep the bench's logs here (default: a temp folder)"
+    )
     b.add_argument("--json", type=non_empty_path, default=None, help="also write the figures as JSON here")
     return b
 
@@ -30,6 +31,14 @@ def run(args: argparse.Namespace) -> int:
 
     refuse_existing(args.json, "--json")
     cfg = load_config(args.config_dir, args.scenario, args.rig)
-    return run_bench(cfg, model=args.model, situation=args.situation, seconds=args.seconds,
-                     with_plant=args.with_plant, display_on=not args.no_display, fifo=not args.no_fifo,
-                     out=args.out, json_path=args.json)
+    return run_bench(
+        cfg,
+        model=args.model,
+        situation=args.situation,
+        seconds=args.seconds,
+        with_plant=args.with_plant,
+        display_on=not args.no_display,
+        fifo=not args.no_fifo,
+        out=args.out,
+        json_path=args.json,
+    )

@@ -20,6 +20,8 @@ def run(args: argparse.Namespace) -> int:
     written = init_lab_folder(args.folder)
     d = args.folder
     console.info(f"wrote {len(written)} files into {d}: edit them, then run for example")
-    console.info(f"  bbw-sim --config-dir {d / 'config'} --scenario {d / 'scenarios' / 'paper.yaml'} "
-                 f"trial --model 4 --situation emergency-wet --out runs/t1 --rig {d / 'config' / 'rig.yaml'}")
+    console.info(
+        f"  bbw-sim --config-dir {d / 'config'} --scenario {d / 'scenarios' / 'paper.yaml'} "
+        f"trial --model 4 --situation emergency-wet --out runs/t1 --rig {d / 'config' / 'rig.yaml'}"
+    )
     return 0

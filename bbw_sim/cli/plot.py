@@ -15,8 +15,9 @@ TRIAL_PNG = "trial.png"
 def add_parser(subparsers) -> argparse.ArgumentParser:
     pt = subparsers.add_parser("plot", help="draw a logged trial (trial.csv + trial.jsonl) as a PNG")
     pt.add_argument("folder", type=non_empty_path, help="the trial's folder")
-    pt.add_argument("--png", type=non_empty_path, default=None,
-                    help="where to write the figure (default FOLDER/trial.png)")
+    pt.add_argument(
+        "--png", type=non_empty_path, default=None, help="where to write the figure (default FOLDER/trial.png)"
+    )
     return pt
 
 

@@ -5,11 +5,23 @@ one :class:`SimConfig` (:mod:`.simconfig`): the only package that reads config f
 Every parameter has one home: a YAML file with its unit and source in a comment.
 """
 
-from .files import (CONFIG_FILES, CONFIG_SUBDIR, DBC_FILE, DEFAULT_SCENARIO, HW_SUBDIR, RIG_NAMES,
-                    SCENARIO_SUBDIR, config_dir_or_default, default_path, defaults_root, init_lab_folder,
-                    resolve_relative, resolve_rig_path)
+from ..errors import ConfigError  # noqa: F401
+from .files import (
+    CONFIG_FILES,
+    CONFIG_SUBDIR,
+    DBC_FILE,
+    DEFAULT_SCENARIO,
+    HW_SUBDIR,
+    RIG_NAMES,
+    SCENARIO_SUBDIR,
+    config_dir_or_default,
+    default_path,
+    defaults_root,
+    init_lab_folder,
+    resolve_relative,
+    resolve_rig_path,
+)
 from .loader import load, read_yaml, validate
 from .schema import *  # noqa: F401,F403 - the schemas are this package's vocabulary
 from .schema import _Strict  # noqa: F401 - for schemas elsewhere (display)
-from ..errors import ConfigError  # noqa: F401
 from .simconfig import RESOLVED_PARTS, SimConfig, from_resolved, load_config  # noqa: F401

@@ -41,6 +41,7 @@ def default_frame_rate_hz() -> float:
     timing: TimingConfig = load(TimingConfig, default_path("config", "timing.yaml"))
     return timing.display_rate_hz
 
+
 Fraction01 = Annotated[float, Field(gt=0, lt=1, allow_inf_nan=False)]
 Colour = tuple[
     Annotated[int, Field(ge=0, le=255)],
@@ -90,7 +91,7 @@ class SpeedometerConfig(_Strict):
     centre_y_fraction: Fraction01  # dial centre / window height, from the top
 
     @model_validator(mode="after")
-    def _range(self) -> "SpeedometerConfig":
+    def _range(self) -> SpeedometerConfig:
         if not self.max_kmh > self.min_kmh:
             raise ValueError(f"max_kmh ({self.max_kmh}) must be above min_kmh ({self.min_kmh})")
         if self.minor_tick_kmh > self.major_tick_kmh:
@@ -152,7 +153,7 @@ class DisplayConfig(_Strict):
     messages: dict[Annotated[int, Field(ge=1)], str] = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _layout(self) -> "DisplayConfig":
+    def _layout(self) -> DisplayConfig:
         if self.camera.horizon_fraction >= 1 - self.dashboard_fraction:
             raise ValueError(
                 f"camera.horizon_fraction ({self.camera.horizon_fraction}) must lie above the "
@@ -166,7 +167,7 @@ def load_display_config(path: str | Path | None = None) -> DisplayConfig:
     return load(DisplayConfig, DEFAULT_DISPLAY_CONFIG if path is None else path)
 
 
-def display_parts(cfg: "SimConfig") -> tuple[DisplayConfig, float, float]:
+def display_parts(cfg: SimConfig) -> tuple[DisplayConfig, float, float]:
     """What the subject's display takes of a run's config: display.yaml of the run's config folder (a
     lab's copy beside its vehicle.yaml, else the packaged one), the lead car's width in m (the
     physics' own, so the visual angle matches the gap) and the display rate in Hz."""

@@ -48,8 +48,9 @@ def defaults_root() -> Path:
     for root in (package / "defaults", package.parent):
         if (root / CONFIG_SUBDIR / "vehicle.yaml").is_file():
             return root
-    raise UserError(f"the packaged defaults are missing (no {package / 'defaults'}); reinstall bbw-sim "
-                    f"(pip install bbw-sim)")
+    raise UserError(
+        f"the packaged defaults are missing (no {package / 'defaults'}); reinstall bbw-sim (pip install bbw-sim)"
+    )
 
 
 def default_path(*parts: str) -> Path:

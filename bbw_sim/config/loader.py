@@ -54,17 +54,22 @@ class _ConfigLoader(yaml.SafeLoader):
         if isinstance(event, yaml.AliasEvent) or getattr(event, "anchor", None) is not None:
             kind = "alias *" if isinstance(event, yaml.AliasEvent) else "anchor &"
             raise yaml.composer.ComposerError(
-                None, None, f"{kind}{event.anchor}: anchors and aliases are not allowed in config files",
-                event.start_mark)
+                None,
+                None,
+                f"{kind}{event.anchor}: anchors and aliases are not allowed in config files",
+                event.start_mark,
+            )
         self._nodes += 1
         if self._nodes > MAX_YAML_NODES:
             raise yaml.composer.ComposerError(
-                None, None, f"more than {MAX_YAML_NODES} values: too large for a config file", event.start_mark)
+                None, None, f"more than {MAX_YAML_NODES} values: too large for a config file", event.start_mark
+            )
         self._depth += 1
         try:
             if self._depth > MAX_YAML_DEPTH:
                 raise yaml.composer.ComposerError(
-                    None, None, f"nested more than {MAX_YAML_DEPTH} levels deep", event.start_mark)
+                    None, None, f"nested more than {MAX_YAML_DEPTH} levels deep", event.start_mark
+                )
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
@@ -82,8 +87,11 @@ class _ConfigLoader(yaml.SafeLoader):
                     continue
                 if first is not key_node:
                     raise yaml.constructor.ConstructorError(
-                        None, None, f"duplicate key '{key}' (first on line {first.start_mark.line + 1})",
-                        key_node.start_mark)
+                        None,
+                        None,
+                        f"duplicate key '{key}' (first on line {first.start_mark.line + 1})",
+                        key_node.start_mark,
+                    )
         return super().construct_mapping(node, deep=deep)
 
 
@@ -148,15 +156,22 @@ def _read_text(p: Path) -> str:
     except OSError as exc:
         raise ConfigError(p, "<file>", str(p), f"cannot be read ({exc.strerror or exc})") from None
     if len(raw) > MAX_CONFIG_BYTES:
-        raise ConfigError(p, "<file>", str(p),
-                          f"larger than {MAX_CONFIG_BYTES} bytes ({MAX_CONFIG_BYTES >> 20} MiB): not a config file")
+        raise ConfigError(
+            p,
+            "<file>",
+            str(p),
+            f"larger than {MAX_CONFIG_BYTES} bytes ({MAX_CONFIG_BYTES >> 20} MiB): not a config file",
+        )
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         line = raw.count(b"\n", 0, exc.start) + 1
-        raise ConfigError(p, "<file>", f"line {line}",
-                          f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
-                          f"save the file as UTF-8") from None
+        raise ConfigError(
+            p,
+            "<file>",
+            f"line {line}",
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start}); save the file as UTF-8",
+        ) from None
 
 
 def read_yaml(path: str | Path) -> Any:
@@ -176,8 +191,9 @@ def read_yaml(path: str | Path) -> Any:
         raise ConfigError(p, "<yaml>", where, f"not valid YAML: {problem}") from None
     except yaml.reader.ReaderError as exc:
         line = text.count("\n", 0, exc.position) + 1
-        raise ConfigError(p, "<yaml>", f"line {line}",
-                          f"not valid YAML: character #x{exc.character:04x} is not allowed") from None
+        raise ConfigError(
+            p, "<yaml>", f"line {line}", f"not valid YAML: character #x{exc.character:04x} is not allowed"
+        ) from None
     except yaml.YAMLError as exc:
         raise ConfigError(p, "<yaml>", "somewhere", f"not valid YAML: {str(exc).splitlines()[0]}") from None
     except ValueError as exc:  # a scalar the constructor cannot convert (an integer of 5000 digits)
@@ -201,4 +217,3 @@ def validate(model: type[BaseModel], data: Any, path: str | Path) -> Any:
 def load(model: type[BaseModel], path: str | Path) -> Any:
     """Read and validate one YAML file."""
     return validate(model, read_yaml(path), path)
-

@@ -144,11 +144,9 @@ class AbsConfig(_Strict):
     release_pressure_pa: NonNeg
 
     @model_validator(mode="after")
-    def _hysteresis(self) -> "AbsConfig":
+    def _hysteresis(self) -> AbsConfig:
         if not self.slip_reapply < self.slip_release:
-            raise ValueError(
-                f"slip_reapply ({self.slip_reapply}) must be below slip_release ({self.slip_release})"
-            )
+            raise ValueError(f"slip_reapply ({self.slip_reapply}) must be below slip_release ({self.slip_release})")
         return self
 
 
@@ -193,21 +191,18 @@ class TableFeel(_Strict):
     force_n: list[list[Finite]]
 
     @model_validator(mode="after")
-    def _grid(self) -> "TableFeel":
+    def _grid(self) -> TableFeel:
         for name, axis in (("stroke_m", self.stroke_m), ("velocity_m_s", self.velocity_m_s)):
             if len(axis) < 2 or any(b <= a for a, b in zip(axis, axis[1:])):
                 raise ValueError(f"{name} must hold at least 2 strictly increasing values")
-        if len(self.force_n) != len(self.stroke_m) or any(
-            len(row) != len(self.velocity_m_s) for row in self.force_n
-        ):
+        if len(self.force_n) != len(self.stroke_m) or any(len(row) != len(self.velocity_m_s) for row in self.force_n):
             raise ValueError(
-                f"force_n must be {len(self.stroke_m)} rows (stroke) of "
-                f"{len(self.velocity_m_s)} values (velocity)"
+                f"force_n must be {len(self.stroke_m)} rows (stroke) of {len(self.velocity_m_s)} values (velocity)"
             )
         return self
 
 
-Feel = Annotated[Union[LinearFeel, BoosterFeel, TableFeel], Field(discriminator="kind")]
+Feel = Annotated[LinearFeel | BoosterFeel | TableFeel, Field(discriminator="kind")]
 
 
 class Vibration(_Strict):
@@ -260,7 +255,7 @@ class Spread(_Strict):
     max: Finite
 
     @model_validator(mode="after")
-    def _ordered(self) -> "Spread":
+    def _ordered(self) -> Spread:
         if not (self.min <= self.mean <= self.max):
             raise ValueError(f"needs min <= mean <= max, got {self.min} <= {self.mean} <= {self.max}")
         return self
@@ -328,7 +323,7 @@ class RoadJudgement(_Strict):
     definitely_jnd: Pos  # JND, evidence from which the answer is "definitely"
 
     @model_validator(mode="after")
-    def _ordered(self) -> "RoadJudgement":
+    def _ordered(self) -> RoadJudgement:
         e = self.stroke_bin_edges_m
         if len(e) < 2 or any(b <= a for a, b in zip(e, e[1:])):
             raise ValueError(f"stroke_bin_edges_m needs two or more increasing edges, got {list(e)}")
@@ -413,8 +408,7 @@ FORCE_MARGIN_MAX_N = 100.0
 END_STOP_MARGIN_MIN_M = 0.001
 END_STOP_MARGIN_MAX_M = 0.03
 TorqueLagS = Annotated[float, Field(ge=0.0, le=TORQUE_LAG_MAX_S, allow_inf_nan=False)]
-TorqueToleranceNm = Annotated[float, Field(ge=TORQUE_TOLERANCE_MIN_NM, le=TORQUE_TOLERANCE_MAX_NM,
-                                           allow_inf_nan=False)]
+TorqueToleranceNm = Annotated[float, Field(ge=TORQUE_TOLERANCE_MIN_NM, le=TORQUE_TOLERANCE_MAX_NM, allow_inf_nan=False)]
 ForceMarginN = Annotated[float, Field(ge=FORCE_MARGIN_MIN_N, le=FORCE_MARGIN_MAX_N, allow_inf_nan=False)]
 EndStopMarginM = Annotated[float, Field(ge=END_STOP_MARGIN_MIN_M, le=END_STOP_MARGIN_MAX_M, allow_inf_nan=False)]
 
@@ -422,8 +416,10 @@ EndStopMarginM = Annotated[float, Field(ge=END_STOP_MARGIN_MIN_M, le=END_STOP_MA
 def _pull_within_push(pull_nm: float | None, push_nm: float | None, pull_key: str, push_key: str) -> None:
     """Pulling the foot toward the floor is allowed far less than pushing it back: never more."""
     if pull_nm is not None and push_nm is not None and pull_nm > push_nm:
-        raise ValueError(f"{pull_key} ({pull_nm}) must not exceed {push_key} ({push_nm}): "
-                         f"the motor may pull the pedal down less than it pushes it back")
+        raise ValueError(
+            f"{pull_key} ({pull_nm}) must not exceed {push_key} ({push_nm}): "
+            f"the motor may pull the pedal down less than it pushes it back"
+        )
 
 
 class ControllerConfig(_Strict):
@@ -447,7 +443,7 @@ class ControllerConfig(_Strict):
     end_stop_margin_m: EndStopMarginM  # an end stop reported this far from both ends of the stroke: a fault
 
     @model_validator(mode="after")
-    def _asymmetric(self) -> "ControllerConfig":
+    def _asymmetric(self) -> ControllerConfig:
         _pull_within_push(self.max_pull_torque_nm, self.max_torque_nm, "max_pull_torque_nm", "max_torque_nm")
         return self
 
@@ -470,7 +466,7 @@ class ControllerOverride(_Strict):
     end_stop_margin_m: EndStopMarginM | None = None
 
     @model_validator(mode="after")
-    def _asymmetric(self) -> "ControllerOverride":
+    def _asymmetric(self) -> ControllerOverride:
         _pull_within_push(self.max_pull_torque_nm, self.max_torque_nm, "max_pull_torque_nm", "max_torque_nm")
         return self
 
@@ -501,11 +497,13 @@ class TimingConfig(_Strict):
     display_rate_hz: DisplayRateHz
 
     @model_validator(mode="after")
-    def _whole_ticks(self) -> "TimingConfig":
+    def _whole_ticks(self) -> TimingConfig:
         ratio = self.control_rate_hz / self.display_rate_hz
         if ratio < 1 or abs(ratio - round(ratio)) > WHOLE_RATIO_TOLERANCE:
-            raise ValueError(f"control_rate_hz ({self.control_rate_hz}) must be a whole multiple of "
-                             f"display_rate_hz ({self.display_rate_hz}): the display is every n-th tick")
+            raise ValueError(
+                f"control_rate_hz ({self.control_rate_hz}) must be a whole multiple of "
+                f"display_rate_hz ({self.display_rate_hz}): the display is every n-th tick"
+            )
         return self
 
     @property
@@ -546,7 +544,7 @@ class PlantConfig(_Strict):
     loop_cpu: Annotated[int, Field(ge=0)] | None = None
 
     @model_validator(mode="after")
-    def _asymmetric(self) -> "PlantConfig":
+    def _asymmetric(self) -> PlantConfig:
         _pull_within_push(self.pull_limit_nm, self.torque_limit_nm, "pull_limit_nm", "torque_limit_nm")
         return self
 
@@ -571,7 +569,7 @@ class ScenarioConfig(_Strict):
     situations: dict[str, Situation]
 
     @model_validator(mode="after")
-    def _refs(self) -> "ScenarioConfig":
+    def _refs(self) -> ScenarioConfig:
         lo, hi = self.lead_brake_time_s
         if hi < lo:
             raise ValueError(f"lead_brake_time_s must be [min, max] with min <= max, got {[lo, hi]}")

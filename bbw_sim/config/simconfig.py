@@ -17,10 +17,17 @@ from pathlib import Path
 from typing import Any
 
 from .. import __version__
-from . import schema as C
 from ..errors import ConfigError, UserError
-from .files import CONFIG_FILES, DEFAULT_SCENARIO, SCENARIO_SUBDIR, config_dir_or_default, default_path, \
-    resolve_relative, resolve_rig_path
+from . import schema as C
+from .files import (
+    CONFIG_FILES,
+    DEFAULT_SCENARIO,
+    SCENARIO_SUBDIR,
+    config_dir_or_default,
+    default_path,
+    resolve_relative,
+    resolve_rig_path,
+)
 from .loader import load
 
 
@@ -61,8 +68,11 @@ class SimConfig:
     def resolved(self) -> dict[str, Any]:
         """Every value this config holds (each file after validation and the rig's overrides), as JSON
         types: logged with each trial and session, and read back by :func:`from_resolved`."""
-        return {k: json.loads(getattr(self, k).model_dump_json(by_alias=True)) for k in RESOLVED_PARTS
-                if getattr(self, k) is not None}
+        return {
+            k: json.loads(getattr(self, k).model_dump_json(by_alias=True))
+            for k in RESOLVED_PARTS
+            if getattr(self, k) is not None
+        }
 
 
 #: The parts of a SimConfig that :attr:`SimConfig.resolved` holds (rig: None in simulated time)
@@ -70,14 +80,20 @@ RESOLVED_PARTS = ("vehicle", "brake", "pedal", "models", "driver", "plant", "con
 
 
 _SCHEMAS = {
-    "vehicle": C.VehicleConfig, "brake": C.BrakeConfig, "pedal": C.PedalConfig, "models": C.ModelsConfig,
-    "driver": C.DriverConfig, "plant": C.PlantConfig, "controller": C.ControllerConfig,
+    "vehicle": C.VehicleConfig,
+    "brake": C.BrakeConfig,
+    "pedal": C.PedalConfig,
+    "models": C.ModelsConfig,
+    "driver": C.DriverConfig,
+    "plant": C.PlantConfig,
+    "controller": C.ControllerConfig,
     "timing": C.TimingConfig,
 }
 
 
-def load_config(config_dir: str | Path | None = None, scenario: str | Path | None = None,
-                rig: str | Path | None = None) -> SimConfig:
+def load_config(
+    config_dir: str | Path | None = None, scenario: str | Path | None = None, rig: str | Path | None = None
+) -> SimConfig:
     """Load and validate every config file; one ConfigError line on the first problem.
 
     ``config_dir`` defaults to the packaged defaults, ``scenario`` to the packaged
@@ -85,8 +101,7 @@ def load_config(config_dir: str | Path | None = None, scenario: str | Path | Non
     """
     d = config_dir_or_default(config_dir)
     files = {name: d / f"{name}.yaml" for name in CONFIG_FILES}
-    files["scenario"] = Path(scenario) if scenario is not None else default_path(SCENARIO_SUBDIR,
-                                                                                     DEFAULT_SCENARIO)
+    files["scenario"] = Path(scenario) if scenario is not None else default_path(SCENARIO_SUBDIR, DEFAULT_SCENARIO)
     loaded = {k: load(_SCHEMAS[k], files[k]) for k in CONFIG_FILES}
     sc = load(C.ScenarioConfig, files["scenario"])
     rig_cfg = None
@@ -98,8 +113,12 @@ def load_config(config_dir: str | Path | None = None, scenario: str | Path | Non
     cfg = SimConfig(**loaded, scenario=sc, rig=rig_cfg, files=files)
     for name, s in cfg.scenario.situations.items():
         if s.road not in cfg.vehicle.surfaces:
-            raise ConfigError(files["scenario"], f"situations.{name}.road", s.road,
-                                f"not a surface of {files['vehicle']}; known: {', '.join(sorted(cfg.vehicle.surfaces))}")
+            raise ConfigError(
+                files["scenario"],
+                f"situations.{name}.road",
+                s.road,
+                f"not a surface of {files['vehicle']}; known: {', '.join(sorted(cfg.vehicle.surfaces))}",
+            )
     return cfg
 
 
@@ -118,6 +137,8 @@ def from_resolved(resolved: dict[str, Any], where: str | Path = "<logged config>
             parts[k] = schemas[k].model_validate(resolved[k], strict=False)
         except Exception as exc:  # pydantic's ValidationError: a log of another version
             lines = str(exc).splitlines()
-            raise UserError(f"{where}: the logged config (config_resolved.{k}) does not validate in bbw-sim "
-                            f"{__version__}: {' '.join(lines[1:3]) if len(lines) > 1 else lines[0]}") from None
+            raise UserError(
+                f"{where}: the logged config (config_resolved.{k}) does not validate in bbw-sim "
+                f"{__version__}: {' '.join(lines[1:3]) if len(lines) > 1 else lines[0]}"
+            ) from None
     return SimConfig(**parts)

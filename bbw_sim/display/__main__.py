@@ -14,8 +14,8 @@ import argparse
 import sys
 import time
 
-from ..errors import EXIT_USER_ERROR, UserError
 from ..config.display import default_lead_width_m, load_display_config
+from ..errors import EXIT_USER_ERROR, UserError
 from .snapshot import Phase, SharedSnapshot, Snapshot, visual_angle_rad
 
 KMH_PER_M_S = 3.6
@@ -43,8 +43,11 @@ def _demo(args: argparse.Namespace) -> None:
 
     shared = SharedSnapshot()
     display = DisplayProcess(
-        shared, load_display_config(args.config), lead_width_m=args.lead_width_m,
-        driver=args.driver, record_frames_dir=args.record,
+        shared,
+        load_display_config(args.config),
+        lead_width_m=args.lead_width_m,
+        driver=args.driver,
+        record_frames_dir=args.record,
     )
     display.start()
     if not display.wait_ready(15):
@@ -57,8 +60,19 @@ def _demo(args: argparse.Namespace) -> None:
             f = min(t / approach, 1.0)
             gap = 55.0 - 47.0 * f
             phase = Phase.BRAKING if f < 1.0 else Phase.RATING
-            shared.write(Snapshot(t, gap, visual_angle_rad(args.lead_width_m, gap), 27.78 * (1.0 - f), phase,
-                                  False, display.estop.is_set(), 0, 1))
+            shared.write(
+                Snapshot(
+                    t,
+                    gap,
+                    visual_angle_rad(args.lead_width_m, gap),
+                    27.78 * (1.0 - f),
+                    phase,
+                    False,
+                    display.estop.is_set(),
+                    0,
+                    1,
+                )
+            )
             for ev in display.events.poll():
                 print(ev)
             time.sleep(0.05)

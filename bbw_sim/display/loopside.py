@@ -22,8 +22,7 @@ READY_TIMEOUT_S = 15.0  # s, for the display process to open its window (or SDL'
 def snapshot_of(sim: Any, t_s: float, estop: bool, trial: int = 0, message: int = 0) -> Snapshot:
     """The display's view of a :class:`bbw_sim.trial.SimCore` at tick time t_s."""
     w = sim.world
-    return Snapshot(t_s, w.gap_m, w.visual_angle_rad, w.w.v_m_s, w.phase, bool(w.b.abs_active), estop,
-                    message, trial)
+    return Snapshot(t_s, w.gap_m, w.visual_angle_rad, w.w.v_m_s, w.phase, bool(w.b.abs_active), estop, message, trial)
 
 
 class LoopDisplay:
@@ -36,19 +35,33 @@ class LoopDisplay:
         self._t0 = _now()
 
     @classmethod
-    def start(cls, look: Any, lead_width_m: float, frame_rate_hz: float, record_frames_dir: str | Path | None = None,
-              driver: str | None = None) -> "LoopDisplay":
+    def start(
+        cls,
+        look: Any,
+        lead_width_m: float,
+        frame_rate_hz: float,
+        record_frames_dir: str | Path | None = None,
+        driver: str | None = None,
+    ) -> LoopDisplay:
         """The display process, started: ``look`` is the run's DisplayConfig, the lead car ``lead_width_m`` wide
         (m), frames at ``frame_rate_hz`` (Hz) (:func:`bbw_sim.config.display.display_parts` gives all three)."""
         from .runner import DisplayProcess
 
         shared = SharedSnapshot()
-        proc = DisplayProcess(shared, look, lead_width_m=lead_width_m, driver=driver,
-                              record_frames_dir=record_frames_dir, frame_rate_hz=frame_rate_hz).start()
+        proc = DisplayProcess(
+            shared,
+            look,
+            lead_width_m=lead_width_m,
+            driver=driver,
+            record_frames_dir=record_frames_dir,
+            frame_rate_hz=frame_rate_hz,
+        ).start()
         if not proc.wait_ready(READY_TIMEOUT_S):
             proc.stop()
-            raise UserError(f"the display did not open within {READY_TIMEOUT_S:.0f} s "
-                            f"(set BBW_DISPLAY=dummy to run without a screen)")
+            raise UserError(
+                f"the display did not open within {READY_TIMEOUT_S:.0f} s "
+                f"(set BBW_DISPLAY=dummy to run without a screen)"
+            )
         return cls(shared, proc)
 
     def publish(self, sim: Any, t_s: float, estop: bool, trial: int = 0, message: int = 0) -> None:

@@ -25,8 +25,10 @@ def refuse_frames_folder(folder: Path | None) -> None:
     if not folder.is_dir():
         raise UserError(f"--record-frames {folder}: exists and is not a folder")
     if any(folder.iterdir()):
-        raise UserError(f"--record-frames {folder}: the folder is not empty; frames are never overwritten: "
-                        f"choose a new or empty folder")
+        raise UserError(
+            f"--record-frames {folder}: the folder is not empty; frames are never overwritten: "
+            f"choose a new or empty folder"
+        )
 
 
 class FrameRecorder:

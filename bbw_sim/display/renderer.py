@@ -32,8 +32,8 @@ from pathlib import Path
 
 import pygame
 
-from .channels import RESPONSES
 from ..config.display import DisplayConfig, SpeedometerConfig, default_lead_width_m, load_display_config
+from .channels import RESPONSES
 from .snapshot import Phase, Snapshot
 
 __all__ = [
@@ -262,7 +262,10 @@ class Renderer:
             major = abs(ratio - round(ratio)) < 1e-6
             inner = _TICK_MAJOR_INNER if major else _TICK_MINOR_INNER
             pygame.draw.line(
-                dial, c.dial_ring, _polar(cx, cy, inner * r, a), _polar(cx, cy, _TICK_OUTER * r, a),
+                dial,
+                c.dial_ring,
+                _polar(cx, cy, inner * r, a),
+                _polar(cx, cy, _TICK_OUTER * r, a),
                 max(2, int(r / 35)) if major else 1,
             )
             if major:
@@ -286,7 +289,10 @@ class Renderer:
 
         def rect(rows: tuple[float, float], x0: float, frac_w: float) -> pygame.Rect:
             return pygame.Rect(
-                left + int(round(x0 * wi)), row(rows[0]), max(1, int(round(frac_w * wi))), max(1, row(rows[1]) - row(rows[0]))
+                left + int(round(x0 * wi)),
+                row(rows[0]),
+                max(1, int(round(frac_w * wi))),
+                max(1, row(rows[1]) - row(rows[0])),
             )
 
         if wi < self.cfg.lead_car.min_detail_width_px:
@@ -297,14 +303,21 @@ class Renderer:
 
         def trapezoid(rows: tuple[float, float], top_w: float, bottom_w: float) -> list[tuple[float, float]]:
             y0, y1 = row(rows[0]), row(rows[1])
-            return [(cx - top_w * wi / 2, y0), (cx + top_w * wi / 2, y0), (cx + bottom_w * wi / 2, y1), (cx - bottom_w * wi / 2, y1)]
+            return [
+                (cx - top_w * wi / 2, y0),
+                (cx + top_w * wi / 2, y0),
+                (cx + bottom_w * wi / 2, y1),
+                (cx - bottom_w * wi / 2, y1),
+            ]
 
         pygame.draw.polygon(surface, c.car_body, trapezoid(_CABIN_ROWS, _CABIN_TOP_WIDTH, _CABIN_BOTTOM_WIDTH))
         pygame.draw.polygon(surface, c.car_window, trapezoid(_WINDOW_ROWS, _WINDOW_TOP_WIDTH, _WINDOW_BOTTOM_WIDTH))
         for x0 in (_TYRE_INSET, 1.0 - _TYRE_INSET - _TYRE_WIDTH):
             surface.fill(c.car_tyres, rect(_TYRE_ROWS, x0, _TYRE_WIDTH))
         surface.fill(c.car_body, pygame.Rect(left, row(_BODY_ROWS[0]), wi, row(_BODY_ROWS[1]) - row(_BODY_ROWS[0])))
-        surface.fill(c.car_bumper, pygame.Rect(left, row(_BUMPER_ROWS[0]), wi, row(_BUMPER_ROWS[1]) - row(_BUMPER_ROWS[0])))
+        surface.fill(
+            c.car_bumper, pygame.Rect(left, row(_BUMPER_ROWS[0]), wi, row(_BUMPER_ROWS[1]) - row(_BUMPER_ROWS[0]))
+        )
         for x0 in (_LIGHT_INSET, 1.0 - _LIGHT_INSET - _LIGHT_WIDTH):
             surface.fill(c.car_lights, rect(_LIGHT_ROWS, x0, _LIGHT_WIDTH))
         surface.fill(c.car_plate, rect(_PLATE_ROWS, 0.5 - _PLATE_WIDTH / 2, _PLATE_WIDTH))
@@ -325,7 +338,9 @@ class Renderer:
         surface.blit(self._background, (0, 0))
         self._lead_car(surface, snap.lead_visual_angle_rad)
         c = self.cfg.colours
-        surface.fill(c.dashboard, pygame.Rect(0, int(self.dashboard_y), self.size[0], self.size[1] - int(self.dashboard_y)))
+        surface.fill(
+            c.dashboard, pygame.Rect(0, int(self.dashboard_y), self.size[0], self.size[1] - int(self.dashboard_y))
+        )
         self._speedometer(surface, snap.speed_m_s)
         if self.cfg.show_abs_lamp and snap.abs_active:
             cx, cy = self.dial_centre

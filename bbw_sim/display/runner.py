@@ -34,9 +34,9 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from ..config.display import DisplayConfig, default_frame_rate_hz, default_lead_width_m, load_display_config
 from ..errors import UserError
 from .channels import EStopFlag, EventChannel, SharedFlag
-from ..config.display import DisplayConfig, default_frame_rate_hz, default_lead_width_m, load_display_config
 from .snapshot import SharedSnapshot
 
 __all__ = ["DRIVERS", "choose_driver", "DisplayProcess", "run_display"]
@@ -259,7 +259,7 @@ class DisplayProcess:
         self._process: Any = None
 
     # ------------------------------------------------------------------ lifecycle
-    def start(self) -> "DisplayProcess":
+    def start(self) -> DisplayProcess:
         """Start the child process and return immediately (see :meth:`wait_ready`)."""
         if self._process is not None:
             raise RuntimeError("DisplayProcess already started")
@@ -301,7 +301,7 @@ class DisplayProcess:
             p.join(1.0)
         return p.exitcode
 
-    def __enter__(self) -> "DisplayProcess":
+    def __enter__(self) -> DisplayProcess:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

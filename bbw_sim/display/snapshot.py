@@ -29,10 +29,7 @@ the medians; with a live display process reading the same cache line,
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-import os
 import struct
-import time
 from typing import NamedTuple
 
 from ..rt.seqlock import SeqlockArray
@@ -108,7 +105,7 @@ class SharedSnapshot(SeqlockArray):
     PAYLOAD = _PAYLOAD
     READ_TIMEOUT_S = SeqlockArray.READ_TIMEOUT_S
 
-    def write(self, snap: "Snapshot") -> None:
+    def write(self, snap: Snapshot) -> None:
         """Publish one record; never blocks.  One writer only (the control loop)."""
         self._write(snap)
 

@@ -15,7 +15,7 @@ One thread runs every job of a session: it keeps its write buffer
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 
 class InOrder:

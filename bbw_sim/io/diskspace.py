@@ -16,8 +16,8 @@ from __future__ import annotations
 import math
 import os
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ..errors import UserError
 
@@ -29,8 +29,9 @@ EVENT_BYTES = 64 * 1024  # the JSONL file (metadata, events, end) and the comple
 MB = 1e6
 
 
-def trial_bytes_estimate(columns: int | Sequence[str], rate_hz: float, max_trial_s: float,
-                         frames_per_s: float = 0.0) -> int:
+def trial_bytes_estimate(
+    columns: int | Sequence[str], rate_hz: float, max_trial_s: float, frames_per_s: float = 0.0
+) -> int:
     """Upper estimate, in bytes, of one trial's logs: ``columns`` (a count or the names) logged at
     ``rate_hz`` for ``max_trial_s`` s, plus ``frames_per_s`` raw CAN frames (0 in simulated time)."""
     n = columns if isinstance(columns, int) else len(columns)
@@ -39,8 +40,9 @@ def trial_bytes_estimate(columns: int | Sequence[str], rate_hz: float, max_trial
     frames = frames_per_s * max_trial_s * BYTES_PER_FRAME
     total = csv + frames + EVENT_BYTES
     if not math.isfinite(total) or total < 0:
-        raise ValueError(f"cannot estimate a trial's log size from rate {rate_hz} Hz, {max_trial_s} s, "
-                         f"{frames_per_s} frames/s")
+        raise ValueError(
+            f"cannot estimate a trial's log size from rate {rate_hz} Hz, {max_trial_s} s, {frames_per_s} frames/s"
+        )
     return int(math.ceil(total))
 
 
@@ -83,8 +85,10 @@ def free_space_problem(folder: str | Path, need_bytes: int) -> str | None:
         return f"cannot see the free space for {folder}: {exc.strerror}"
     if free >= want:
         return None
-    return (f"not enough free space for {folder}: {free / MB:.1f} MB free, a trial needs up to "
-            f"{need_bytes / MB:.1f} MB (x{m:g} margin: {want / MB:.1f} MB); free some space or choose another --out")
+    return (
+        f"not enough free space for {folder}: {free / MB:.1f} MB free, a trial needs up to "
+        f"{need_bytes / MB:.1f} MB (x{m:g} margin: {want / MB:.1f} MB); free some space or choose another --out"
+    )
 
 
 def check_free_space(folder: str | Path, need_bytes: int) -> None:

@@ -74,8 +74,10 @@ def log_format(trial_event: dict[str, Any], path: str | Path) -> int:
     if not isinstance(fmt, int) or isinstance(fmt, bool) or fmt < 1:
         raise LogError(f"{path} line 1: log_format {fmt!r} is not a format version")
     if fmt > LOG_FORMAT:
-        raise LogError(f"{path} line 1: log format {fmt} is newer than this bbw-sim reads (up to {LOG_FORMAT}): "
-                       f"use the version that wrote it ({trial_event.get('bbw_sim_version', '?')}) or a newer one")
+        raise LogError(
+            f"{path} line 1: log format {fmt} is newer than this bbw-sim reads (up to {LOG_FORMAT}): "
+            f"use the version that wrote it ({trial_event.get('bbw_sim_version', '?')}) or a newer one"
+        )
     return fmt
 
 

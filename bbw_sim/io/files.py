@@ -13,8 +13,9 @@ import hashlib
 import mmap
 import os
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ..errors import LogError, UserError
 
@@ -173,8 +174,10 @@ def write_new(path: str | Path, text: str, option: str) -> None:
         with open(path, "x", encoding="utf-8") as f:
             f.write(text)
     except FileExistsError:
-        raise UserError(f"{path} appeared during the run and is never overwritten: the figures above were "
-                        f"not saved; choose another {option}") from None
+        raise UserError(
+            f"{path} appeared during the run and is never overwritten: the figures above were "
+            f"not saved; choose another {option}"
+        ) from None
     except OSError as exc:
         raise UserError(f"cannot write {path}: {exc.strerror or exc}") from None
 
@@ -202,8 +205,7 @@ def cut_tail(text: str, p: Path, notes: list[str], what: str) -> str:
     extended the file but never wrote its data) and a last line without its newline."""
     kept = text.rstrip("\0")
     if len(kept) < len(text):
-        notes.append(f"{p.name}: {len(text) - len(kept)} zero bytes at the end (never written before a crash), "
-                     f"dropped")
+        notes.append(f"{p.name}: {len(text) - len(kept)} zero bytes at the end (never written before a crash), dropped")
     if kept and not kept.endswith("\n"):
         cut = kept.rfind("\n") + 1
         notes.append(f"{p.name}: last {what} is incomplete (cut by a crash or a full disk), dropped")
@@ -253,4 +255,4 @@ def sha256_file(path: Path) -> str:
 
 def now_iso() -> str:
     """This moment in local time with its UTC offset, to the second (ISO 8601)."""
-    return _dt.datetime.now(_dt.timezone.utc).astimezone().isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).astimezone().isoformat(timespec="seconds")

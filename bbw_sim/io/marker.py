@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
 from ..errors import UserError
 from .files import LogWriteError, fsync_folder, write_new_synced
@@ -38,8 +39,14 @@ def file_digest(path: str | Path, beat: Callable[[], None] | None = None) -> tup
     return n, h.hexdigest()
 
 
-def write_marker(folder: str | Path, stem: str, files: Iterable[str], rows: int,
-                 beat: Callable[[], None] | None = None, digests: dict[str, tuple[int, str]] | None = None) -> Path:
+def write_marker(
+    folder: str | Path,
+    stem: str,
+    files: Iterable[str],
+    rows: int,
+    beat: Callable[[], None] | None = None,
+    digests: dict[str, tuple[int, str]] | None = None,
+) -> Path:
     """Write ``<stem>.complete.json`` in ``folder`` -- call it only once ``files`` (names in
     ``folder``) are flushed, fsynced and closed -- then fsync it and the folder.  Raises
     :class:`LogWriteError` if it cannot be written (then the trial has no marker).  ``digests``:

@@ -9,8 +9,9 @@ feeds back into the core) with ``EXACT_FORMAT``, which reads back as the very sa
 
 from __future__ import annotations
 
+from collections.abc import Collection, Sequence
 from pathlib import Path
-from typing import Any, Collection, Sequence
+from typing import Any
 
 from ..errors import LogError
 from .files import LogWriteError, abandon_file, close_log_file, cut_tail, make_folder, open_new, read_text
@@ -40,8 +41,14 @@ class CsvRowFile:
     typical_bytes_per_value = 8.5
     digest = None  # (bytes, SHA-256) of the file as written: not known (the marker hashes the file on disk)
 
-    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
-                 exact: Collection[str] = (), units: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        columns: Sequence[str],
+        stem: str = "trial",
+        exact: Collection[str] = (),
+        units: dict[str, str] | None = None,
+    ) -> None:
         self.folder = Path(folder)
         make_folder(self.folder)
         self.path = self.folder / f"{stem}{self.suffix}"
@@ -81,7 +88,7 @@ class CsvRowFile:
         values = rows.tolist() if hasattr(rows, "tolist") else [tuple(r) for r in rows]
         line = self._line
         for i in range(0, len(values), FLUSH_PERIOD_ROWS):
-            chunk = values[i:i + FLUSH_PERIOD_ROWS]
+            chunk = values[i : i + FLUSH_PERIOD_ROWS]
             try:
                 self._f.write("".join([line % tuple(r) for r in chunk]))
                 self._f.flush()
@@ -121,7 +128,7 @@ class CsvRowFile:
         n = len(header)
         if len(set(header)) != n or not all(header):
             raise LogError(f"{p} line 1 is not a header of distinct column names (corrupt log)")
-        body = cut_tail(text[nl + 1:], p, said, "row")
+        body = cut_tail(text[nl + 1 :], p, said, "row")
         lines = body.split("\n")[:-1] if body else []
         if body.translate(_NOT_CSV) or any(line.count(",") != n - 1 for line in lines):
             _raise_bad_line(p, lines, n)

@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections.abc import Collection, Sequence
 from pathlib import Path
-from typing import Any, Collection, Sequence
+from typing import Any
 
 from ..errors import LogError, UserError
 from .events import LOG_FORMAT
@@ -16,8 +17,12 @@ from .files import LogWriteError, fsync_folder, make_folder, write_buffer, write
 #: How trial.parquet is written: byte-stream-split columns without dictionaries, then lz4: smaller and
 #: several times faster to write than pyarrow's defaults, nearly as small as zstd and faster (see the
 #: docs' benchmarks).  No column statistics: no reader of ours uses them.
-PARQUET_OPTIONS = {"compression": "lz4", "use_dictionary": False, "column_encoding": "BYTE_STREAM_SPLIT",
-                   "write_statistics": False}
+PARQUET_OPTIONS = {
+    "compression": "lz4",
+    "use_dictionary": False,
+    "column_encoding": "BYTE_STREAM_SPLIT",
+    "write_statistics": False,
+}
 #: A trial's Parquet file is at most this times its raw float64 values plus this many bytes (lz4 grows
 #: incompressible data by at most 0.4 % plus 16 B a block; the schema, units and footer are < 16 kB)
 PARQUET_BOUND_RATIO, PARQUET_BOUND_EXTRA_BYTES = 1.01, 256 * 1024
@@ -39,8 +44,14 @@ class ParquetRowFile:
     #: config); the study's disk estimate (bbw_sim.study.disk)
     typical_bytes_per_value = 2.2
 
-    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
-                 exact: Collection[str] = (), units: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        columns: Sequence[str],
+        stem: str = "trial",
+        exact: Collection[str] = (),
+        units: dict[str, str] | None = None,
+    ) -> None:
         self.folder = Path(folder)
         make_folder(self.folder)
         self.path = self.folder / f"{stem}{self.suffix}"
@@ -90,8 +101,9 @@ class ParquetRowFile:
             data = np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(self.columns)))
         # required (not nullable) columns: a NaN is a value, never a null, and a column without nulls needs no
         # definition levels (less to encode)
-        fields = [pa.field(c, pa.float64(), nullable=False, metadata={"unit": self.units.get(c, "")})
-                  for c in self.columns]
+        fields = [
+            pa.field(c, pa.float64(), nullable=False, metadata={"unit": self.units.get(c, "")}) for c in self.columns
+        ]
         schema = pa.schema(fields, metadata={"bbw_sim_log_format": str(LOG_FORMAT)})
         # each column contiguous (a compiled trial's columns already are: no copy) and handed over as its
         # buffer, without a copy; pa.array would import pandas, 0.35 s a process
@@ -140,8 +152,10 @@ class ParquetRowFile:
         except OSError as exc:
             raise LogError(f"cannot read {p}: {exc.strerror or exc}") from None
         except Exception as exc:  # pyarrow's own errors (ArrowInvalid, ...): a file that is not a whole Parquet file
-            raise LogError(f"{p} is not a readable Parquet file (corrupt or truncated log): "
-                           f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+            raise LogError(
+                f"{p} is not a readable Parquet file (corrupt or truncated log): "
+                f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
+            ) from None
         names = table.column_names
         if len(set(names)) != len(names) or not all(names):
             raise LogError(f"{p}: its columns are not distinct names (corrupt log)")

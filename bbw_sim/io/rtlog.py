@@ -51,13 +51,14 @@ from __future__ import annotations
 import ctypes
 import math
 import multiprocessing as mp
-from multiprocessing import resource_tracker
 import os
 import queue
 import signal
 import time
+from collections.abc import Callable, Sequence
+from multiprocessing import resource_tracker
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from ..errors import UserError
 from .events import EventFile
@@ -98,8 +99,15 @@ HEALTH_REASONS = ("disk_full", "log_write_failed", "log_writer_died", "log_write
 
 
 class RealtimeLog:
-    def __init__(self, folder: str | Path, columns: Sequence[str], stem: str = "trial",
-                 frames_file: str | None = None, rate_hz: float = 1000.0, exact: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        columns: Sequence[str],
+        stem: str = "trial",
+        frames_file: str | None = None,
+        rate_hz: float = 1000.0,
+        exact: Sequence[str] = (),
+    ) -> None:
         # the helper processes start with the terminal's group signals blocked (inherited), so a closed
         # terminal's SIGHUP to the whole group cannot kill them under the loop: multiprocessing's
         # resource tracker (started here unless something started it before) and the writer
@@ -122,9 +130,18 @@ class RealtimeLog:
         parent, child = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(
             target=_writer_main,
-            args=(str(self.folder), stem, (self.columns, self.exact), self.rows.spec(),
-                  self.frames.spec() if self.frames else None, frames_file, self._events, self._stop, child,
-                  (self._heartbeat, self._status, self._error, self._settled, self._unmarked)),
+            args=(
+                str(self.folder),
+                stem,
+                (self.columns, self.exact),
+                self.rows.spec(),
+                self.frames.spec() if self.frames else None,
+                frames_file,
+                self._events,
+                self._stop,
+                child,
+                (self._heartbeat, self._status, self._error, self._settled, self._unmarked),
+            ),
             name="bbw-log-writer",
             daemon=False,
         )
@@ -226,8 +243,10 @@ class RealtimeLog:
         if reason == "log_writer_died":
             return f"the log writer process died (exit code {self.proc.exitcode})"
         if reason == "log_writer_stalled":
-            return (f"the log writer stalled (no heartbeat for {self.heartbeat_age_s:.1f} s: stopped or starved; "
-                    f"rows wait in the ring)")
+            return (
+                f"the log writer stalled (no heartbeat for {self.heartbeat_age_s:.1f} s: stopped or starved; "
+                f"rows wait in the ring)"
+            )
         if reason == "log_ring_dropped":
             return f"{self.dropped} log rows or frames were dropped (the log ring was full: the writer fell behind)"
         return "the log is healthy" if reason is None else reason.replace("_", " ")
@@ -262,8 +281,9 @@ class RealtimeLog:
                 killed = True
                 break
         if killed:
-            self.lost = f"the log writer was killed after it stopped making progress; " \
-                        f"{self.rows.pending} rows were not written"
+            self.lost = (
+                f"the log writer was killed after it stopped making progress; {self.rows.pending} rows were not written"
+            )
         elif self.proc.exitcode not in (0, None):
             self.lost = f"the log writer process died (exit code {self.proc.exitcode})"
         elif self._status.value != STATUS_OK:
@@ -298,9 +318,16 @@ class _TrialFiles:
     Trial j is complete once its three files are closed; then (and only if nothing has gone
     wrong) it gets its completion marker."""
 
-    def __init__(self, folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[str, ...]], frames_file: str | None,
-                 beat: Callable[[], None], dropped: Callable[[], int],
-                 report: Callable[[BaseException], None]) -> None:
+    def __init__(
+        self,
+        folder: str,
+        stem: str,
+        columns: tuple[tuple[str, ...], tuple[str, ...]],
+        frames_file: str | None,
+        beat: Callable[[], None],
+        dropped: Callable[[], int],
+        report: Callable[[BaseException], None],
+    ) -> None:
         (self.columns, self.exact), self.stem, self.frames_file = columns, stem, frames_file
         self.beat, self.dropped, self.report = beat, dropped, report
         self.folders = {0: folder}
@@ -391,8 +418,9 @@ class _TrialFiles:
 
     def _refuse_taken(self, folder: str) -> None:
         """A trial's files are all new: refuse the folder before writing any of them into it."""
-        names = [f"{self.stem}.csv", f"{self.stem}.jsonl", marker_name(self.stem)] + \
-            ([self.frames_file] if self.frames_file else [])
+        names = [f"{self.stem}.csv", f"{self.stem}.jsonl", marker_name(self.stem)] + (
+            [self.frames_file] if self.frames_file else []
+        )
         for name in names:
             p = Path(folder) / name
             if p.exists():
@@ -591,8 +619,18 @@ def _name_process(name: bytes) -> None:
         pass
 
 
-def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[str, ...]], rows_spec: tuple, frames_spec: tuple | None,
-                 frames_file: str | None, events: Any, stop: Any, status: Any, shared: tuple) -> None:
+def _writer_main(
+    folder: str,
+    stem: str,
+    columns: tuple[tuple[str, ...], tuple[str, ...]],
+    rows_spec: tuple,
+    frames_spec: tuple | None,
+    frames_file: str | None,
+    events: Any,
+    stop: Any,
+    status: Any,
+    shared: tuple,
+) -> None:
     for sig in WRITER_IGNORED_SIGNALS:  # the loop's to handle; we drain until told (or the loop is gone)
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, WRITER_IGNORED_SIGNALS)  # blocked by _shielded while we started
@@ -617,8 +655,15 @@ def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[s
         rows = ShmRing(rows_spec[0], rows_spec[1], name=rows_spec[2])
         frames = ShmRing(frames_spec[0], frames_spec[1], name=frames_spec[2]) if frames_spec else None
         ring_rows, ring_frames = rows, frames
-        files = _TrialFiles(folder, stem, columns, frames_file, beat,
-                            lambda: ring_rows.dropped + (ring_frames.dropped if ring_frames else 0), report)
+        files = _TrialFiles(
+            folder,
+            stem,
+            columns,
+            frames_file,
+            beat,
+            lambda: ring_rows.dropped + (ring_frames.dropped if ring_frames else 0),
+            report,
+        )
         files.on_settled = lambda j: setattr(settled, "value", max(settled.value, j))
         files.unmarked = lambda: unmarked.value
     except Exception as exc:  # noqa: BLE001 - anything is one line to the user
@@ -659,8 +704,16 @@ def _writer_main(folder: str, stem: str, columns: tuple[tuple[str, ...], tuple[s
                     if flags == MARKER_FLAG:
                         files.switch_frames(fid, events)
                     else:
-                        files.frame(can.Message(timestamp=t, arbitration_id=fid, is_extended_id=False, dlc=dlc,
-                                                data=data[:dlc], is_rx=bool(flags & FLAG_RX)))
+                        files.frame(
+                            can.Message(
+                                timestamp=t,
+                                arbitration_id=fid,
+                                is_extended_id=False,
+                                dlc=dlc,
+                                data=data[:dlc],
+                                is_rx=bool(flags & FLAG_RX),
+                            )
+                        )
             beat()
             if len(batch) < DRAIN_BATCH and (frames is None or frames.pending == 0):
                 break

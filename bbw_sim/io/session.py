@@ -31,8 +31,9 @@ import io
 import json
 import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from ..errors import UserError
 from .files import append_synced, fsync_folder, write_atomic
@@ -52,8 +53,10 @@ STATUS_RUNNING, STATUS_ABORTED, STATUS_COMPLETE = "running", "aborted", "complet
 
 def check_subject(subject: str) -> str:
     if not SUBJECT_LABEL.fullmatch(subject or ""):
-        raise UserError(f"bad subject id {subject!r}: use 1-64 letters and digits only (a BIDS label: "
-                        f"no spaces, dashes, dots or path characters)")
+        raise UserError(
+            f"bad subject id {subject!r}: use 1-64 letters and digits only (a BIDS label: "
+            f"no spaces, dashes, dots or path characters)"
+        )
     return subject
 
 
@@ -70,12 +73,15 @@ class SessionFolder:
 
     # ------------------------------------------------------------ finding sessions
     @classmethod
-    def new(cls, out: Path, subject: str) -> "SessionFolder":
+    def new(cls, out: Path, subject: str) -> SessionFolder:
         """The subject's next session (ses-01 for a new subject), created."""
         check_subject(subject)
         sub = Path(out) / f"sub-{subject}"
-        labels = [int(m.group(1)) for p in (sub.iterdir() if sub.is_dir() else [])
-                  if (m := re.fullmatch(r"ses-(\d+)", p.name))]
+        labels = [
+            int(m.group(1))
+            for p in (sub.iterdir() if sub.is_dir() else [])
+            if (m := re.fullmatch(r"ses-(\d+)", p.name))
+        ]
         s = cls(Path(out), subject, f"{max(labels, default=0) + 1:0{SESSION_DIGITS}d}")
         try:
             s.path.mkdir(parents=True, exist_ok=False)
@@ -86,12 +92,15 @@ class SessionFolder:
         return s
 
     @classmethod
-    def latest(cls, out: Path, subject: str) -> "SessionFolder":
+    def latest(cls, out: Path, subject: str) -> SessionFolder:
         """The subject's newest session (for --resume)."""
         check_subject(subject)
         sub = Path(out) / f"sub-{subject}"
-        labels = sorted((int(m.group(1)), m.group(1)) for p in (sub.iterdir() if sub.is_dir() else [])
-                        if (m := re.fullmatch(r"ses-(\d+)", p.name)))
+        labels = sorted(
+            (int(m.group(1)), m.group(1))
+            for p in (sub.iterdir() if sub.is_dir() else [])
+            if (m := re.fullmatch(r"ses-(\d+)", p.name))
+        )
         if not labels:
             raise UserError(f"--resume: subject {subject} has no session in {out} (no {sub}/ses-NN folder)")
         return cls(Path(out), subject, labels[-1][1])
@@ -109,8 +118,10 @@ class SessionFolder:
         except BlockingIOError:
             holder = os.read(fd, 64).decode("ascii", "replace").strip() or "?"
             os.close(fd)
-            raise UserError(f"{self.path} is being written by another bbw-sim session (pid {holder}); "
-                            f"two sessions never write one folder") from None
+            raise UserError(
+                f"{self.path} is being written by another bbw-sim session (pid {holder}); "
+                f"two sessions never write one folder"
+            ) from None
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self._lock_fd = fd

@@ -41,8 +41,9 @@ and the line, never a wrong value.
 
 from __future__ import annotations
 
+from collections.abc import Collection, Sequence
 from pathlib import Path
-from typing import Any, Collection, Sequence
+from typing import Any
 
 from ..errors import LogError, UserError
 from .events import EventFile, Events, log_format, read_events, refuse_newer
@@ -81,13 +82,22 @@ class TrialLogWriter:
     raises :class:`LogWriteError`; after it, :meth:`try_event` still tries to add an event
     (e.g. ``end``) to the JSONL file."""
 
-    def __init__(self, folder: str | Path, columns: Sequence[str], rows_name: str = CSV_ROWS,
-                 exact: Collection[str] = (), units: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        folder: str | Path,
+        columns: Sequence[str],
+        rows_name: str = CSV_ROWS,
+        exact: Collection[str] = (),
+        units: dict[str, str] | None = None,
+    ) -> None:
         self.folder = Path(folder)
         writer = row_writer(rows_name)
         self.stem = stem = Path(rows_name).stem
-        for p in (*(self.folder / f"{stem}{x}" for x in ROW_WRITERS), self.folder / f"{stem}.jsonl",
-                  self.folder / marker_name(stem)):
+        for p in (
+            *(self.folder / f"{stem}{x}" for x in ROW_WRITERS),
+            self.folder / f"{stem}.jsonl",
+            self.folder / marker_name(stem),
+        ):
             if p.exists():
                 raise UserError(f"{p} already exists; logs are never overwritten: choose another --out")
         self._rows: RowWriter = writer(folder, columns, stem, exact=exact, units=units)
@@ -137,7 +147,7 @@ class TrialLogWriter:
             except LogWriteError:
                 pass
 
-    def __enter__(self) -> "TrialLogWriter":
+    def __enter__(self) -> TrialLogWriter:
         return self
 
     def __exit__(self, exc_type: object, *exc: object) -> None:

@@ -46,7 +46,7 @@ class FirstOrderLag(NamedTuple):
     alpha: float  # 1 - exp(-dt / tau)
 
     @classmethod
-    def make(cls, gain: float, tau_s: float, dt: float) -> "FirstOrderLag":
+    def make(cls, gain: float, tau_s: float, dt: float) -> FirstOrderLag:
         return cls(gain, 1.0 - math.exp(-dt / tau_s))
 
     def step(self, y: float, u: float) -> float:
@@ -89,7 +89,7 @@ class BrakeChain(NamedTuple):
     release_pressure_pa: float
 
     @classmethod
-    def from_config(cls, c: BrakeConfig, dt: float, abs_enabled: bool) -> "BrakeChain":
+    def from_config(cls, c: BrakeConfig, dt: float, abs_enabled: bool) -> BrakeChain:
         a = c.abs
         return cls(
             booster=FirstOrderLag.make(c.booster.gain_n_per_m, c.booster.time_constant_s, dt),
@@ -144,5 +144,4 @@ def brake_step(c: BrakeChain, s: BrakeState, stroke_m: float, slip: float, speed
             phase = ABS_RAMP
             rise = p + c.ramp_step * p_lock
         p = rise if rise < supplied else supplied
-    return BrakeState(fb, pstar, p, c.brake_gain * p, phase == ABS_DUMP, phase != ABS_OFF, cycles, phase,
-                      p_lock)
+    return BrakeState(fb, pstar, p, c.brake_gain * p, phase == ABS_DUMP, phase != ABS_OFF, cycles, phase, p_lock)

@@ -107,8 +107,24 @@ class DriverParams(NamedTuple):
 
 #: the driver's scalar state: one table of numbers (a float64 array when compiled, a list in plain
 #: Python), these its slots (the histories and the submovements are tables beside it; NaN: not yet)
-(S_MODE, S_T_DETECT, S_T_ACT, S_T_EMERGENCY, S_INTEGRAL, S_REQUIRED_DECEL, S_CLOSING, S_LEAD_DECEL, S_OWN_DECEL,
- S_LAST_SPEED, S_HIST_HEAD, S_HIST_LEN, S_LEAD_HEAD, S_LEAD_LEN, S_CNS_BASE, S_N_SUBS) = range(16)
+(
+    S_MODE,
+    S_T_DETECT,
+    S_T_ACT,
+    S_T_EMERGENCY,
+    S_INTEGRAL,
+    S_REQUIRED_DECEL,
+    S_CLOSING,
+    S_LEAD_DECEL,
+    S_OWN_DECEL,
+    S_LAST_SPEED,
+    S_HIST_HEAD,
+    S_HIST_LEN,
+    S_LEAD_HEAD,
+    S_LEAD_LEN,
+    S_CNS_BASE,
+    S_N_SUBS,
+) = range(16)
 N_STATE = 16
 
 
@@ -136,7 +152,7 @@ def driver_required_decel(p: DriverParams, s: Table, gap_m: float, speed_m_s: fl
         lead_stop = lead_v * lead_v / (2.0 * lead_decel) if lead_v >= _STOPPED_READING_M_S else 0.0
         need = speed_m_s * speed_m_s / (2.0 * max(room + lead_stop, p.min_planning_gap_m))
     if closing > 0.0:
-        need = max(need, closing ** 2 / (2.0 * max(room, p.min_planning_gap_m)))
+        need = max(need, closing**2 / (2.0 * max(room, p.min_planning_gap_m)))
     return need
 
 
@@ -198,8 +214,9 @@ def driver_modulate(p: DriverParams, s: Table, subs: Table, t: float) -> None:
 
 
 @kernel
-def driver_perceive(p: DriverParams, s: Table, hist: Table, lead: Table, subs: Table,
-                    t: float, theta_rad: float, speed_m_s: float) -> None:
+def driver_perceive(
+    p: DriverParams, s: Table, hist: Table, lead: Table, subs: Table, t: float, theta_rad: float, speed_m_s: float
+) -> None:
     """One look at the display (the VisualCue): update estimates, decide, correct the command."""
     gap = gap_from_visual_angle(p.width_m, theta_rad)
     driver_estimate(s, hist, lead, t, gap, speed_m_s)
@@ -249,20 +266,41 @@ class SimulatedDriver:
     """Deterministic for a given seed; no clock, no I/O: times are passed in.  The state is four
     tables (the scalars ``s``, percepts, lead speeds, submovements); the kernels above step them."""
 
-    def __init__(self, cfg: DriverConfig, traits: DriverTraits, noise: TrialNoise, nominal_pedal: Surface,
-                 lead_width_m: float, max_stroke_m: float) -> None:
+    def __init__(
+        self,
+        cfg: DriverConfig,
+        traits: DriverTraits,
+        noise: TrialNoise,
+        nominal_pedal: Surface,
+        lead_width_m: float,
+        max_stroke_m: float,
+    ) -> None:
         self.traits = traits
         self.noise = noise
         leg = traits.leg
         d, n = cfg.decision, cfg.normal
         self.reaction_time_s = noise.reaction_time_s
         self.p = DriverParams(
-            leg, SurfaceParams.of(nominal_pedal), float(lead_width_m), float(max_stroke_m),
-            float(d.looming_threshold_1_s), float(d.perception_period_s), bool(d.release_when_stopped),
-            float(n.target_stop_gap_m), float(n.min_planning_gap_m), float(n.movement_time_s),
-            float(n.decel_gain_m_per_m_s2_s), float(n.decel_per_stroke_m_s2_per_m), float(n.hold_below_speed_m_s),
-            float(n.hold_stroke_m), float(n.max_command_m), float(traits.emergency_decel_m_s2),
-            float(noise.reaction_time_s), float(noise.reach_command_m), float(noise.reach_time_s))
+            leg,
+            SurfaceParams.of(nominal_pedal),
+            float(lead_width_m),
+            float(max_stroke_m),
+            float(d.looming_threshold_1_s),
+            float(d.perception_period_s),
+            bool(d.release_when_stopped),
+            float(n.target_stop_gap_m),
+            float(n.min_planning_gap_m),
+            float(n.movement_time_s),
+            float(n.decel_gain_m_per_m_s2_s),
+            float(n.decel_per_stroke_m_s2_per_m),
+            float(n.hold_below_speed_m_s),
+            float(n.hold_stroke_m),
+            float(n.max_command_m),
+            float(traits.emergency_decel_m_s2),
+            float(noise.reaction_time_s),
+            float(noise.reach_command_m),
+            float(noise.reach_time_s),
+        )
         window = max(2, int(round(d.estimation_window_s / d.perception_period_s)) + 1)
         longest = max(n.movement_time_s, noise.reach_time_s)
         # lists of floats here (plain Python indexes a list faster than an array); the compiled trial
@@ -302,5 +340,7 @@ class SimulatedDriver:
 
     @property
     def cns(self) -> CNSCommand:
-        return CNSCommand(float(self.s[S_CNS_BASE]),
-                          tuple(Submovement(*map(float, row)) for row in self.subs[:int(self.s[S_N_SUBS])]))
+        return CNSCommand(
+            float(self.s[S_CNS_BASE]),
+            tuple(Submovement(*map(float, row)) for row in self.subs[: int(self.s[S_N_SUBS])]),
+        )

@@ -71,30 +71,50 @@ class ImpedanceController:
     params: ControllerParams
 
     @classmethod
-    def from_config(cls, system: BrakeSystem, c: ControllerConfig, dt: float) -> "ImpedanceController":
-        return cls(system, ControllerParams(
-            feel=system.feel.params,
-            soften=system.soften,
-            lever_arm_m=float(c.lever_arm_m),
-            max_torque_nm=float(c.max_torque_nm),
-            max_pull_nm=float(c.max_pull_torque_nm),
-            max_step_nm=float(c.max_slew_nm_per_s * dt),
-            vel_alpha=1.0 - math.exp(-2.0 * math.pi * c.velocity_filter_cutoff_hz * dt),
-            dt=float(dt),
-        ))
+    def from_config(cls, system: BrakeSystem, c: ControllerConfig, dt: float) -> ImpedanceController:
+        return cls(
+            system,
+            ControllerParams(
+                feel=system.feel.params,
+                soften=system.soften,
+                lever_arm_m=float(c.lever_arm_m),
+                max_torque_nm=float(c.max_torque_nm),
+                max_pull_nm=float(c.max_pull_torque_nm),
+                max_step_nm=float(c.max_slew_nm_per_s * dt),
+                vel_alpha=1.0 - math.exp(-2.0 * math.pi * c.velocity_filter_cutoff_hz * dt),
+                dt=float(dt),
+            ),
+        )
 
-    def step(self, s: ControllerState, stroke_m: float, t: float, abs_active: bool, road_wet_icy: bool,
-             enabled: bool = True, wheel_pressure_pa: float = 0.0,
-             lock_pressure_pa: float = 0.0) -> tuple[ControllerState, ControllerOutput]:
+    def step(
+        self,
+        s: ControllerState,
+        stroke_m: float,
+        t: float,
+        abs_active: bool,
+        road_wet_icy: bool,
+        enabled: bool = True,
+        wheel_pressure_pa: float = 0.0,
+        lock_pressure_pa: float = 0.0,
+    ) -> tuple[ControllerState, ControllerOutput]:
         """One tick (:func:`controller_step`)."""
-        return controller_step(self.params, s, stroke_m, t, abs_active, road_wet_icy, enabled, wheel_pressure_pa,
-                               lock_pressure_pa)
+        return controller_step(
+            self.params, s, stroke_m, t, abs_active, road_wet_icy, enabled, wheel_pressure_pa, lock_pressure_pa
+        )
 
 
 @kernel
-def controller_step(c: ControllerParams, s: ControllerState, stroke_m: float, t: float, abs_active: bool,
-                    road_wet_icy: bool, enabled: bool, wheel_pressure_pa: float,
-                    lock_pressure_pa: float) -> tuple[ControllerState, ControllerOutput]:
+def controller_step(
+    c: ControllerParams,
+    s: ControllerState,
+    stroke_m: float,
+    t: float,
+    abs_active: bool,
+    road_wet_icy: bool,
+    enabled: bool,
+    wheel_pressure_pa: float,
+    lock_pressure_pa: float,
+) -> tuple[ControllerState, ControllerOutput]:
     """One tick.  ``abs_active``, ``wheel_pressure_pa`` (P) and ``lock_pressure_pa`` (P_lock) are
     the :class:`~bbw_sim.models.brake.BrakeState` of the last world step; the pulsation needs the
     pressures (left at 0, a caller without a brake chain gets no pulsation).  ``t`` is the tick

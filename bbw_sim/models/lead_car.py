@@ -25,8 +25,15 @@ class LeadCar(NamedTuple):
     decel_m_s2: float  # already limited by the road
 
     @classmethod
-    def make(cls, width_m: float, brake_time_s: float, nominal_decel_m_s2: float,
-             road_use_fraction: float, mu_peak: float, gravity_m_s2: float) -> "LeadCar":
+    def make(
+        cls,
+        width_m: float,
+        brake_time_s: float,
+        nominal_decel_m_s2: float,
+        road_use_fraction: float,
+        mu_peak: float,
+        gravity_m_s2: float,
+    ) -> LeadCar:
         return cls(width_m, brake_time_s, min(nominal_decel_m_s2, road_use_fraction * mu_peak * gravity_m_s2))
 
     def step(self, s: LeadState, t: float, dt: float) -> LeadState:

@@ -67,8 +67,7 @@ def cns_final(base_m: float, subs: Any, n: int) -> float:
 
 
 @kernel
-def cns_toward(base_m: float, subs: Any, n: int, t: float, target_m: float,
-               duration_s: float) -> tuple[float, int]:
+def cns_toward(base_m: float, subs: Any, n: int, t: float, target_m: float, duration_s: float) -> tuple[float, int]:
     """Add a submovement starting at t that brings the final command to ``target_m``: the
     submovements done by t are folded into the base, the live ones kept in order (``subs`` is
     changed in place; it must have room for one more).  Returns (base, count)."""
@@ -108,7 +107,7 @@ class CNSCommand(NamedTuple):
         """(x0, dx0/dt) at time t."""
         return cns_at(self.base_m, self._array(), len(self.subs), t)
 
-    def toward(self, t: float, target_m: float, duration_s: float) -> "CNSCommand":
+    def toward(self, t: float, target_m: float, duration_s: float) -> CNSCommand:
         """Add a submovement starting at t that brings the final command to ``target_m``."""
         a = self._array(room=1)
         base, n = cns_toward(self.base_m, a, len(self.subs), t, target_m, duration_s)

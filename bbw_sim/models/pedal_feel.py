@@ -46,8 +46,9 @@ mechanical end stop acts, which is not part of the rendered force.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol, Sequence
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -164,7 +165,7 @@ class TableFeel:
         object.__setattr__(self, "flat_n", tuple(float(v) for row in self.force_n for v in row))
 
     @classmethod
-    def from_surface(cls, surface: Surface, stroke_m: Sequence[float], velocity_m_s: Sequence[float]) -> "TableFeel":
+    def from_surface(cls, surface: Surface, stroke_m: Sequence[float], velocity_m_s: Sequence[float]) -> TableFeel:
         """Tabulate another surface (e.g. eq. 8) on a grid: the map a BBW emulator would store."""
         grid = tuple(tuple(float(surface.force(x, v)) for v in velocity_m_s) for x in stroke_m)
         return cls(tuple(map(float, stroke_m)), tuple(map(float, velocity_m_s)), grid)
@@ -187,7 +188,7 @@ class SurfaceParams(NamedTuple):
     force_n: tuple[float, ...]
 
     @classmethod
-    def of(cls, surface: Surface) -> "SurfaceParams":
+    def of(cls, surface: Surface) -> SurfaceParams:
         axis, grid = (0.0, 1.0), (0.0,) * 4
         if isinstance(surface, LinearFeel):
             c = (float(surface.c1), float(surface.c2)) + (0.0,) * 7
@@ -195,8 +196,13 @@ class SurfaceParams(NamedTuple):
         if isinstance(surface, BoosterFeel):
             return cls(SURFACE_BOOSTER, tuple(map(float, surface.params())), axis, axis, grid)
         if isinstance(surface, TableFeel):
-            return cls(SURFACE_TABLE, (0.0,) * 9, tuple(map(float, surface.stroke_m)),
-                       tuple(map(float, surface.velocity_m_s)), surface.flat_n)
+            return cls(
+                SURFACE_TABLE,
+                (0.0,) * 9,
+                tuple(map(float, surface.stroke_m)),
+                tuple(map(float, surface.velocity_m_s)),
+                surface.flat_n,
+            )
         raise TypeError(f"no surface parameters for {type(surface).__name__}")
 
 
@@ -230,7 +236,7 @@ class Biquad(NamedTuple):
     a2: float
 
     @classmethod
-    def butter_lowpass(cls, cutoff_hz: float, sample_rate_hz: float) -> "Biquad":
+    def butter_lowpass(cls, cutoff_hz: float, sample_rate_hz: float) -> Biquad:
         from scipy.signal import butter  # here, not at the top: importing scipy.signal takes 0.6 s
 
         b, a = butter(2, cutoff_hz, btype="low", fs=sample_rate_hz)
@@ -284,13 +290,22 @@ class RenderedFeel:
     params: FeelParams = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "params", FeelParams(
-            SurfaceParams.of(self.surface), float(self.max_stroke_m), VIBRATION_MODES[self.vibration],
-            float(self.vib_gain_n_s), float(self.control_rate_hz), self.vib_filter is not None,
-            self.vib_filter if self.vib_filter is not None else NO_FILTER))
+        object.__setattr__(
+            self,
+            "params",
+            FeelParams(
+                SurfaceParams.of(self.surface),
+                float(self.max_stroke_m),
+                VIBRATION_MODES[self.vibration],
+                float(self.vib_gain_n_s),
+                float(self.control_rate_hz),
+                self.vib_filter is not None,
+                self.vib_filter if self.vib_filter is not None else NO_FILTER,
+            ),
+        )
 
     @classmethod
-    def from_config(cls, pedal: PedalConfig, feel_name: str, vibration: str, control_rate_hz: float) -> "RenderedFeel":
+    def from_config(cls, pedal: PedalConfig, feel_name: str, vibration: str, control_rate_hz: float) -> RenderedFeel:
         surface = surface_from_config(pedal.feels[feel_name])
         filt = (
             Biquad.butter_lowpass(pedal.vibration_filter.cutoff_hz, control_rate_hz)
@@ -306,8 +321,9 @@ class RenderedFeel:
         """F(x, dx/dt) with the static part scaled: k F(x, 0) + [F(x, dx/dt) - F(x, 0)]."""
         return feel_impedance(self.params, x, xd, stiffness_scale)
 
-    def vibration_source(self, abs_active: bool, wheel_pressure_pa: float, last_wheel_pressure_pa: float,
-                         lock_pressure_pa: float) -> float:
+    def vibration_source(
+        self, abs_active: bool, wheel_pressure_pa: float, last_wheel_pressure_pa: float, lock_pressure_pa: float
+    ) -> float:
         """The ABS pulsation before any filter, N (positive pushes the pedal back)."""
         return vibration_source(self.params, abs_active, wheel_pressure_pa, last_wheel_pressure_pa, lock_pressure_pa)
 
@@ -333,8 +349,9 @@ def feel_impedance(p: FeelParams, x: float, xd: float, stiffness_scale: float) -
 
 
 @kernel
-def vibration_source(p: FeelParams, abs_active: bool, wheel_pressure_pa: float, last_wheel_pressure_pa: float,
-                     lock_pressure_pa: float) -> float:
+def vibration_source(
+    p: FeelParams, abs_active: bool, wheel_pressure_pa: float, last_wheel_pressure_pa: float, lock_pressure_pa: float
+) -> float:
     """The ABS pulsation before any filter, N (positive pushes the pedal back):
     G (-dP/dt) / P_lock while ABS is active, dP/dt over the last tick; 0 otherwise."""
     if not abs_active or p.vibration == VIB_NONE or lock_pressure_pa <= 0.0:

@@ -34,7 +34,7 @@ class PlantState(NamedTuple):
     leg_force_n: float = 0.0  # CNS-driven leg force on the foot
 
     @classmethod
-    def at_rest(cls, leg: LegParams) -> "PlantState":
+    def at_rest(cls, leg: LegParams) -> PlantState:
         return cls(0.0, 0.0, leg.rest_position_m, 0.0, 0.0, 0.0)
 
 
@@ -51,7 +51,7 @@ class PedalPlant(NamedTuple):
     leg: LegParams
 
     @classmethod
-    def from_config(cls, c: PlantConfig, leg: LegParams, lever_arm_m: float, max_stroke_m: float) -> "PedalPlant":
+    def from_config(cls, c: PlantConfig, leg: LegParams, lever_arm_m: float, max_stroke_m: float) -> PedalPlant:
         return cls(
             mass_kg=c.pedal_mass_kg + c.motor_inertia_kg_m2 / (lever_arm_m * lever_arm_m),
             lever_arm_m=lever_arm_m,

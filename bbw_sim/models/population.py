@@ -12,8 +12,8 @@ and duration: motor noise) is drawn from the trial's own seed
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -44,11 +44,19 @@ class DriverTraits:
 
     def as_dict(self) -> dict[str, float]:
         g = self.leg
-        return {"driver": self.index, "body_mass_kg": self.body_mass_kg, "leg_mass_kg": g.mass_kg,
-                "leg_stiffness_n_per_m": g.stiffness_n_per_m, "leg_damping_n_s_per_m": g.damping_n_s_per_m,
-                "leg_damping_ratio": self.damping_ratio, "leg_max_force_n": g.max_force_n,
-                "reach_command_m": self.reach_command_m, "reach_time_s": self.reach_time_s,
-                "reaction_time_s": self.reaction_time_s, "emergency_decel_m_s2": self.emergency_decel_m_s2}
+        return {
+            "driver": self.index,
+            "body_mass_kg": self.body_mass_kg,
+            "leg_mass_kg": g.mass_kg,
+            "leg_stiffness_n_per_m": g.stiffness_n_per_m,
+            "leg_damping_n_s_per_m": g.damping_n_s_per_m,
+            "leg_damping_ratio": self.damping_ratio,
+            "leg_max_force_n": g.max_force_n,
+            "reach_command_m": self.reach_command_m,
+            "reach_time_s": self.reach_time_s,
+            "reaction_time_s": self.reaction_time_s,
+            "emergency_decel_m_s2": self.emergency_decel_m_s2,
+        }
 
 
 def _draw(rng: np.random.Generator, s: Spread) -> float:
@@ -110,10 +118,11 @@ class TrialNoise:
 def draw_trial(cfg: DriverConfig, traits: DriverTraits, rng: np.random.Generator) -> TrialNoise:
     d = cfg.decision
     cv = cfg.emergency.trial_cv
-    rt = traits.reaction_time_s + (float(rng.normal(0.0, d.reaction_time_trial_sd_s))
-                                   if d.reaction_time_trial_sd_s > 0 else 0.0)
+    rt = traits.reaction_time_s + (
+        float(rng.normal(0.0, d.reaction_time_trial_sd_s)) if d.reaction_time_trial_sd_s > 0 else 0.0
+    )
     rt = min(max(rt, d.reaction_time_s.min), d.reaction_time_s.max)
-    a, b = (rng.normal(0.0, cv, size=2) if cv > 0 else (0.0, 0.0))
+    a, b = rng.normal(0.0, cv, size=2) if cv > 0 else (0.0, 0.0)
     e = cfg.emergency
     reach = min(max(traits.reach_command_m * (1.0 + float(a)), e.command_m.min), e.command_m.max)
     reach_t = min(max(traits.reach_time_s * (1.0 + float(b)), e.movement_time_s.min), e.movement_time_s.max)

@@ -54,15 +54,24 @@ class BrakeSystem:
 
     def __post_init__(self) -> None:
         until = self.soft_until_release_m
-        object.__setattr__(self, "soften", SoftenParams(SOFTEN_MODES[self.soften_on], float(self.softened_scale),
-                                                        until is not None, math.nan if until is None else float(until)))
+        object.__setattr__(
+            self,
+            "soften",
+            SoftenParams(
+                SOFTEN_MODES[self.soften_on],
+                float(self.softened_scale),
+                until is not None,
+                math.nan if until is None else float(until),
+            ),
+        )
 
     def softened(self, was_soft: bool, abs_active: bool, road_wet_icy: bool, stroke_m: float) -> bool:
         """Is the pedal softened in this tick?  (:func:`softened`)"""
         return softened(self.soften, was_soft, abs_active, road_wet_icy, stroke_m)
 
-    def stiffness_scale(self, abs_active: bool, road_wet_icy: bool, was_soft: bool = False,
-                        stroke_m: float = 0.0) -> float:
+    def stiffness_scale(
+        self, abs_active: bool, road_wet_icy: bool, was_soft: bool = False, stroke_m: float = 0.0
+    ) -> float:
         """The factor on the static pedal stiffness in this tick (1 = nominal)."""
         return stiffness_scale(self.soften, abs_active, road_wet_icy, was_soft, stroke_m)
 

@@ -21,7 +21,7 @@ class Burckhardt(NamedTuple):
     c3: float
 
     @classmethod
-    def from_config(cls, s: Surface) -> "Burckhardt":
+    def from_config(cls, s: Surface) -> Burckhardt:
         return cls(s.c1, s.c2, s.c3)
 
     def mu(self, slip: float) -> float:

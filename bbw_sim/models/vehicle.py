@@ -35,7 +35,7 @@ class WheelState(NamedTuple):
     friction_n: float = 0.0  # eq. 12 (positive when braking)
 
     @classmethod
-    def rolling(cls, v_m_s: float, radius_m: float) -> "WheelState":
+    def rolling(cls, v_m_s: float, radius_m: float) -> WheelState:
         return cls(v_m_s, v_m_s / radius_m, 0.0, 0.0, 0.0)
 
 
@@ -48,7 +48,7 @@ class WheelParams(NamedTuple):
     substeps: int
 
     @classmethod
-    def from_config(cls, c: VehicleConfig) -> "WheelParams":
+    def from_config(cls, c: VehicleConfig) -> WheelParams:
         return cls(
             c.wheel.mass_kg,
             c.wheel.inertia_kg_m2,
@@ -134,7 +134,7 @@ class Cruise(NamedTuple):
     radius_m: float
 
     @classmethod
-    def from_config(cls, c: VehicleConfig) -> "Cruise":
+    def from_config(cls, c: VehicleConfig) -> Cruise:
         k = c.cruise
         return cls(
             k.reference_speed_m_s,

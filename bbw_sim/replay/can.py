@@ -35,9 +35,10 @@ from __future__ import annotations
 import math
 import re
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from ..errors import UserError
 
@@ -83,14 +84,20 @@ class CanReplay:
     notes: list[str] = field(default_factory=list)
 
     def line(self) -> str:
-        text = (f"can replay {self.folder}: {self.sent} frames sent on {self.target} in {self.wall_s:.2f} s "
-                f"({self.logged_span_s:.2f} s of log at {self.speed:g}x)")
+        text = (
+            f"can replay {self.folder}: {self.sent} frames sent on {self.target} in {self.wall_s:.2f} s "
+            f"({self.logged_span_s:.2f} s of log at {self.speed:g}x)"
+        )
         if self.skipped_motor_commands:
-            text += (f"; {self.skipped_motor_commands} MotorCommand frames (ID 0x{self.motor_command_id:03X}) "
-                     f"not sent (they drive the motor)")
+            text += (
+                f"; {self.skipped_motor_commands} MotorCommand frames (ID 0x{self.motor_command_id:03X}) "
+                f"not sent (they drive the motor)"
+            )
         if self.silences_shortened:
-            text += (f"; {self.silences_shortened} silences over {MAX_SILENCE_S:g} s shortened "
-                     f"({self.silence_removed_s:.2f} s)")
+            text += (
+                f"; {self.silences_shortened} silences over {MAX_SILENCE_S:g} s shortened "
+                f"({self.silence_removed_s:.2f} s)"
+            )
         return text
 
 
@@ -102,8 +109,9 @@ def read_frames(path: Path, notes: list[str] | None = None) -> list[Any]:
     import can
 
     if not path.is_file():
-        raise UserError(f"{path}: missing; only a real-time trial (--rig) logs its CAN frames "
-                        f"(a simulated-time trial has none)")
+        raise UserError(
+            f"{path}: missing; only a real-time trial (--rig) logs its CAN frames (a simulated-time trial has none)"
+        )
     frames: list[Any] = []
     objects = 0  # every object read, error frames too (what the header counts)
     header_count = header_bytes = None
@@ -118,18 +126,27 @@ def read_frames(path: Path, notes: list[str] | None = None) -> list[Any]:
         why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if not frames:
             raise UserError(f"{path}: not a readable BLF log ({why})") from None
-        _note(notes, f"{path.name}: unreadable after frame {len(frames)} ({why}; cut by a crash?): "
-                     f"playing the {len(frames)} frames before it")
+        _note(
+            notes,
+            f"{path.name}: unreadable after frame {len(frames)} ({why}; cut by a crash?): "
+            f"playing the {len(frames)} frames before it",
+        )
     else:
         # python-can's reader stops quietly where a file ends: the header, written when the file is
         # closed, says how many frames and bytes there should be (0 frames: never closed, a crash)
         size = path.stat().st_size
         if header_count and objects < header_count:
-            _note(notes, f"{path.name}: {objects} of the {header_count} frames its header counts "
-                         f"(the file is cut): playing those")
+            _note(
+                notes,
+                f"{path.name}: {objects} of the {header_count} frames its header counts "
+                f"(the file is cut): playing those",
+            )
         elif header_count == 0 and frames:
-            _note(notes, f"{path.name}: its header was never written (the trial's writer did not close it: "
-                         f"a crash?): playing the {len(frames)} frames it holds")
+            _note(
+                notes,
+                f"{path.name}: its header was never written (the trial's writer did not close it: "
+                f"a crash?): playing the {len(frames)} frames it holds",
+            )
         elif header_bytes and header_bytes != size:
             _note(notes, f"{path.name}: {size} bytes, its header says {header_bytes}")
     if not frames:
@@ -159,14 +176,22 @@ def _scaled(frames: list[Any], speed: float) -> Iterator[Any]:
 
     t0 = frames[0].timestamp
     for m in frames:
-        yield can.Message(timestamp=t0 + (m.timestamp - t0) / speed, arbitration_id=m.arbitration_id,
-                          is_extended_id=m.is_extended_id, is_remote_frame=m.is_remote_frame, dlc=m.dlc,
-                          data=bytes(m.data), is_fd=m.is_fd, bitrate_switch=m.bitrate_switch,
-                          error_state_indicator=m.error_state_indicator)
+        yield can.Message(
+            timestamp=t0 + (m.timestamp - t0) / speed,
+            arbitration_id=m.arbitration_id,
+            is_extended_id=m.is_extended_id,
+            is_remote_frame=m.is_remote_frame,
+            dlc=m.dlc,
+            data=bytes(m.data),
+            is_fd=m.is_fd,
+            bitrate_switch=m.bitrate_switch,
+            error_state_indicator=m.error_state_indicator,
+        )
 
 
-def play_frames(folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_commands: bool = False,
-                quiet: bool = False) -> CanReplay:
+def play_frames(
+    folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_commands: bool = False, quiet: bool = False
+) -> CanReplay:
     """Play ``folder``/trial.blf onto the bus of ``cfg``'s rig config (``load_config(None, None, rig)``);
     see the module's docstring for the timing and the safety rule.  Progress lines every
     PROGRESS_PERIOD_S and the last line (:meth:`CanReplay.line`) unless ``quiet``."""
@@ -184,13 +209,22 @@ def play_frames(folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_comman
     bus_cfg = cfg.rig.bus
     target = f"rig '{cfg.rig.name}' ({rig_file}: interface {bus_cfg.interface}, channel {bus_cfg.channel})"
     if with_motor_commands and not bus_is_virtual(bus_cfg):
-        raise UserError(f"MotorCommand frames drive a powered rig's motor: they are replayed onto a virtual bus only "
-                        f"(virtual, udp_multicast, vcan), and {target} is not one; replay without them")
+        raise UserError(
+            f"MotorCommand frames drive a powered rig's motor: they are replayed onto a virtual bus only "
+            f"(virtual, udp_multicast, vcan), and {target} is not one; replay without them"
+        )
     notes: list[str] = []
     frames = read_frames(folder / TRIAL_BLF, notes)  # before the bus is opened: a bad file sends nothing
     mc_id = RigProtocol.from_dbc(cfg.files["dbc"]).frame_id(MOTOR_COMMAND)
-    res = CanReplay(folder, target, total=len(frames), motor_command_id=mc_id, speed=speed, notes=notes,
-                    logged_span_s=max(0.0, frames[-1].timestamp - frames[0].timestamp))
+    res = CanReplay(
+        folder,
+        target,
+        total=len(frames),
+        motor_command_id=mc_id,
+        speed=speed,
+        notes=notes,
+        logged_span_s=max(0.0, frames[-1].timestamp - frames[0].timestamp),
+    )
     if not with_motor_commands:
         kept = [m for m in frames if m.arbitration_id != mc_id or m.is_extended_id]
         res.skipped_motor_commands = len(frames) - len(kept)
@@ -215,13 +249,16 @@ def play_frames(folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_comman
             try:
                 bus.send(msg)
             except can.CanError as exc:
-                raise UserError(f"cannot send on {target} after {res.sent} frames: "
-                                f"{str(exc).strip() or type(exc).__name__}") from None
+                raise UserError(
+                    f"cannot send on {target} after {res.sent} frames: {str(exc).strip() or type(exc).__name__}"
+                ) from None
             res.sent += 1
             if not quiet and time.monotonic() >= next_progress:
                 next_progress += PROGRESS_PERIOD_S
-                console.info(f"  can replay: {res.sent}/{len(frames)} frames sent, "
-                             f"{(msg.timestamp - log_t0) * speed:.1f} of {res.logged_span_s:.1f} s of log")
+                console.info(
+                    f"  can replay: {res.sent}/{len(frames)} frames sent, "
+                    f"{(msg.timestamp - log_t0) * speed:.1f} of {res.logged_span_s:.1f} s of log"
+                )
     except KeyboardInterrupt:
         console.notice(f"can replay interrupted after {res.sent} of {len(frames)} frames")
         raise
@@ -233,8 +270,7 @@ def play_frames(folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_comman
     return res
 
 
-def play(folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_commands: bool = False,
-         quiet: bool = False) -> int:
+def play(folder: Path, cfg: Any, speed: float = 1.0, *, with_motor_commands: bool = False, quiet: bool = False) -> int:
     """:func:`play_frames` for the CLI: 0 once every frame is sent (errors are UserError lines, exit 2)."""
     play_frames(folder, cfg, speed, with_motor_commands=with_motor_commands, quiet=quiet)
     return 0

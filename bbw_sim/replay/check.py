@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -86,8 +87,12 @@ class CheckResult:
     def first_difference(self) -> tuple[str, ColumnCheck] | None:
         """The earliest differing row over all passes; on one row an input column first (an edited input
         shows in the closed loop's pass as itself), then the core's pass, then the column order."""
-        found = [(c.first_row, c.column not in INPUTS, i, name, c) for i, (name, cols) in
-                 enumerate(self.passes.items()) for c in cols if c.first_row is not None]
+        found = [
+            (c.first_row, c.column not in INPUTS, i, name, c)
+            for i, (name, cols) in enumerate(self.passes.items())
+            for c in cols
+            if c.first_row is not None
+        ]
         if not found:
             return None
         *_, name, c = min(found, key=lambda f: f[:3])
@@ -119,8 +124,9 @@ def trial_folders(path: str | Path, trial: int | None = None) -> list[Path]:
         return [found[k] for k in sorted(found)]
     if not p.exists():
         raise UserError(f"{p} does not exist")
-    raise UserError(f"{p} is neither a trial folder (trial.csv or trial.parquet, trial.jsonl) nor a session folder "
-                    f"(session.json)")
+    raise UserError(
+        f"{p} is neither a trial folder (trial.csv or trial.parquet, trial.jsonl) nor a session folder (session.json)"
+    )
 
 
 @dataclass
@@ -141,17 +147,19 @@ class LoggedTrial:
 
 def load_trial(folder: Path) -> LoggedTrial:
     """A trial's log, its config and spec, checked to be a log this version can replay (one line if not)."""
-    from ..io.triallog import read_rows, read_trial_events
     from ..config import from_resolved
+    from ..io.triallog import read_rows, read_trial_events
 
     jsonl, csv_path = folder / TRIAL_JSONL, rows_file(folder)
     notes: list[str] = []
     ev = read_trial_events(folder, notes)[0]  # a LogError (one line, exit 2) if it is not a trial log
     fmt = log_format(ev, jsonl)
     if fmt < LOG_FORMAT or "config_resolved" not in ev:
-        raise UserError(f"{jsonl} line 1: log format {fmt} (bbw-sim {ev.get('bbw_sim_version', '?')}) does not "
-                        f"hold the resolved config and the enabled column a replay needs (format {LOG_FORMAT}, "
-                        f"bbw-sim 0.4 and newer)")
+        raise UserError(
+            f"{jsonl} line 1: log format {fmt} (bbw-sim {ev.get('bbw_sim_version', '?')}) does not "
+            f"hold the resolved config and the enabled column a replay needs (format {LOG_FORMAT}, "
+            f"bbw-sim 0.4 and newer)"
+        )
     cfg = from_resolved(ev["config_resolved"], where=f"{jsonl} line 1")
     try:
         spec = TrialSpec(int(ev["model"]), str(ev["situation"]), int(ev["seed"]), int(ev.get("driver", 0)))
@@ -177,15 +185,19 @@ def _as_logged(values: np.ndarray, column: str, exact: bool = False) -> np.ndarr
     return np.array([float(fmt % v) for v in values.tolist()], dtype=float)
 
 
-def compare(logged: dict[str, np.ndarray], replayed: list[LogRow], complete: bool = True,
-            exact: bool = False) -> list[ColumnCheck]:
+def compare(
+    logged: dict[str, np.ndarray], replayed: list[LogRow], complete: bool = True, exact: bool = False
+) -> list[ColumnCheck]:
     """Every column of ``replayed`` against the log, row by row (nan equals nan).  A row the log has and the
     replay has not is a difference at that row; so is one the replay has and the log has not, unless the
     log is not ``complete`` (a crash or a full disk cut it: it holds the trial's first rows only)."""
     n = min(len(replayed), len(next(iter(logged.values()))))
     n_log = len(next(iter(logged.values())))
-    got = np.array(replayed, dtype=float).reshape(len(replayed), len(COLUMNS)) if replayed else \
-        np.zeros((0, len(COLUMNS)))
+    got = (
+        np.array(replayed, dtype=float).reshape(len(replayed), len(COLUMNS))
+        if replayed
+        else np.zeros((0, len(COLUMNS)))
+    )
     out = []
     for j, c in enumerate(COLUMNS):
         a = logged[c][:n]
@@ -259,8 +271,10 @@ def check_frames(lt: LoggedTrial, notes: list[str]) -> list[ColumnCheck] | None:
         return None
     proto = _protocol_of(lt)
     if proto is None:
-        notes.append(f"{blf}: the DBC it was written with (SHA-256 {lt.event.get('dbc_sha256')}) is not at "
-                     f"{lt.event.get('dbc')}, so the inputs are not checked against the raw frames")
+        notes.append(
+            f"{blf}: the DBC it was written with (SHA-256 {lt.event.get('dbc_sha256')}) is not at "
+            f"{lt.event.get('dbc')}, so the inputs are not checked against the raw frames"
+        )
         return None
     ps, mc = proto.layout("PedalState"), proto.layout("MotorCommand")
     torque = mc.signal("torque_nm")
@@ -280,18 +294,26 @@ def check_frames(lt: LoggedTrial, notes: list[str]) -> list[ColumnCheck] | None:
                         cmd = got[0]
                         commands.append((bool(cmd.enable), torque.to_raw(cmd.torque_nm, "MotorCommand")))
     except Exception as exc:  # python-can's BLF reader raises its own errors on a cut or foreign file
-        notes.append(f"{blf}: the raw frames cannot be read to the end ({type(exc).__name__}: {exc}); "
-                     f"the inputs are checked against those read")
+        notes.append(
+            f"{blf}: the raw frames cannot be read to the end ({type(exc).__name__}: {exc}); "
+            f"the inputs are checked against those read"
+        )
     r = lt.rows
     out = []
     k = _subsequence(r["pedal_stroke_m"].tolist(), strokes, lambda a, b: a == b)
-    out.append(ColumnCheck("pedal_stroke_m") if k is None else
-               ColumnCheck("pedal_stroke_m", math.inf, k, float(r["pedal_stroke_m"][k]), math.nan))
-    sent = [(bool(e), torque.to_raw(t, "MotorCommand"))
-            for e, t in zip(r["enabled"].tolist(), r["motor_torque_nm"].tolist())]
+    out.append(
+        ColumnCheck("pedal_stroke_m")
+        if k is None
+        else ColumnCheck("pedal_stroke_m", math.inf, k, float(r["pedal_stroke_m"][k]), math.nan)
+    )
+    sent = [
+        (bool(e), torque.to_raw(t, "MotorCommand"))
+        for e, t in zip(r["enabled"].tolist(), r["motor_torque_nm"].tolist())
+    ]
     k = _subsequence(sent, commands, lambda a, b: a[0] == b[0] and abs(a[1] - b[1]) <= TORQUE_RAW_SLACK)
-    out.append(ColumnCheck("enabled") if k is None else
-               ColumnCheck("enabled", math.inf, k, float(r["enabled"][k]), math.nan))
+    out.append(
+        ColumnCheck("enabled") if k is None else ColumnCheck("enabled", math.inf, k, float(r["enabled"][k]), math.nan)
+    )
     return out
 
 
@@ -309,8 +331,9 @@ def check_trial(folder: Path) -> CheckResult:
     return res
 
 
-def check_all(folders: list[Path], progress: Callable[[int, int, CheckResult], None] | None = None
-              ) -> Iterator[CheckResult]:
+def check_all(
+    folders: list[Path], progress: Callable[[int, int, CheckResult], None] | None = None
+) -> Iterator[CheckResult]:
     for i, f in enumerate(folders):
         res = check_trial(f)
         if progress is not None:
@@ -357,8 +380,10 @@ def run_check(folders: list[Path], quiet: bool = False) -> int:
             line = describe_difference(res)
             if line is not None:
                 bad.append(line)
-            prog.finished(f"  {f.name}: {res.rows} rows, {res.mode}, "
-                          f"{'exact' if line is None else 'DIFFERS'} ({', '.join(res.passes)})")
+            prog.finished(
+                f"  {f.name}: {res.rows} rows, {res.mode}, "
+                f"{'exact' if line is None else 'DIFFERS'} ({', '.join(res.passes)})"
+            )
     console.replay_check_table(worst, COLUMNS)
     for line in bad:
         console.error_line(f"replay differs: {line}")
@@ -370,16 +395,27 @@ def run_check(folders: list[Path], quiet: bool = False) -> int:
     return 0
 
 
-def replay(path: str | Path, trial: int | None = None, *, check: bool = False, display: str | None = None,
-           record_frames: Path | None = None, speed: float = 1.0, can_cfg: Any = None,
-           with_motor_commands: bool = False, look_cfg: Any = None, quiet: bool = False) -> int:
+def replay(
+    path: str | Path,
+    trial: int | None = None,
+    *,
+    check: bool = False,
+    display: str | None = None,
+    record_frames: Path | None = None,
+    speed: float = 1.0,
+    can_cfg: Any = None,
+    with_motor_commands: bool = False,
+    look_cfg: Any = None,
+    quiet: bool = False,
+) -> int:
     """``bbw-sim replay``: whatever was asked, on each trial of PATH in order.  ``--check`` first (exit 1 if a
     trial does not replay exactly, before anything is shown); then the display and the frame recording
     (:mod:`.replay_view`; a session's trials each record into their own sub-folder of ``record_frames``);
     then the raw frames onto ``can_cfg``'s bus (:mod:`.replay_can`)."""
     if not (check or display not in (None, "off") or record_frames is not None or can_cfg is not None):
-        raise UserError("replay: say what to do: --check, --display window|dummy, --record-frames DIR "
-                        "and/or --can CONFIG")
+        raise UserError(
+            "replay: say what to do: --check, --display window|dummy, --record-frames DIR and/or --can CONFIG"
+        )
     folders = trial_folders(path, trial)
     if record_frames is not None:
         from ..display.record import refuse_frames_folder
@@ -393,8 +429,9 @@ def replay(path: str | Path, trial: int | None = None, *, check: bool = False, d
         from .view import show
 
         for f in folders:
-            frames = None if record_frames is None else \
-                record_frames if len(folders) == 1 else Path(record_frames) / f.name
+            frames = (
+                None if record_frames is None else record_frames if len(folders) == 1 else Path(record_frames) / f.name
+            )
             res = show(f, display, frames, speed, look_cfg, quiet=quiet)
             if res.stopped:
                 break  # the viewer closed the window or pressed Esc: the rest of the session too

@@ -61,8 +61,16 @@ import numpy as np
 from ..display.record import refuse_frames_folder
 from ..errors import LogError, UserError
 
-__all__ = ["ReplayFrames", "ShowResult", "load_frames", "refuse_frames_folder", "show",
-           "DISPLAY_CHOICES", "TRIAL_CSV", "TRIAL_JSONL"]
+__all__ = [
+    "ReplayFrames",
+    "ShowResult",
+    "load_frames",
+    "refuse_frames_folder",
+    "show",
+    "DISPLAY_CHOICES",
+    "TRIAL_CSV",
+    "TRIAL_JSONL",
+]
 
 TRIAL_CSV = "trial.csv"
 TRIAL_JSONL = "trial.jsonl"
@@ -157,8 +165,9 @@ def load_frames(folder: Path, cfg: Any = None) -> ReplayFrames:
 
             cfg = load_config()
         where = cfg.files.get("timing", "timing.yaml")
-        notes.append(f"{jsonl}: no logged config (an older log): display rate and lead car width from "
-                     f"{Path(where).parent}")
+        notes.append(
+            f"{jsonl}: no logged config (an older log): display rate and lead car width from {Path(where).parent}"
+        )
         rate = rate if rate is not None else cfg.timing.display_rate_hz
         width = width if width is not None else cfg.vehicle.lead_car.width_m
     every = max(1, int(round(1.0 / (rate * dt))))  # as TimingConfig.display_every
@@ -166,19 +175,28 @@ def load_frames(folder: Path, cfg: Any = None) -> ReplayFrames:
     rows = read_rows(csv_path, notes)
     lacking = [c for c in FRAME_COLUMNS if c not in rows]
     if lacking:
-        raise LogError(f"{csv_path} line 1: no column {lacking[0]} (the display is drawn from "
-                       f"{', '.join(FRAME_COLUMNS)})")
+        raise LogError(
+            f"{csv_path} line 1: no column {lacking[0]} (the display is drawn from {', '.join(FRAME_COLUMNS)})"
+        )
     t = rows["t_s"]
     ticks = np.rint(t / dt)
     off = np.abs(t / dt - ticks) > TICK_TOLERANCE * np.maximum(1.0, ticks)
     if off.any() or not np.all(np.isfinite(t)):
         i = int(np.flatnonzero(off | ~np.isfinite(t))[0])
-        raise LogError(f"{csv_path} line {i + 2}: t_s = {float(t[i])!r} is not a whole number of ticks of "
-                       f"dt_s = {dt!r} s (corrupt log)")
+        raise LogError(
+            f"{csv_path} line {i + 2}: t_s = {float(t[i])!r} is not a whole number of ticks of "
+            f"dt_s = {dt!r} s (corrupt log)"
+        )
     k = ticks.astype(np.int64)
     live = ev.get("mode") == REALTIME_MODE
-    estop_t = min((float(e["t_s"]) for e in events if e.get("event") == "fault"
-                   and e.get("reason") == ESTOP_REASON and _positive_or_zero(e.get("t_s"))), default=math.inf)
+    estop_t = min(
+        (
+            float(e["t_s"])
+            for e in events
+            if e.get("event") == "fault" and e.get("reason") == ESTOP_REASON and _positive_or_zero(e.get("t_s"))
+        ),
+        default=math.inf,
+    )
     phases = {int(p) for p in Phase}
     snaps: list[Any] = []
     used: list[int] = []
@@ -189,9 +207,19 @@ def load_frames(folder: Path, cfg: Any = None) -> ReplayFrames:
         if not (math.isfinite(code) and code == int(code) and int(code) in phases):
             raise LogError(f"{csv_path} line {j + 2}: phase = {float(code):g} is not a trial phase (corrupt log)")
         ts = float(t[i])
-        snaps.append(Snapshot(ts, float(rows["gap_m"][j]), float(rows["visual_angle_rad"][j]),
-                              float(rows["speed_m_s"][j]), Phase(int(code)), bool(rows["abs_active"][j] != 0),
-                              ts >= estop_t, 0, 0))
+        snaps.append(
+            Snapshot(
+                ts,
+                float(rows["gap_m"][j]),
+                float(rows["visual_angle_rad"][j]),
+                float(rows["speed_m_s"][j]),
+                Phase(int(code)),
+                bool(rows["abs_active"][j] != 0),
+                ts >= estop_t,
+                0,
+                0,
+            )
+        )
         used.append(j)
     if not snaps:
         raise LogError(f"{csv_path}: no rows (nothing to show)")
@@ -252,18 +280,30 @@ class ShowResult:
         what = []
         if self.driver is not None:
             speed = self.trial_span_s / self.wall_s if self.wall_s > 0 else math.inf
-            what.append(f"shown on the {self.driver} display ({speed:.2f}x real time, {self.drawn} frames drawn"
-                        + (f", {self.late} late" if self.late else "") + ")")
+            what.append(
+                f"shown on the {self.driver} display ({speed:.2f}x real time, {self.drawn} frames drawn"
+                + (f", {self.late} late" if self.late else "")
+                + ")"
+            )
         if self.frames_folder is not None:
             what.append(f"{self.recorded} PNG frames in {self.frames_folder}")
         end = f"; stopped early ({self.stopped})" if self.stopped else ""
-        return (f"replay {self.folder}: {self.frames} of {self.total} frames, {self.trial_span_s:.2f} s of trial "
-                f"in {self.wall_s:.2f} s; " + "; ".join(what) + end)
+        return (
+            f"replay {self.folder}: {self.frames} of {self.total} frames, {self.trial_span_s:.2f} s of trial "
+            f"in {self.wall_s:.2f} s; " + "; ".join(what) + end
+        )
 
 
 # --------------------------------------------------------------------------- the mode
-def show(folder: Path, display: str | None, record_frames: Path | None, speed: float = 1.0, cfg: Any = None,
-         *, quiet: bool = False) -> ShowResult:
+def show(
+    folder: Path,
+    display: str | None,
+    record_frames: Path | None,
+    speed: float = 1.0,
+    cfg: Any = None,
+    *,
+    quiet: bool = False,
+) -> ShowResult:
     """Re-render the trial in ``folder`` as its subject saw it; see the module's docstring.
 
     ``display``: ``"window"``, ``"dummy"`` (or ``"auto"``) plays it through the display process at real
@@ -317,8 +357,10 @@ def show(folder: Path, display: str | None, record_frames: Path | None, speed: f
             played += 1
             if not quiet and time.monotonic() >= next_progress:
                 next_progress += PROGRESS_PERIOD_S
-                console.info(f"  replay: frame {played}/{len(frames.snapshots)}, "
-                             f"{snap.t_s:.1f} of {frames.snapshots[-1].t_s:.1f} s of trial")
+                console.info(
+                    f"  replay: frame {played}/{len(frames.snapshots)}, "
+                    f"{snap.t_s:.1f} of {frames.snapshots[-1].t_s:.1f} s of trial"
+                )
         if proc is not None and stopped is None:
             # the last frame stays up for its own interval, and is drawn at least once
             drawn = proc.frames_drawn
@@ -331,11 +373,22 @@ def show(folder: Path, display: str | None, record_frames: Path | None, speed: f
     finally:
         if proc is not None:
             proc.stop()
-    played_span = (frames.snapshots[played - 1].t_s - frames.snapshots[0].t_s + frames.frame_interval_s
-                   if played else 0.0)
-    result = ShowResult(Path(folder), played, len(frames.snapshots), recorder.frames if recorder else 0, record,
-                        played_span, wall, late, proc.frames_drawn if proc is not None else 0,
-                        proc.driver_used if proc is not None else None, stopped)
+    played_span = (
+        frames.snapshots[played - 1].t_s - frames.snapshots[0].t_s + frames.frame_interval_s if played else 0.0
+    )
+    result = ShowResult(
+        Path(folder),
+        played,
+        len(frames.snapshots),
+        recorder.frames if recorder else 0,
+        record,
+        played_span,
+        wall,
+        late,
+        proc.frames_drawn if proc is not None else 0,
+        proc.driver_used if proc is not None else None,
+        stopped,
+    )
     if not quiet:
         console.info(result.line())
     return result
@@ -347,12 +400,18 @@ def _start_display(look: Any, frames: ReplayFrames, display: str, speed: float) 
     from ..display.snapshot import SharedSnapshot
 
     rate = min(frames.display_rate_hz * speed * DISPLAY_OVERSAMPLE, MAX_DISPLAY_FRAME_RATE_HZ)
-    proc = DisplayProcess(SharedSnapshot(), look, lead_width_m=frames.lead_width_m,
-                          driver=None if display == "auto" else display, frame_rate_hz=rate).start()
+    proc = DisplayProcess(
+        SharedSnapshot(),
+        look,
+        lead_width_m=frames.lead_width_m,
+        driver=None if display == "auto" else display,
+        frame_rate_hz=rate,
+    ).start()
     if not proc.wait_ready(READY_TIMEOUT_S):
         proc.stop()
-        raise UserError(f"the display did not open within {READY_TIMEOUT_S:.0f} s "
-                        f"(--display dummy runs without a screen)")
+        raise UserError(
+            f"the display did not open within {READY_TIMEOUT_S:.0f} s (--display dummy runs without a screen)"
+        )
     return proc
 
 

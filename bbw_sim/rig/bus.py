@@ -66,11 +66,10 @@ def load_rig_config(path: str | Path) -> RigConfig:
 #: Relative tolerance when the DBC's cycle times (whole ms) are compared with timing.yaml's rates.
 PERIOD_TOLERANCE = 1e-6
 #: DBC frame -> the timing.yaml rate its GenMsgCycleTime must equal.
-FRAME_RATES = {"MotorCommand": "control_rate_hz", "PedalState": "control_rate_hz",
-               "VisualCue": "display_rate_hz"}
+FRAME_RATES = {"MotorCommand": "control_rate_hz", "PedalState": "control_rate_hz", "VisualCue": "display_rate_hz"}
 
 
-def load_protocol(cfg: "SimConfig", node: str = NODE_SIMULATOR) -> RigProtocol:
+def load_protocol(cfg: SimConfig, node: str = NODE_SIMULATOR) -> RigProtocol:
     """The :class:`RigProtocol` compiled from the DBC the rig config names (``cfg.files["dbc"]``).
 
     RigError if the DBC is bad, if ``controller.max_torque_nm`` lies beyond what
@@ -91,8 +90,10 @@ def load_protocol(cfg: "SimConfig", node: str = NODE_SIMULATOR) -> RigProtocol:
         rate = getattr(cfg.timing, key)
         period = proto.period_s(frame)
         if abs(period * rate - 1.0) > PERIOD_TOLERANCE:
-            raise RigError(f"rig DBC {proto.path}: {frame} cycle time {period * 1000:g} ms disagrees with "
-                           f"{key} = {rate:g} Hz in {cfg.files.get('timing', 'timing.yaml')}")
+            raise RigError(
+                f"rig DBC {proto.path}: {frame} cycle time {period * 1000:g} ms disagrees with "
+                f"{key} = {rate:g} Hz in {cfg.files.get('timing', 'timing.yaml')}"
+            )
     return proto
 
 
@@ -127,8 +128,9 @@ KERNEL_FILTER_INTERFACES = frozenset({"socketcan"})
 STANDARD_ID_MASK = 0x7FF
 
 
-def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None,
-             receive_ids: frozenset[int] | None = None) -> can.BusABC:
+def open_bus(
+    rig: RigConfig | BusConfig, *, source: str | Path | None = None, receive_ids: frozenset[int] | None = None
+) -> can.BusABC:
     """Open the python-can bus a rig config describes.
 
     ``receive_ids`` (the frame IDs this node accepts, from the DBC) become
@@ -140,9 +142,10 @@ def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None,
     """
     bus_cfg = rig.bus if isinstance(rig, RigConfig) else rig
     name = rig.name if isinstance(rig, RigConfig) else None
-    where = " ".join(
-        part for part in (f"rig '{name}'" if name else "", f"({source})" if source else "") if part
-    ) or "bus config"
+    where = (
+        " ".join(part for part in (f"rig '{name}'" if name else "", f"({source})" if source else "") if part)
+        or "bus config"
+    )
     what = f"interface '{bus_cfg.interface}', channel '{bus_cfg.channel}'"
     if bus_cfg.interface == UDP_MULTICAST_INTERFACE and not multicast_stays_local():
         raise RigError(
@@ -154,8 +157,9 @@ def open_bus(rig: RigConfig | BusConfig, *, source: str | Path | None = None,
     except RigError as exc:
         raise RigError(f"cannot open CAN bus for {where}: {what}: {exc}") from None
     if receive_ids and bus_cfg.interface in KERNEL_FILTER_INTERFACES and "can_filters" not in kwargs:
-        kwargs["can_filters"] = [{"can_id": i, "can_mask": STANDARD_ID_MASK, "extended": False}
-                                 for i in sorted(receive_ids)]
+        kwargs["can_filters"] = [
+            {"can_id": i, "can_mask": STANDARD_ID_MASK, "extended": False} for i in sorted(receive_ids)
+        ]
     try:
         return can.Bus(**kwargs)  # type: ignore[arg-type]
     except can.CanInterfaceNotImplementedError as exc:

@@ -75,7 +75,9 @@ def markdown(proto: RigProtocol, bitrate_bit_s: int = NOMINAL_BITRATE_BIT_S) -> 
                 if lo > hi:
                     continue
                 sig_bits = f"[{hi - s.start}:{lo - s.start}]" if s.length > 1 else ""
-                parts.append(f"{hi % 8}..{lo % 8} `{s.name}`{sig_bits}" if hi != lo else f"{lo % 8} `{s.name}`{sig_bits}")
+                parts.append(
+                    f"{hi % 8}..{lo % 8} `{s.name}`{sig_bits}" if hi != lo else f"{lo % 8} `{s.name}`{sig_bits}"
+                )
             used = sum(max(0, min(s.start + s.length, 8 * byte + 8) - max(s.start, 8 * byte)) for s in lay.signals)
             if used < 8:
                 parts.append(f"{8 - used} unused bit(s), send 0")
@@ -107,7 +109,9 @@ def markdown(proto: RigProtocol, bitrate_bit_s: int = NOMINAL_BITRATE_BIT_S) -> 
         tot_nom += ln
         tot_worst += lw
         out.append(f"| {lay.name} | {rate:g} Hz | {nom} / {worst} | {100 * ln:.2f} % | {100 * lw:.2f} % |")
-    out.append(f"| **total** (fault frames counted as active) | | | **{100 * tot_nom:.1f} %** | **{100 * tot_worst:.1f} %** |")
+    out.append(
+        f"| **total** (fault frames counted as active) | | | **{100 * tot_nom:.1f} %** | **{100 * tot_worst:.1f} %** |"
+    )
     return "\n".join(out) + "\n"
 
 

@@ -72,9 +72,17 @@ class Injection:
     force_n: float | None = None  # force-offset
 
     def text(self) -> str:
-        value = (f"={self.frames}" if self.frames is not None else f"={self.duration_s * MS_PER_S:g}ms"
-                 if self.duration_s is not None else f"={self.stroke_m / M_PER_MM:g}mm" if self.stroke_m is not None
-                 else f"={self.force_n:g}N" if self.force_n is not None else "")
+        value = (
+            f"={self.frames}"
+            if self.frames is not None
+            else f"={self.duration_s * MS_PER_S:g}ms"
+            if self.duration_s is not None
+            else f"={self.stroke_m / M_PER_MM:g}mm"
+            if self.stroke_m is not None
+            else f"={self.force_n:g}N"
+            if self.force_n is not None
+            else ""
+        )
         return f"{self.kind}{value}@{self.at_s:g}"
 
 
@@ -117,12 +125,17 @@ def parse_injections(text: str) -> tuple[Injection, ...]:
                 continue
             raise _bad(spec, f"'{kind}' needs a value")
         if takes in ("count-or-duration", "delay"):
-            amount, unit = _number(spec, value, {"": 1.0, "ms": 1.0 / MS_PER_S, "s": 1.0},
-                                   "a count of frames (8) or a duration (12ms, 0.5s)")
+            amount, unit = _number(
+                spec,
+                value,
+                {"": 1.0, "ms": 1.0 / MS_PER_S, "s": 1.0},
+                "a count of frames (8) or a duration (12ms, 0.5s)",
+            )
             if amount <= 0.0 or (unit == "" and amount != int(amount)):
                 raise _bad(spec, f"'{value}' must be a positive whole count or a positive duration")
-            out.append(Injection(kind, at_s, frames=int(amount)) if unit == "" else
-                       Injection(kind, at_s, duration_s=amount))
+            out.append(
+                Injection(kind, at_s, frames=int(amount)) if unit == "" else Injection(kind, at_s, duration_s=amount)
+            )
         elif takes == "stroke":
             amount, _ = _number(spec, value, {"mm": M_PER_MM}, "a stroke step in mm (20mm)")
             out.append(Injection(kind, at_s, stroke_m=amount))

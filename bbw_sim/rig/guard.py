@@ -76,8 +76,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .protocol import FaultCode, MotorCommand
-from .protocol.senders import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES,  # noqa: F401 - R2/R3
-                               RATE_WINDOW_PERIODS, SenderWatch)
+from .protocol.senders import BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES, RATE_WINDOW_PERIODS, SenderWatch  # noqa: F401 - R2/R3
 
 #: The frames only the rig sends: one of them that the rig did not send is a second sender (R2).
 RIG_SENT_FRAMES = ("PedalState", "MotorFeedback", "RigFault", "RigStatus")
@@ -96,7 +95,7 @@ class RigLimits:
     watchdog_s: float  # s
 
     @classmethod
-    def from_plant(cls, plant: Any) -> "RigLimits":
+    def from_plant(cls, plant: Any) -> RigLimits:
         return cls(plant.torque_limit_nm, plant.pull_limit_nm, plant.max_slew_nm_per_s, plant.watchdog_s)
 
 
@@ -151,8 +150,13 @@ class CommandGuard:
     # ------------------------------------------------------------------ per frame
     def _exit_frame(self, f: Any) -> bool:
         """R2: a disable frame of the locked session (its rate does not count, see the module doc)."""
-        return (type(f) is MotorCommand and not f.enable and f.torque_nm == 0.0 and self.session is not None
-                and f.session == self.session)
+        return (
+            type(f) is MotorCommand
+            and not f.enable
+            and f.torque_nm == 0.0
+            and self.session is not None
+            and f.session == self.session
+        )
 
     def receive(self, msg: Any, now: float) -> Any:
         """Validate one received frame (R1) and note the signs R2/R3 look for; returns the decoded frame."""
@@ -233,8 +237,15 @@ class CommandGuard:
         if fresh and self.watchdog:
             self.watchdog = False
         cmd = self.last_cmd
-        if self.latched and fresh and self.seen_disable and cmd is not None and cmd.enable \
-                and not self._raised and self.session != self.refused_session:
+        if (
+            self.latched
+            and fresh
+            and self.seen_disable
+            and cmd is not None
+            and cmd.enable
+            and not self._raised
+            and self.session != self.refused_session
+        ):
             self.latched = False  # R6: enable=0 then enable=1, and no fault raised in this tick
             self.refused_session = None
             self._events.cleared.append(self.code)
@@ -277,5 +288,4 @@ class CommandGuard:
     def applying(self) -> bool:
         """PedalState.motor_enabled: the drive applies the commanded torque."""
         cmd = self.last_cmd
-        return (cmd is not None and bool(cmd.enable) and not self.latched
-                and not self.watchdog)
+        return cmd is not None and bool(cmd.enable) and not self.latched and not self.watchdog

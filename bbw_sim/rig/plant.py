@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import RigError
-from ..io.rtlog import RealtimeLog
 from ..io.files import write_new
+from ..io.rtlog import RealtimeLog
 from ..phases import Phase
 from ..rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, RealtimeOptions
 from ..trial import PlantCore, SimConfig, TrialSpec
@@ -54,9 +54,19 @@ from .protocol.senders import EchoMemory
 #: The plant's log: the truth beside what the rig reports (``pedal_stroke_m`` and ``pad_force_n`` are the
 #: mechanics', ``reported_*`` what PedalState carries), and the injected faults active
 #: (:data:`bbw_sim.rig.faults.BITS`, summed)
-PLANT_COLUMNS = ("t_s", "torque_applied_nm", "torque_commanded_nm", "command_age_s", "pedal_stroke_m",
-                 "pad_force_n", "cns_command_m", "watchdog_fault", "reported_stroke_m", "reported_force_n",
-                 "injected")
+PLANT_COLUMNS = (
+    "t_s",
+    "torque_applied_nm",
+    "torque_commanded_nm",
+    "command_age_s",
+    "pedal_stroke_m",
+    "pad_force_n",
+    "cns_command_m",
+    "watchdog_fault",
+    "reported_stroke_m",
+    "reported_force_n",
+    "injected",
+)
 # The PedalState ranges, the fault repeat period and the RigStatus period are the DBC's
 # (proto.signal_range, proto.period_s): never retyped here.
 MOTOR_TEMPERATURE_C = 40.0  # degC, the virtual motor's (constant) temperature
@@ -179,21 +189,46 @@ class VirtualRig:
         counter = self.proto.next_counter("PedalState")
         # fault: the rig holds torque off because of a fault (latched, or commands stale);
         # motor_enabled: the drive applies the command; rig_ok: it can apply torque at all (hw/README.md)
-        msg = self.proto.encode_pedal_state(x, force, rig_ok=not estop, end_stop=end_stop, estop_pressed=estop,
-                                            motor_enabled=g.applying, fault=g.fault_active)
+        msg = self.proto.encode_pedal_state(
+            x,
+            force,
+            rig_ok=not estop,
+            end_stop=end_stop,
+            estop_pressed=estop,
+            motor_enabled=g.applying,
+            fault=g.fault_active,
+        )
         fb = self.proto.encode_motor_feedback(self.torque_nm, g.applied_counter, g.session or 0)
         states = inj.pedal_state(msg, counter)
         msg, self.pending_counter = states[-1] if states else (None, counter)
         fbs = inj.feedback(fb)
-        row = (t, self.torque_nm, cmd.torque_nm if cmd is not None else math.nan,
-               age if math.isfinite(age) else math.nan, stroke, s.contact_force_n, self.core.x0_m,
-               1.0 if g.watchdog else 0.0, x, force, float(inj.bits))
+        row = (
+            t,
+            self.torque_nm,
+            cmd.torque_nm if cmd is not None else math.nan,
+            age if math.isfinite(age) else math.nan,
+            stroke,
+            s.contact_force_n,
+            self.core.x0_m,
+            1.0 if g.watchdog else 0.0,
+            x,
+            force,
+            float(inj.bits),
+        )
         return msg, (fbs[0] if fbs else None), row
 
 
-def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: float | None = None,
-              log_dir: str | Path | None = None, stats_path: str | Path | None = None,
-              fifo: bool = True, exit_with_parent: bool = False, injections: tuple[Injection, ...] = ()) -> int:
+def run_plant(
+    cfg: SimConfig,
+    spec: TrialSpec,
+    rig_path: str | Path,
+    seconds: float | None = None,
+    log_dir: str | Path | None = None,
+    stats_path: str | Path | None = None,
+    fifo: bool = True,
+    exit_with_parent: bool = False,
+    injections: tuple[Injection, ...] = (),
+) -> int:
     rig = cfg.rig
     proto = load_protocol(cfg, node=NODE_RIG)
     plant_ids = proto.receiver().frame_ids
@@ -203,10 +238,14 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
     plant = VirtualRig(cfg, spec, proto, injections)
     log = RealtimeLog(log_dir, stem="plant", columns=PLANT_COLUMNS) if log_dir else None
     clock = MonotonicClock()
-    sched = RateScheduler(clock, rate,
-                          realtime=RealtimeOptions(fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
-                                                   cpus=None if cfg.plant.loop_cpu is None
-                                                   else frozenset({cfg.plant.loop_cpu})))
+    sched = RateScheduler(
+        clock,
+        rate,
+        realtime=RealtimeOptions(
+            fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
+            cpus=None if cfg.plant.loop_cpu is None else frozenset({cfg.plant.loop_cpu}),
+        ),
+    )
     status_every = max(1, int(round(proto.period_s("RigStatus") * rate)))
     fault_every = max(1, int(round(proto.period_s("RigFault") * rate)))
     k = [0]
@@ -289,8 +328,7 @@ def run_plant(cfg: SimConfig, spec: TrialSpec, rig_path: str | Path, seconds: fl
             }
             write_new(stats_path, json.dumps(stats, default=float, indent=1), "--stats")
     if log_failed:
-        raise RigError(f"the plant's log in {log_dir} is incomplete: {log_failed[0]} (the plant stopped; "
-                       f"torque off)")
+        raise RigError(f"the plant's log in {log_dir} is incomplete: {log_failed[0]} (the plant stopped; torque off)")
     return 0
 
 

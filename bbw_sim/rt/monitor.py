@@ -22,10 +22,7 @@ The numbers mean nothing to this module: the live driver defines the codes of
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-import os
 import struct
-import time
 from typing import NamedTuple
 
 from .seqlock import SeqlockArray

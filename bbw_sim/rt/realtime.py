@@ -105,10 +105,7 @@ class RealtimeSetup:
         gc.freeze()
         gc.disable()
         self._undo.append(("gc", (was_enabled, frozen_before)))
-        self._ok(
-            f"gc: collected {collected} objects, froze {gc.get_freeze_count()}, "
-            "disabled during the loop"
-        )
+        self._ok(f"gc: collected {collected} objects, froze {gc.get_freeze_count()}, disabled during the loop")
 
     def _mlock(self) -> None:
         if not sys.platform.startswith("linux"):
@@ -151,7 +148,7 @@ class RealtimeSetup:
         self._ok(f"SCHED_FIFO priority {prio}: on (calling thread, reset on fork)")
 
     # ------------------------------------------------------------------ protocol
-    def __enter__(self) -> "RealtimeSetup":
+    def __enter__(self) -> RealtimeSetup:
         opts = self.options
         try:
             if opts.manage_gc:

@@ -78,9 +78,9 @@ RATE_RATIO_TOLERANCE = 1e-9
 class _StopType:
     """Type of :data:`STOP`."""
 
-    _instance: "_StopType | None" = None
+    _instance: _StopType | None = None
 
-    def __new__(cls) -> "_StopType":
+    def __new__(cls) -> _StopType:
         if cls._instance is None:
             cls._instance = super().__new__(cls)
         return cls._instance

@@ -12,15 +12,22 @@ from __future__ import annotations
 
 import os
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 _yield_cpu = getattr(os, "sched_yield", lambda: time.sleep(0))
 #: Byte offset of the values after the sequence slot.
 VALUES_OFFSET = 8
 
 
-def read_consistent(seq_view: Any, buf: Any, unpack_from: Callable[[Any, int], tuple], timeout_s: float,
-                    spins_per_yield: int, min_spins: int) -> tuple[int, tuple | None]:
+def read_consistent(
+    seq_view: Any,
+    buf: Any,
+    unpack_from: Callable[[Any, int], tuple],
+    timeout_s: float,
+    spins_per_yield: int,
+    min_spins: int,
+) -> tuple[int, tuple | None]:
     """``(sequence, values)``: ``(0, None)`` before the first write, ``(-1, None)`` after giving up."""
     deadline = 0.0
     spins = 0
@@ -82,5 +89,6 @@ class SeqlockArray:
         self._seq = seq + 1
 
     def _read(self) -> tuple[int, tuple | None]:
-        return read_consistent(self._seq_view, self._buf, self._unpack_from, self.READ_TIMEOUT_S,
-                               self._SPINS_PER_YIELD, self._MIN_SPINS)
+        return read_consistent(
+            self._seq_view, self._buf, self._unpack_from, self.READ_TIMEOUT_S, self._SPINS_PER_YIELD, self._MIN_SPINS
+        )

@@ -128,8 +128,7 @@ class TimingStats:
             f"{s['compute_overruns']} compute > period  ->  {s['overruns_per_10k']:.2f} per 10^4 ticks",
             "lateness us: p50 {lateness_p50_us:.1f}  p99 {lateness_p99_us:.1f}  "
             "p99.9 {lateness_p99_9_us:.1f}  max {lateness_max_us:.1f}".format(**s),
-            "compute  us: p50 {compute_p50_us:.1f}  p99 {compute_p99_us:.1f}  "
-            "max {compute_max_us:.1f}".format(**s),
+            "compute  us: p50 {compute_p50_us:.1f}  p99 {compute_p99_us:.1f}  max {compute_max_us:.1f}".format(**s),
         ]
         if self.ticks_missed:
             lines.append(f"worst resync: {s['resync_lateness_max_us']:.1f} us behind schedule")

@@ -30,9 +30,10 @@ real subject ends practice itself by pressing continue when it feels ready.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, TYPE_CHECKING, Annotated, Callable, Sequence
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import numpy as np
 from pydantic import Field, field_validator
@@ -150,8 +151,10 @@ class Protocol(_Strict):
 def packaged_protocol(name: str) -> Path:
     """The packaged protocol file of a short name (``park2005``)."""
     if name not in PROTOCOL_NAMES:
-        raise UserError(f"no packaged protocol '{name}'; packaged: {', '.join(PROTOCOL_NAMES)} "
-                        f"(or give the path to a protocol file)")
+        raise UserError(
+            f"no packaged protocol '{name}'; packaged: {', '.join(PROTOCOL_NAMES)} "
+            f"(or give the path to a protocol file)"
+        )
     return default_path(SCENARIO_SUBDIR, PROTOCOL_NAMES[name])
 
 
@@ -162,35 +165,45 @@ def resolve_protocol(text: str) -> Path:
         return packaged_protocol(s)
     p = Path(s).expanduser()
     if not p.exists():
-        raise UserError(f"protocol '{s}' is neither a packaged protocol ({', '.join(PROTOCOL_NAMES)}) "
-                        f"nor an existing file")
+        raise UserError(
+            f"protocol '{s}' is neither a packaged protocol ({', '.join(PROTOCOL_NAMES)}) nor an existing file"
+        )
     return p
 
 
-def _check_block(path: Path, key: str, what: str, models: list[int], situations: list[str],
-                 cfg: "SimConfig") -> None:
+def _check_block(path: Path, key: str, what: str, models: list[int], situations: list[str], cfg: SimConfig) -> None:
     known_models = cfg.models.models
     known_situations = cfg.scenario.situations
     models_file = cfg.files.get("models", "models.yaml")
     scenario_file = cfg.files.get("scenario", "the scenario")
     for j, m in enumerate(models):
         if m not in known_models:
-            raise ConfigError(path, f"{key}.models.{j}", m,
-                              f"{what} names an unknown model; models in {models_file}: "
-                              f"{', '.join(map(str, sorted(known_models)))}")
+            raise ConfigError(
+                path,
+                f"{key}.models.{j}",
+                m,
+                f"{what} names an unknown model; models in {models_file}: {', '.join(map(str, sorted(known_models)))}",
+            )
     for j, s in enumerate(situations):
         if s not in known_situations:
-            raise ConfigError(path, f"{key}.situations.{j}", s,
-                              f"{what} names an unknown situation; situations in {scenario_file}: "
-                              f"{', '.join(known_situations)}")
+            raise ConfigError(
+                path,
+                f"{key}.situations.{j}",
+                s,
+                f"{what} names an unknown situation; situations in {scenario_file}: {', '.join(known_situations)}",
+            )
         lead = known_situations[s].lead
         if lead not in LEADS:
-            raise ConfigError(path, f"{key}.situations.{j}", s,
-                              f"{what}: situation '{s}' has lead behaviour '{lead}' in {scenario_file}, "
-                              f"which the situation-adaptation score cannot rate (it needs {' or '.join(LEADS)})")
+            raise ConfigError(
+                path,
+                f"{key}.situations.{j}",
+                s,
+                f"{what}: situation '{s}' has lead behaviour '{lead}' in {scenario_file}, "
+                f"which the situation-adaptation score cannot rate (it needs {' or '.join(LEADS)})",
+            )
 
 
-def check_protocol(protocol: Protocol, cfg: "SimConfig", path: str | Path = "<protocol>") -> Protocol:
+def check_protocol(protocol: Protocol, cfg: SimConfig, path: str | Path = "<protocol>") -> Protocol:
     """Check every model and situation ``protocol`` names against the run's config."""
     p = Path(path)
     _check_block(p, PRACTICE, "the practice block", protocol.practice.models, protocol.practice.situations, cfg)
@@ -199,7 +212,7 @@ def check_protocol(protocol: Protocol, cfg: "SimConfig", path: str | Path = "<pr
     return protocol
 
 
-def load_protocol(path: str | Path, cfg: "SimConfig") -> Protocol:
+def load_protocol(path: str | Path, cfg: SimConfig) -> Protocol:
     """Read, validate and cross-check a protocol file; any problem is one ConfigError line."""
     p = Path(path)
     return check_protocol(validate(Protocol, read_yaml(p), p), cfg, p)
@@ -257,8 +270,11 @@ def plan(protocol: Protocol, session_seed: int, practice_trials: int | None = No
     """
     seed = _check_count(session_seed, "session seed", 0, SEED_LIMIT)
     pr = protocol.practice
-    n_practice = pr.simulated_trials if practice_trials is None else \
-        _check_count(practice_trials, "number of practice trials", 0, MAX_PRACTICE_TRIALS + 1)
+    n_practice = (
+        pr.simulated_trials
+        if practice_trials is None
+        else _check_count(practice_trials, "number of practice trials", 0, MAX_PRACTICE_TRIALS + 1)
+    )
     used: set[int] = set()
     out: list[PlannedTrial] = []
 
@@ -290,9 +306,9 @@ def breaks_after(trials: Sequence[PlannedTrial]) -> frozenset[int]:
     return frozenset(ends[:-1])
 
 
-def estimated_duration_s(trials: Sequence[PlannedTrial], trial_s: Callable[[PlannedTrial], float],
-                         estimate: Estimate) -> float:
+def estimated_duration_s(
+    trials: Sequence[PlannedTrial], trial_s: Callable[[PlannedTrial], float], estimate: Estimate
+) -> float:
     """s, the real time ``trials`` take (breaks not counted): each trial's simulated time
     ``trial_s(trial)`` plus ``estimate.trial_setup_s`` and, where asked, ``estimate.rating_prompt_s``."""
-    return sum(trial_s(t) + estimate.trial_setup_s + (estimate.rating_prompt_s if t.ask_road else 0.0)
-               for t in trials)
+    return sum(trial_s(t) + estimate.trial_setup_s + (estimate.rating_prompt_s if t.ask_road else 0.0) for t in trials)

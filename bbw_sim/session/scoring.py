@@ -60,8 +60,9 @@ Our decisions where the paper is silent (each also in :func:`adaptation_score`):
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from enum import IntEnum
-from typing import Any, Mapping
+from typing import Any
 
 #: points, a correct road-condition estimate given with certainty (sec. 4.3: "Correct with
 #: certainty: +2 points"); an incorrect certain one scores minus this.
@@ -126,8 +127,14 @@ def _finite(x: float | None) -> float | None:
     return None if math.isnan(x) else x
 
 
-def adaptation_score(lead: str, stop_gap_m: float | None, initial_headway_m: float, collided: bool,
-                     collision_speed_m_s: float | None, stopped: bool) -> float:
+def adaptation_score(
+    lead: str,
+    stop_gap_m: float | None,
+    initial_headway_m: float,
+    collided: bool,
+    collision_speed_m_s: float | None,
+    stopped: bool,
+) -> float:
     """The situation-adaptation rate of one trial (sec. 4.3), from 0 to 2 points.
 
     * ``lead``: the lead car's behaviour, ``"gentle"`` or ``"emergency"``;
@@ -177,5 +184,6 @@ def adaptation_from_summary(lead: str, summary: Mapping[str, Any], initial_headw
     outcome = summary.get("outcome")
     collided = outcome == "collision"
     stopped = outcome == "stopped" or (collided and _finite(summary.get("stop_gap_m")) is not None)
-    return adaptation_score(lead, summary.get("stop_gap_m"), initial_headway_m, collided,
-                            summary.get("collision_speed_m_s"), stopped)
+    return adaptation_score(
+        lead, summary.get("stop_gap_m"), initial_headway_m, collided, summary.get("collision_speed_m_s"), stopped
+    )

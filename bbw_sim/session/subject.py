@@ -87,8 +87,9 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -119,8 +120,9 @@ def _column(rows: Mapping[str, np.ndarray], name: str) -> np.ndarray:
     return np.asarray(rows[name], dtype=float)
 
 
-def _binned(x: np.ndarray, y: np.ndarray, mask: np.ndarray, edges: np.ndarray, dt: float,
-            min_s: float) -> tuple[np.ndarray, np.ndarray]:
+def _binned(
+    x: np.ndarray, y: np.ndarray, mask: np.ndarray, edges: np.ndarray, dt: float, min_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Median of ``y`` and time spent, per stroke bin, over the samples in ``mask``."""
     nb = len(edges) - 1
     med = np.full(nb, np.nan)
@@ -144,7 +146,7 @@ def _band_filter(lo_hz: float, hi_hz: float, fs_hz: float) -> np.ndarray:
     return signal.butter(2, [lo_hz, hi_hz], btype="bandpass", fs=fs_hz, output="sos")
 
 
-def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: "RoadJudgement") -> float:
+def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: RoadJudgement) -> float:
     from scipy import signal
 
     fs = 1.0 / dt
@@ -156,9 +158,9 @@ def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: "Road
     sos = _band_filter(float(lo), float(hi), fs)
     band = signal.sosfiltfilt(sos, np.where(np.isfinite(force), force, 0.0))
     m = len(force) // n_win  # whole windows, one per row
-    held = pressed[:m * n_win].reshape(m, n_win).all(axis=1)
-    means = force[:m * n_win].reshape(m, n_win)[held].mean(axis=1)
-    power = (band[:m * n_win].reshape(m, n_win)[held] ** 2).mean(axis=1)
+    held = pressed[: m * n_win].reshape(m, n_win).all(axis=1)
+    means = force[: m * n_win].reshape(m, n_win)[held].mean(axis=1)
+    power = (band[: m * n_win].reshape(m, n_win)[held] ** 2).mean(axis=1)
     ratios = [2.0 * math.sqrt(2.0) * math.sqrt(float(pw)) / float(mean) for mean, pw in zip(means, power) if mean > 0]
     k = int(math.ceil(p.pulsation_min_s / (n_win * dt)))
     if len(ratios) < k:
@@ -166,7 +168,7 @@ def _pulsation_ratio(force: np.ndarray, pressed: np.ndarray, dt: float, p: "Road
     return float(np.sort(ratios)[-k])  # the level the pulsation kept in at least k windows
 
 
-def trial_evidence(rows: Mapping[str, np.ndarray], params: "RoadJudgement") -> Evidence:
+def trial_evidence(rows: Mapping[str, np.ndarray], params: RoadJudgement) -> Evidence:
     """The cues of one trial from its log rows (a dict of arrays, as :func:`bbw_sim.io.triallog.read_rows`
     gives, or the :class:`~bbw_sim.trial.LogRow` columns).  Reads only what the subject can perceive."""
     p = params
@@ -196,13 +198,19 @@ def trial_evidence(rows: Mapping[str, np.ndarray], params: "RoadJudgement") -> E
     h = max(1, int(round(0.5 * p.decel_window_s / dt)))
     decel = np.full(len(v), np.nan)
     if len(v) > 2 * h:
-        decel[h:-h] = -(v[2 * h:] - v[:-2 * h]) / (t[2 * h:] - t[:-2 * h])
+        decel[h:-h] = -(v[2 * h :] - v[: -2 * h]) / (t[2 * h :] - t[: -2 * h])
     moving = held & (v > p.min_speed_m_s) & np.isfinite(decel)
     d_med, d_time = _binned(x, decel, moving, edges, dt, p.min_bin_time_s)
 
     puls = _pulsation_ratio(force, pressed, dt, p)
-    return Evidence(centres, tuple(map(float, f_med)), tuple(map(float, f_time)),
-                    tuple(map(float, d_med)), tuple(map(float, d_time)), puls)
+    return Evidence(
+        centres,
+        tuple(map(float, f_med)),
+        tuple(map(float, f_time)),
+        tuple(map(float, d_med)),
+        tuple(map(float, d_time)),
+        puls,
+    )
 
 
 def _log_evidence(values: np.ndarray, weights: np.ndarray, stroke: np.ndarray, ref: np.ndarray) -> float | None:
@@ -226,7 +234,7 @@ class RoadJudge:
 
     ``rng`` draws the perception noise (seed it from the session's seed)."""
 
-    params: "RoadJudgement"
+    params: RoadJudgement
     rng: np.random.Generator
     _force: list[np.ndarray] = field(default_factory=list, repr=False)
     _decel: list[np.ndarray] = field(default_factory=list, repr=False)
@@ -270,15 +278,17 @@ class RoadJudge:
         nb = len(stroke)
         out: dict[str, float] = {}
         for name, trials, rule, values, weights, weber in (
-                ("force", self._force, "median", evidence.force_n, evidence.force_s, p.stiffness_weber_fraction),
-                ("decel", self._decel, "midrange", evidence.decel_m_s2, evidence.decel_s, p.decel_weber_fraction)):
+            ("force", self._force, "median", evidence.force_n, evidence.force_s, p.stiffness_weber_fraction),
+            ("decel", self._decel, "midrange", evidence.decel_m_s2, evidence.decel_s, p.decel_weber_fraction),
+        ):
             ref = self._refs.get((name, nb))
             if ref is None:
                 ref = self._refs[(name, nb)] = self._reference(trials, nb, rule)
             e = _log_evidence(np.asarray(values, float), np.asarray(weights, float), stroke, ref)
             out[name] = 0.0 if e is None else e / self._sigma(weber) + float(self.rng.standard_normal())
         out["pulsation"] = evidence.pulsation_ratio * math.exp(
-            self._sigma(p.force_weber_fraction) * self.rng.standard_normal())
+            self._sigma(p.force_weber_fraction) * self.rng.standard_normal()
+        )
         return out
 
     def wet_evidence(self, evidence: Evidence) -> float:

@@ -14,16 +14,26 @@ import shutil
 import socket
 import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from ..errors import UserError
 from ..io.files import fsync_folder
 from ..io.session import STATUS_COMPLETE
 from ..trial import SimConfig
-from .files import (DEFAULT_ROWS_NAME, SESSION_LABEL, SESSIONS, STAGING, STOP_FILE, TOKEN_FILE, finished,
-                    logged_rows, session_status)
+from .files import (
+    DEFAULT_ROWS_NAME,
+    SESSION_LABEL,
+    SESSIONS,
+    STAGING,
+    STOP_FILE,
+    TOKEN_FILE,
+    finished,
+    logged_rows,
+    session_status,
+)
 from .subjects import StudySubject
 
 
@@ -99,9 +109,18 @@ def run_subject(job: ChunkJob, subject: StudySubject) -> SubjectResult:
             curves[row["folder"]] = fig12_curve(pp)
 
     if status != STATUS_COMPLETE:
-        rc = run_session(job.cfg, subject=subject.label, protocol=job.protocol, out=root, seed=subject.seed,
-                         resume=status is not None, driver=subject.index, quiet=True, rows_name=job.rows_name,
-                         on_trial=keep_curve)
+        rc = run_session(
+            job.cfg,
+            subject=subject.label,
+            protocol=job.protocol,
+            out=root,
+            seed=subject.seed,
+            resume=status is not None,
+            driver=subject.index,
+            quiet=True,
+            rows_name=job.rows_name,
+            on_trial=keep_curve,
+        )
         if rc != 0:
             return SubjectResult(subject.label, "stopped", host=host)
     trials, rows = logged_rows(ses)
@@ -109,8 +128,16 @@ def run_subject(job: ChunkJob, subject: StudySubject) -> SubjectResult:
     os.replace(root / f"sub-{subject.label}", target)  # the subject is finished from here on
     fsync_folder(target.parent)
     shutil.rmtree(root, ignore_errors=True)
-    return SubjectResult(subject.label, "done", trials, rows - before, time.process_time() - cpu0,
-                         time.monotonic() - wall0, host, curves=curves)
+    return SubjectResult(
+        subject.label,
+        "done",
+        trials,
+        rows - before,
+        time.process_time() - cpu0,
+        time.monotonic() - wall0,
+        host,
+        curves=curves,
+    )
 
 
 @contextlib.contextmanager
@@ -143,10 +170,17 @@ def run_chunk(job: ChunkJob) -> list[SubjectResult]:
     except OSError:
         token = None
     if token != job.token:
-        return [SubjectResult(s.label, "error", host=socket.gethostname(),
-                              error=f"worker {socket.gethostname()} does not see the study's --out {out} (its token "
-                                    f"is not there): on a cluster --out must be a folder every worker mounts at "
-                                    f"the same path") for s in job.subjects]
+        return [
+            SubjectResult(
+                s.label,
+                "error",
+                host=socket.gethostname(),
+                error=f"worker {socket.gethostname()} does not see the study's --out {out} (its token "
+                f"is not there): on a cluster --out must be a folder every worker mounts at "
+                f"the same path",
+            )
+            for s in job.subjects
+        ]
     with _one_chunk_at_a_time(), quiet_output(), _small_pages():  # in that order: the lock first, in a Dask thread
         for s in job.subjects:
             if (out / STOP_FILE).exists():

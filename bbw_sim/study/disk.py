@@ -24,13 +24,16 @@ def subject_log_bytes(cfg: SimConfig, trials: int, rows_name: str = DEFAULT_ROWS
     """B, the estimated logs of one subject's session of ``trials`` trials, its rows in ``rows_name`` files
     (typical, not a bound: each trial still checks for room for its worst case before it starts)."""
     trial_s = min(TYPICAL_TRIAL_S, cfg.scenario.max_trial_s)
-    per_trial = (len(COLUMNS) * row_writer(rows_name).typical_bytes_per_value * (cfg.control_rate_hz * trial_s + 1)
-                 + TRIAL_FILES_BYTES)
+    per_trial = (
+        len(COLUMNS) * row_writer(rows_name).typical_bytes_per_value * (cfg.control_rate_hz * trial_s + 1)
+        + TRIAL_FILES_BYTES
+    )
     return int(trials * per_trial + SESSION_FILES_BYTES)
 
 
-def check_disk(out: Path, cfg: SimConfig, trials: int, subjects_left: int, subjects: int,
-               rows_name: str = DEFAULT_ROWS_NAME) -> int:
+def check_disk(
+    out: Path, cfg: SimConfig, trials: int, subjects_left: int, subjects: int, rows_name: str = DEFAULT_ROWS_NAME
+) -> int:
     """Refuse, in one line, a study whose logs (estimated) do not fit on the disk of ``out`` (times the
     free-space margin, bbw_sim.io.diskspace); the estimate in bytes."""
     need = subject_log_bytes(cfg, trials, rows_name) * subjects_left
@@ -42,9 +45,11 @@ def check_disk(out: Path, cfg: SimConfig, trials: int, subjects_left: int, subje
     except OSError as exc:
         raise UserError(f"cannot see the free space for {out}: {exc.strerror}") from None
     if need * m > free:
-        raise UserError(f"a study of {subjects} drivers x {trials} trials writes about {size_text(need)} of logs "
-                        f"({subjects_left} drivers to run, x{m:g} margin: {size_text(need * m)}); {out} has "
-                        f"{size_text(free)} free: choose fewer drivers or another --out")
+        raise UserError(
+            f"a study of {subjects} drivers x {trials} trials writes about {size_text(need)} of logs "
+            f"({subjects_left} drivers to run, x{m:g} margin: {size_text(need * m)}); {out} has "
+            f"{size_text(free)} free: choose fewer drivers or another --out"
+        )
     return need
 
 

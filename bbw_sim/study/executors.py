@@ -16,10 +16,11 @@ import os
 import re
 import signal
 import threading
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .. import console
 from ..errors import UserError
@@ -42,8 +43,9 @@ Report = Callable[[list[SubjectResult]], None]
 def check_dask_address(dask: str | None) -> None:
     """Refuse, in one line, a --dask that is neither ``local`` nor a scheduler address."""
     if dask is not None and dask != "local" and not DASK_ADDRESS.fullmatch(dask):
-        raise UserError(f"--dask {dask!r}: 'local' (a LocalCluster on this machine) or a scheduler address such as "
-                        f"tcp://HOST:8786")
+        raise UserError(
+            f"--dask {dask!r}: 'local' (a LocalCluster on this machine) or a scheduler address such as tcp://HOST:8786"
+        )
 
 
 def _pool_worker_init(parent: int) -> None:
@@ -104,8 +106,9 @@ def _prefetch_analysis() -> None:
 def _submitted(ctx: Any, workers: int, jobs: Sequence[ChunkJob]) -> tuple[ProcessPoolExecutor, dict[Future, ChunkJob]]:
     """A pool of ``workers`` processes made with ``ctx``, and its futures of ``jobs``; a pool whose workers
     could not be made is shut down before the error propagates."""
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_pool_worker_init,
-                             initargs=(os.getpid(),))
+    ex = ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_pool_worker_init, initargs=(os.getpid(),)
+    )
     try:
         return ex, {ex.submit(run_chunk, j): j for j in jobs}
     except BaseException:
@@ -164,10 +167,14 @@ def run_pool(jobs: Sequence[ChunkJob], workers: int, report: Report) -> None:
         ex.shutdown(wait=True, cancel_futures=True)
         if not left or stop:
             return
-        console.warn(f"a worker process died; the chunks not finished (drivers "
-                     f"{', '.join(s.label for j in left for s in j.subjects)}) run again in a new pool")
-    raise UserError(f"worker processes died {MAX_POOL_RESTARTS + 1} times; the finished drivers are kept: "
-                    f"run the same command again to go on")
+        console.warn(
+            f"a worker process died; the chunks not finished (drivers "
+            f"{', '.join(s.label for j in left for s in j.subjects)}) run again in a new pool"
+        )
+    raise UserError(
+        f"worker processes died {MAX_POOL_RESTARTS + 1} times; the finished drivers are kept: "
+        f"run the same command again to go on"
+    )
 
 
 def dask_client(address: str, workers: int) -> tuple[Any, Any]:
@@ -184,14 +191,21 @@ def dask_client(address: str, workers: int) -> tuple[Any, Any]:
     quiet.setLevel(logging.CRITICAL)
     try:
         if address == "local":
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
             return Client(cluster), cluster
         return Client(address, timeout=DASK_CONNECT_TIMEOUT_S), None
     except (OSError, TimeoutError) as exc:
-        raise UserError(f"--dask {address}: no Dask scheduler answers there within {DASK_CONNECT_TIMEOUT_S:g} s "
-                        f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); start one with "
-                        f"'dask scheduler' (README 'A study on a Dask cluster')") from None
+        raise UserError(
+            f"--dask {address}: no Dask scheduler answers there within {DASK_CONNECT_TIMEOUT_S:g} s "
+            f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); start one with "
+            f"'dask scheduler' (README 'A study on a Dask cluster')"
+        ) from None
     finally:
         quiet.setLevel(level)
 
@@ -201,16 +215,20 @@ def run_dask(jobs: Sequence[ChunkJob], client: Any, report: Report) -> None:
     is lost is re-run by the scheduler)."""
     from distributed import as_completed
 
-    futures = [client.submit(run_chunk, j, pure=False, retries=DASK_RETRIES, key=f"bbw-study-{j.token}-{i}")
-               for i, j in enumerate(jobs)]
+    futures = [
+        client.submit(run_chunk, j, pure=False, retries=DASK_RETRIES, key=f"bbw-study-{j.token}-{i}")
+        for i, j in enumerate(jobs)
+    ]
     try:
         for f in as_completed(futures):
             try:
                 rs = f.result()
             except Exception as exc:  # KilledWorker (a chunk's worker lost too often), or a bug
-                raise UserError(f"a chunk failed on the Dask cluster: {type(exc).__name__}: "
-                                f"{str(exc).splitlines()[0] if str(exc) else ''}; the finished drivers are "
-                                f"kept: run the same command again to go on") from None
+                raise UserError(
+                    f"a chunk failed on the Dask cluster: {type(exc).__name__}: "
+                    f"{str(exc).splitlines()[0] if str(exc) else ''}; the finished drivers are "
+                    f"kept: run the same command again to go on"
+                ) from None
             report(rs)
             if any(r.status in ("stopped", "error") for r in rs):
                 request_stop(jobs)  # a chunk still running starts no further subject

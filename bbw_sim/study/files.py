@@ -93,18 +93,30 @@ def write_manifest(out: Path, info: dict[str, Any]) -> None:
     write_atomic(out / STUDY_JSON, json.dumps(info, indent=1) + "\n")
 
 
-def manifest_of(cfg: SimConfig, subjects: list[StudySubject], seed: int, proto_path: Path, vary: Path | None,
-                overrides: dict[str, Any]) -> dict[str, Any]:
+def manifest_of(
+    cfg: SimConfig,
+    subjects: list[StudySubject],
+    seed: int,
+    proto_path: Path,
+    vary: Path | None,
+    overrides: dict[str, Any],
+) -> dict[str, Any]:
     """A new study's study.json (without its row format, start time and status)."""
-    return {"drivers": len(subjects), "seed": seed, "protocol": str(proto_path),
-            "protocol_sha256": sha256_file(proto_path),
-            "vary": None if vary is None else str(vary), "vary_sha256": None if vary is None else sha256_file(vary),
-            "vary_overrides": overrides, "bbw_sim_version": __version__,
-            "config_resolved_sha256": hashlib.sha256(json.dumps(cfg.resolved, sort_keys=True).encode()).hexdigest(),
-            "config_sha256": cfg.digest,
-            "driver_seeding": "SeedSequence(seed).spawn(drivers)[k].generate_state(2, uint64): session seed = "
-                              "word 0 >> 1, driver index = word 1 % (2^31 - 1) + 1 (bbw_sim/study/subjects.py)",
-            "subjects": [{"subject": s.label, "simulated_driver": s.index, "session_seed": s.seed} for s in subjects]}
+    return {
+        "drivers": len(subjects),
+        "seed": seed,
+        "protocol": str(proto_path),
+        "protocol_sha256": sha256_file(proto_path),
+        "vary": None if vary is None else str(vary),
+        "vary_sha256": None if vary is None else sha256_file(vary),
+        "vary_overrides": overrides,
+        "bbw_sim_version": __version__,
+        "config_resolved_sha256": hashlib.sha256(json.dumps(cfg.resolved, sort_keys=True).encode()).hexdigest(),
+        "config_sha256": cfg.digest,
+        "driver_seeding": "SeedSequence(seed).spawn(drivers)[k].generate_state(2, uint64): session seed = "
+        "word 0 >> 1, driver index = word 1 % (2^31 - 1) + 1 (bbw_sim/study/subjects.py)",
+        "subjects": [{"subject": s.label, "simulated_driver": s.index, "session_seed": s.seed} for s in subjects],
+    }
 
 
 def open_study(out: Path, manifest: dict[str, Any]) -> tuple[dict[str, Any], bool]:
@@ -117,9 +129,11 @@ def open_study(out: Path, manifest: dict[str, Any]) -> tuple[dict[str, Any], boo
             raise UserError(f"{p} cannot be read ({exc}): not a study folder; choose another --out") from None
         for k in SAME_STUDY_KEYS:
             if old.get(k) != manifest[k]:
-                raise UserError(f"{out} holds another study ({k} {old.get(k)!r}, now {manifest[k]!r}); a study is "
-                                f"resumed only with the same drivers, seed, protocol, config and --vary: choose "
-                                f"another --out")
+                raise UserError(
+                    f"{out} holds another study ({k} {old.get(k)!r}, now {manifest[k]!r}); a study is "
+                    f"resumed only with the same drivers, seed, protocol, config and --vary: choose "
+                    f"another --out"
+                )
         return old, True
     if out.exists() and any(out.iterdir()):
         raise UserError(f"{out} is not empty and holds no study ({STUDY_JSON}); choose a new or empty --out")

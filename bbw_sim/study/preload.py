@@ -29,8 +29,8 @@ def _warm() -> None:
 
     if not jit_enabled():
         return
-    from ..trial import PlantCore, SimCore, TrialSpec
     from ..config import load_config
+    from ..trial import PlantCore, SimCore, TrialSpec
     from ..trial.fastloop import run_compiled
 
     cfg = load_config()

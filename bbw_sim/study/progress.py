@@ -34,7 +34,7 @@ class ProgressWatch:
     @staticmethod
     def _labels(folder: Path, prefix: str) -> list[str]:
         try:
-            return [e.name[len(prefix):] for e in os.scandir(folder) if e.name.startswith(prefix) and e.is_dir()]
+            return [e.name[len(prefix) :] for e in os.scandir(folder) if e.name.startswith(prefix) and e.is_dir()]
         except OSError:
             return []
 
@@ -62,7 +62,7 @@ class ProgressWatch:
             except OSError:
                 continue
 
-    def __enter__(self) -> "ProgressWatch":
+    def __enter__(self) -> ProgressWatch:
         self.poll()
         self._thread.start()
         return self

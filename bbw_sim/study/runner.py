@@ -23,8 +23,9 @@ import secrets
 import shutil
 import time
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from .. import console
 from ..analysis.phaseplane import curve_key
@@ -41,9 +42,25 @@ from . import workers as studyworkers
 from .chunks import ChunkJob, SubjectResult
 from .disk import check_disk
 from .executors import check_dask_address, close_dask, dask_client, run_dask, run_inline, run_pool
-from .files import (ANALYSIS, DEFAULT_ROWS_NAME, PROTOCOL_COPY, SESSIONS, STAGING, STATUS_COMPLETE_STUDY,
-                    STATUS_STOPPED, STOP_FILE, STUDY_JSON, TOKEN_FILE, final_session, finished, log_event, manifest_of,
-                    open_study, prepare_folder, write_manifest)
+from .files import (
+    ANALYSIS,
+    DEFAULT_ROWS_NAME,
+    PROTOCOL_COPY,
+    SESSIONS,
+    STAGING,
+    STATUS_COMPLETE_STUDY,
+    STATUS_STOPPED,
+    STOP_FILE,
+    STUDY_JSON,
+    TOKEN_FILE,
+    final_session,
+    finished,
+    log_event,
+    manifest_of,
+    open_study,
+    prepare_folder,
+    write_manifest,
+)
 from .progress import ProgressWatch, StudyReport
 from .subjects import MAX_STUDY_SUBJECTS, StudySubject, subjects_of
 from .vary import apply_vary
@@ -61,9 +78,21 @@ def start_workers(workers: int | None, dask: str | None) -> None:
         studyworkers.start()
 
 
-def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
-          vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
-          quiet: bool = False, analyse: bool = True, rows_name: str = DEFAULT_ROWS_NAME) -> StudyReport:
+def study(
+    cfg: SimConfig,
+    *,
+    drivers: int,
+    seed: int,
+    out: Path,
+    protocol: str = "park2005",
+    vary: Path | None = None,
+    dask: str | None = None,
+    workers: int | None = None,
+    chunk_size: int = 1,
+    quiet: bool = False,
+    analyse: bool = True,
+    rows_name: str = DEFAULT_ROWS_NAME,
+) -> StudyReport:
     """Run (or resume) the study of ``drivers`` subjects; see the module's docstring.  Refusals are one
     UserError line.  ``rows_name``: the trials' rows file, trial.parquet (the default) or trial.csv."""
     try:
@@ -91,8 +120,9 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     if not (out / STUDY_JSON).is_file():
         check_disk(out, cfg, trials, drivers, drivers, rows_name)  # before anything is drawn or written
     subjects = subjects_of(seed, drivers)
-    info, resumed = open_study(out, manifest_of(cfg, subjects, seed, proto_src, vary, overrides)
-                               | {"row_format": writer.format})
+    info, resumed = open_study(
+        out, manifest_of(cfg, subjects, seed, proto_src, vary, overrides) | {"row_format": writer.format}
+    )
     left = [s for s in subjects if not finished(out, s)]
     where = f"Dask {dask}" if dask is not None else "in-process" if workers == 1 else f"{workers} worker processes"
     rep = StudyReport(out, drivers, trials, workers=workers, where=where, skipped=drivers - len(left))
@@ -105,8 +135,10 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
         (out / STOP_FILE).unlink(missing_ok=True)
         log_event(out, "resume" if resumed else "start", drivers=drivers, seed=seed, left=len(left), where=where)
         _ = (cfg.digest, cfg.resolved)  # computed here: a worker elsewhere reads no config file
-        jobs = [ChunkJob(cfg, str(out), str(out / PROTOCOL_COPY), token, tuple(left[i:i + chunk_size]), rows_name)
-                for i in range(0, len(left), chunk_size)]
+        jobs = [
+            ChunkJob(cfg, str(out), str(out / PROTOCOL_COPY), token, tuple(left[i : i + chunk_size]), rows_name)
+            for i in range(0, len(left), chunk_size)
+        ]
         stopped = _run(out, cfg, subjects, jobs, rep, client, workers, quiet)
     finally:
         if client is not None:
@@ -134,8 +166,16 @@ def study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str =
     return rep
 
 
-def _run(out: Path, cfg: SimConfig, subjects: Sequence[StudySubject], jobs: Sequence[ChunkJob], rep: StudyReport,
-         client: tuple[Any, Any] | None, workers: int, quiet: bool) -> bool:
+def _run(
+    out: Path,
+    cfg: SimConfig,
+    subjects: Sequence[StudySubject],
+    jobs: Sequence[ChunkJob],
+    rep: StudyReport,
+    client: tuple[Any, Any] | None,
+    workers: int,
+    quiet: bool,
+) -> bool:
     """Run the chunks where they go, with the progress display; True if a signal stopped the study."""
     by_label = {s.label: s for s in subjects}
     recorded: set[str] = set()
@@ -166,10 +206,21 @@ def _run(out: Path, cfg: SimConfig, subjects: Sequence[StudySubject], jobs: Sequ
                 rep.cpu_s += r.cpu_s
                 keep_curves(r)
                 participant(by_label[r.label])
-                log_event(out, "driver", subject=r.label, status="done", trials=r.trials, steps=r.steps,
-                          cpu_s=round(r.cpu_s, 3), wall_s=round(r.wall_s, 3), host=r.host)
-                bar.line(f"  sub-{r.label} (driver {by_label[r.label].index}) done: {r.trials} trials, "
-                         f"{r.steps / max(r.wall_s, 1e-9):,.0f} trial-steps/s ({r.host})")
+                log_event(
+                    out,
+                    "driver",
+                    subject=r.label,
+                    status="done",
+                    trials=r.trials,
+                    steps=r.steps,
+                    cpu_s=round(r.cpu_s, 3),
+                    wall_s=round(r.wall_s, 3),
+                    host=r.host,
+                )
+                bar.line(
+                    f"  sub-{r.label} (driver {by_label[r.label].index}) done: {r.trials} trials, "
+                    f"{r.steps / max(r.wall_s, 1e-9):,.0f} trial-steps/s ({r.host})"
+                )
             elif r.status == "stopped":
                 stopped = True
             elif r.status == "error":
@@ -216,7 +267,9 @@ def _analyse(out: Path, drivers: int, known: dict[tuple[str, str], Any] | None =
     with warnings.catch_warnings():  # scipy on samples that are all alike (every reach to the end stop): p is nan
         warnings.simplefilter("ignore", RuntimeWarning)
         _, a = analyze([out / SESSIONS], partial, known)
-        em = [t for t in a.trials if t["lead_event"] == "emergency" and math.isfinite(t["peak_stroke_m"])]  # Table 1's trials, as analyze's
+        em = [
+            t for t in a.trials if t["lead_event"] == "emergency" and math.isfinite(t["peak_stroke_m"])
+        ]  # Table 1's trials, as analyze's
         effects = compare_with_paper(a.trials, table1(em))
     for p in a.problems:
         console.warn(f"not read: {p}")
@@ -228,27 +281,59 @@ def _analyse(out: Path, drivers: int, known: dict[tuple[str, str], Any] | None =
     return final, effects
 
 
-def run_study(cfg: SimConfig, *, drivers: int, seed: int, out: Path, protocol: str = "park2005",
-              vary: Path | None = None, dask: str | None = None, workers: int | None = None, chunk_size: int = 1,
-              quiet: bool = False, rows_name: str = DEFAULT_ROWS_NAME) -> int:
+def run_study(
+    cfg: SimConfig,
+    *,
+    drivers: int,
+    seed: int,
+    out: Path,
+    protocol: str = "park2005",
+    vary: Path | None = None,
+    dask: str | None = None,
+    workers: int | None = None,
+    chunk_size: int = 1,
+    quiet: bool = False,
+    rows_name: str = DEFAULT_ROWS_NAME,
+) -> int:
     """``bbw-sim study``: run the study and print what it did; exit status 0, or 130 when stopped."""
-    rep = study(cfg, drivers=drivers, seed=seed, out=out, protocol=protocol, vary=vary, dask=dask, workers=workers,
-                chunk_size=chunk_size, quiet=quiet, rows_name=rows_name)
+    rep = study(
+        cfg,
+        drivers=drivers,
+        seed=seed,
+        out=out,
+        protocol=protocol,
+        vary=vary,
+        dask=dask,
+        workers=workers,
+        chunk_size=chunk_size,
+        quiet=quiet,
+        rows_name=rows_name,
+    )
     rate = rep.steps / rep.drivers_wall_s if rep.drivers_wall_s > 0 else 0.0
-    ran = (f"{rep.ran} driver(s) run ({rep.steps:,} trial-steps in {rep.drivers_wall_s:.1f} s wall, {rate:,.0f} "
-           f"trial-steps/s, {rep.cpu_s:.1f} s CPU; {rep.where})")
+    ran = (
+        f"{rep.ran} driver(s) run ({rep.steps:,} trial-steps in {rep.drivers_wall_s:.1f} s wall, {rate:,.0f} "
+        f"trial-steps/s, {rep.cpu_s:.1f} s CPU; {rep.where})"
+    )
     if rep.status != STATUS_COMPLETE_STUDY:
-        console.warn(f"study stopped: {rep.finished} of {rep.drivers} drivers finished (this run: {ran}); they are "
-                     f"in {out / SESSIONS}: run the same command again to go on")
+        console.warn(
+            f"study stopped: {rep.finished} of {rep.drivers} drivers finished (this run: {ran}); they are "
+            f"in {out / SESSIONS}: run the same command again to go on"
+        )
         return EXIT_STOPPED
-    console.info(f"study complete: {rep.drivers} drivers x {rep.trials_per_driver} trials in {out / SESSIONS}; "
-                 f"this run: {ran}" + (f", {rep.skipped} finished before" if rep.skipped else ""))
+    console.info(
+        f"study complete: {rep.drivers} drivers x {rep.trials_per_driver} trials in {out / SESSIONS}; "
+        f"this run: {ran}" + (f", {rep.skipped} finished before" if rep.skipped else "")
+    )
     if rep.analysis is not None:
-        console.info(f"analysis ({rep.analysis_wall_s:.1f} s): {rep.analysis}: table1.csv, table1.md, fig12-14 PNGs, "
-                     f"report.html, comparison.md")
+        console.info(
+            f"analysis ({rep.analysis_wall_s:.1f} s): {rep.analysis}: table1.csv, table1.md, fig12-14 PNGs, "
+            f"report.html, comparison.md"
+        )
     if rep.effects:
         from ..analysis.study import tally
 
-        console.comparison_table(f"against the paper ({rep.analysis / 'comparison.md'}): {tally(rep.effects)}",
-                                 [(e.name, e.ours, e.paper, e.verdict) for e in rep.effects])
+        console.comparison_table(
+            f"against the paper ({rep.analysis / 'comparison.md'}): {tally(rep.effects)}",
+            [(e.name, e.ours, e.paper, e.verdict) for e in rep.effects],
+        )
     return 0

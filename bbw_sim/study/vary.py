@@ -54,7 +54,10 @@ def apply_vary(cfg: SimConfig, path: Path) -> tuple[SimConfig, dict[str, Any]]:
     new = replace(cfg, **parts)
     for name, sit in new.scenario.situations.items():
         if sit.road not in new.vehicle.surfaces:
-            raise ConfigError(path, f"scenario.situations.{name}.road", sit.road,
-                              f"not a surface of vehicle; known: {', '.join(sorted(new.vehicle.surfaces))}")
+            raise ConfigError(
+                path,
+                f"scenario.situations.{name}.road",
+                sit.road,
+                f"not a surface of vehicle; known: {', '.join(sorted(new.vehicle.surfaces))}",
+            )
     return new, raw
-

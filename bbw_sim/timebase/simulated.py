@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,11 +47,16 @@ def as_log_row(values: list[float]) -> LogRow:
     return tuple.__new__(LogRow, values)
 
 
-def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] | None = None,
-              on_event: Callable[[TrialEvent], None] | None = None,
-              on_display: Callable[[SimCore, float], None] | None = None,
-              on_rows: Callable[[np.ndarray], None] | None = None, compiled: bool | None = None,
-              sim: SimCore | None = None) -> TrialResult:
+def run_trial(
+    cfg: SimConfig,
+    spec: TrialSpec,
+    on_row: Callable[[LogRow], None] | None = None,
+    on_event: Callable[[TrialEvent], None] | None = None,
+    on_display: Callable[[SimCore, float], None] | None = None,
+    on_rows: Callable[[np.ndarray], None] | None = None,
+    compiled: bool | None = None,
+    sim: SimCore | None = None,
+) -> TrialResult:
     """One trial with the simulated driver in simulated time (as fast as possible).
 
     With numba (:func:`bbw_sim.kernel.jit_enabled`) and no ``on_display``, the whole trial is one compiled
@@ -114,11 +120,19 @@ def run_trial(cfg: SimConfig, spec: TrialSpec, on_row: Callable[[LogRow], None] 
 
 def _result(sim: SimCore, plant: PlantCore, ticks: int, dt: float) -> TrialResult:
     drv = plant.driver
-    return TrialResult(sim.metadata(), sim.summary() | {"driver_reaction_time_s": drv.reaction_time_s,
-                                                        "driver_mode": Mode(drv.mode).name,
-                                                        "driver_act_t_s": drv.t_act_s,
-                                                        "driver_emergency_t_s": drv.t_emergency_s},
-                       list(sim.world.events), ticks, ticks * dt)
+    return TrialResult(
+        sim.metadata(),
+        sim.summary()
+        | {
+            "driver_reaction_time_s": drv.reaction_time_s,
+            "driver_mode": Mode(drv.mode).name,
+            "driver_act_t_s": drv.t_act_s,
+            "driver_emergency_t_s": drv.t_emergency_s,
+        },
+        list(sim.world.events),
+        ticks,
+        ticks * dt,
+    )
 
 
 @dataclass
@@ -132,7 +146,7 @@ class LoggedTrial:
     close: Callable[[], None] | None = None
     abandon: Callable[[], None] | None = None
 
-    def logged_rows(self) -> "Rows":
+    def logged_rows(self) -> Rows:
         """The trial's rows as :func:`~bbw_sim.io.triallog.read_rows` reads them back from the log: from
         memory when the log is exact (Parquet: the very float64 on disk), else from the disk."""
         from ..io.triallog import Rows, read_rows, rows_file
@@ -144,8 +158,14 @@ class LoggedTrial:
         return out
 
 
-def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: Path | None = None,
-                     rows_name: str = CSV_ROWS, defer_close: bool = False) -> LoggedTrial:
+def run_logged_trial(
+    cfg: SimConfig,
+    spec: TrialSpec,
+    out: Path,
+    record_frames: Path | None = None,
+    rows_name: str = CSV_ROWS,
+    defer_close: bool = False,
+) -> LoggedTrial:
     """``bbw-sim trial`` in simulated time: run one trial and write its rows as ``rows_name`` (trial.csv or
     trial.parquet, the writer chosen by the suffix: :func:`bbw_sim.io.triallog.row_writer`) and trial.jsonl
     in ``out``, then the completion marker trial.complete.json.
@@ -168,8 +188,10 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
 
     writer = row_writer(rows_name)
     if defer_close and not writer.whole_at_close:
-        raise ValueError(f"defer_close needs a rows file written whole at close (trial.parquet), not {rows_name}: "
-                         f"a CSV is read back from the disk once closed")
+        raise ValueError(
+            f"defer_close needs a rows file written whole at close (trial.parquet), not {rows_name}: "
+            f"a CSV is read back from the disk once closed"
+        )
     keep = writer.exact  # the rows in memory are what the log holds: a read-back takes them, as one array
     check_free_space(out, trial_bytes_estimate(COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s))
     on_display = None
@@ -193,22 +215,42 @@ def run_logged_trial(cfg: SimConfig, spec: TrialSpec, out: Path, record_frames: 
             log.close()
         except LogWriteError as exc:
             log.close_incomplete()
-            raise UserError(f"{exc}: the trial ran, but its logs could not be completed (no completion marker); "
-                            f"what was written is kept in {log.folder}") from None
+            raise UserError(
+                f"{exc}: the trial ran, but its logs could not be completed (no completion marker); "
+                f"what was written is kept in {log.folder}"
+            ) from None
         except BaseException:
             log.close_incomplete()
             raise
 
     try:
         sim = SimCore(cfg, spec)
-        log.event("trial", t_s=0.0, mode="simulated-time", log_format=LOG_FORMAT, **sim.metadata(),
-                  simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict())
-        result = run_trial(cfg, spec, on_row=None if keep else log.row, on_rows=on_rows, sim=sim,
-                           on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields), on_display=on_display)
+        log.event(
+            "trial",
+            t_s=0.0,
+            mode="simulated-time",
+            log_format=LOG_FORMAT,
+            **sim.metadata(),
+            simulated_driver=draw_driver(cfg.driver, spec.driver).as_dict(),
+        )
+        result = run_trial(
+            cfg,
+            spec,
+            on_row=None if keep else log.row,
+            on_rows=on_rows,
+            sim=sim,
+            on_event=lambda e: log.event(e.name, t_s=e.t_s, **e.fields),
+            on_display=on_display,
+        )
         log.event("end", t_s=result.duration_s, **result.summary)
     except LogWriteError as exc:
-        log.try_event("end", t_s=round(max(0, log.rows - 1) * cfg.dt, 9), outcome="aborted",
-                      abort_reason="disk_full" if exc.disk_full else "log_write_failed", error=str(exc))
+        log.try_event(
+            "end",
+            t_s=round(max(0, log.rows - 1) * cfg.dt, 9),
+            outcome="aborted",
+            abort_reason="disk_full" if exc.disk_full else "log_write_failed",
+            error=str(exc),
+        )
         log.close_incomplete()
         raise UserError(f"{exc}: trial aborted; the rows written so far are kept in {log.rows_path}") from None
     except BaseException:

@@ -12,12 +12,23 @@ the CLI (``tests/house/test_architecture.py`` checks this).  The drivers that ru
 the core in some time base live in :mod:`bbw_sim.timebase`.
 """
 
+from ..config import SimConfig
 from .core import SimCore
 from .plant import PlantCore
 from .row import COLUMNS, EXACT_COLUMNS, UNITS, LogRow
-from ..config import SimConfig
 from .spec import TrialSpec, trial_rngs
 from .world import TrialEvent, VehicleWorld
 
-__all__ = ["SimCore", "PlantCore", "LogRow", "COLUMNS", "EXACT_COLUMNS", "UNITS", "SimConfig", "TrialSpec",
-           "trial_rngs", "TrialEvent", "VehicleWorld"]
+__all__ = [
+    "SimCore",
+    "PlantCore",
+    "LogRow",
+    "COLUMNS",
+    "EXACT_COLUMNS",
+    "UNITS",
+    "SimConfig",
+    "TrialSpec",
+    "trial_rngs",
+    "TrialEvent",
+    "VehicleWorld",
+]

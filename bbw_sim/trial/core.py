@@ -13,12 +13,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ..config import SimConfig
 from ..kernel import kernel
 from ..models.impedance import ControllerParams, ControllerState, ImpedanceController, controller_step
 from ..models.lead_car import visual_angle
 from ..models.systems import brake_system
 from .row import LogRow
-from ..config import SimConfig
 from .spec import TrialSpec, trial_rngs
 from .world import VehicleWorld, WorldParams, WorldState, world_events, world_step
 
@@ -39,16 +39,36 @@ class SimCore:
         self.cs = ControllerState()
         self.torque_nm = 0.0
 
-    def tick(self, t: float, stroke_m: float, enabled: bool = True, pad_force_n: float = NAN,
-             cns_command_m: float = NAN, state_age_s: float = 0.0, torque_applied_nm: float = NAN,
-             wall_s: float = NAN) -> LogRow:
+    def tick(
+        self,
+        t: float,
+        stroke_m: float,
+        enabled: bool = True,
+        pad_force_n: float = NAN,
+        cns_command_m: float = NAN,
+        state_age_s: float = 0.0,
+        torque_applied_nm: float = NAN,
+        wall_s: float = NAN,
+    ) -> LogRow:
         """Read stroke -> torque; step the world from t to t + dt; return the log row for t.
         ``torque_applied_nm`` (what the rig reports applying) and ``wall_s`` (the wall clock)
         are logged, never used: the core stays deterministic."""
         w = self.world
         self.cs, row, w.s, mask, abs_speed = sim_tick(
-            self.controller.params, w.p, self.cs, w.s, w.road_wet_icy, t, stroke_m, enabled, pad_force_n,
-            cns_command_m, state_age_s, torque_applied_nm, wall_s)
+            self.controller.params,
+            w.p,
+            self.cs,
+            w.s,
+            w.road_wet_icy,
+            t,
+            stroke_m,
+            enabled,
+            pad_force_n,
+            cns_command_m,
+            state_age_s,
+            torque_applied_nm,
+            wall_s,
+        )
         self.torque_nm = self.cs.torque_nm
         if mask:
             w.events.extend(world_events(w.p, w.s, mask, abs_speed, t))
@@ -99,20 +119,57 @@ class SimCore:
 
 
 @kernel
-def sim_tick(cp: ControllerParams, wp: WorldParams, cs: ControllerState, ws: WorldState, road_wet_icy: bool, t: float,
-             stroke_m: float, enabled: bool, pad_force_n: float, cns_command_m: float, state_age_s: float,
-             torque_applied_nm: float, wall_s: float) -> tuple:
+def sim_tick(
+    cp: ControllerParams,
+    wp: WorldParams,
+    cs: ControllerState,
+    ws: WorldState,
+    road_wet_icy: bool,
+    t: float,
+    stroke_m: float,
+    enabled: bool,
+    pad_force_n: float,
+    cns_command_m: float,
+    state_age_s: float,
+    torque_applied_nm: float,
+    wall_s: float,
+) -> tuple:
     """One tick of the simulator PC: the control law on the stroke (with the BrakeState of the last
     world step: the ABS state and the pressures the ABS pulsation follows), the log row for t (the
     values of :class:`~.row.LogRow`, in its order), then the world stepped from t to t + dt.
     Returns (controller state, row, world state, world events mask, speed at an ABS event)."""
     b, wh, ld = ws.b, ws.w, ws.l
-    cs, out = controller_step(cp, cs, stroke_m, t, b.abs_active, road_wet_icy, enabled, b.wheel_pressure_pa,
-                              b.lock_pressure_pa)
+    cs, out = controller_step(
+        cp, cs, stroke_m, t, b.abs_active, road_wet_icy, enabled, b.wheel_pressure_pa, b.lock_pressure_pa
+    )
     gap = ld.x_m - wh.x_m
-    row = (t, stroke_m, out.velocity_m_s, out.force_n, out.torque_nm, wh.omega_rad_s, wh.v_m_s, wh.slip,
-           b.wheel_pressure_pa, int(b.abs_active), gap, ld.v_m_s, b.master_pressure_pa, b.brake_torque_nm,
-           wh.friction_n, wh.x_m, visual_angle(wp.lead.width_m, gap), out.stiffness_scale, out.vibration_n,
-           pad_force_n, cns_command_m, ws.phase, state_age_s, torque_applied_nm, wall_s, int(enabled))
+    row = (
+        t,
+        stroke_m,
+        out.velocity_m_s,
+        out.force_n,
+        out.torque_nm,
+        wh.omega_rad_s,
+        wh.v_m_s,
+        wh.slip,
+        b.wheel_pressure_pa,
+        int(b.abs_active),
+        gap,
+        ld.v_m_s,
+        b.master_pressure_pa,
+        b.brake_torque_nm,
+        wh.friction_n,
+        wh.x_m,
+        visual_angle(wp.lead.width_m, gap),
+        out.stiffness_scale,
+        out.vibration_n,
+        pad_force_n,
+        cns_command_m,
+        ws.phase,
+        state_age_s,
+        torque_applied_nm,
+        wall_s,
+        int(enabled),
+    )
     ws, mask, abs_speed = world_step(wp, ws, stroke_m, t)
     return cs, row, ws, mask, abs_speed

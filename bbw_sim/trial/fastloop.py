@@ -37,10 +37,25 @@ N_COLUMNS = len(COLUMNS)
 
 
 @kernel
-def trial_loop(cp: ControllerParams, wp: WorldParams, cs: ControllerState, ws: WorldState, road_wet_icy: bool,
-               plant: "PedalPlant", ps: "PlantState", x0: float, dp: "DriverParams", ds: np.ndarray,
-               hist: np.ndarray, lead: np.ndarray, subs: np.ndarray, dt: float, display_every: int,
-               cols: np.ndarray, events: np.ndarray) -> tuple:
+def trial_loop(
+    cp: ControllerParams,
+    wp: WorldParams,
+    cs: ControllerState,
+    ws: WorldState,
+    road_wet_icy: bool,
+    plant: PedalPlant,
+    ps: PlantState,
+    x0: float,
+    dp: DriverParams,
+    ds: np.ndarray,
+    hist: np.ndarray,
+    lead: np.ndarray,
+    subs: np.ndarray,
+    dt: float,
+    display_every: int,
+    cols: np.ndarray,
+    events: np.ndarray,
+) -> tuple:
     """Run ticks until the world is done or ``cols`` (columns x ticks) is full; returns (ticks, events, and the final
     controller, world and plant states, and the last CNS command).  The driver's arrays are
     changed in place."""
@@ -53,8 +68,9 @@ def trial_loop(cp: ControllerParams, wp: WorldParams, cs: ControllerState, ws: W
         if k % display_every == 0:
             gap = ws.l.x_m - ws.w.x_m
             driver_perceive(dp, ds, hist, lead, subs, t, visual_angle(wp.lead.width_m, gap), ws.w.v_m_s)
-        cs, row, ws, mask, abs_speed = sim_tick(cp, wp, cs, ws, road_wet_icy, t, stroke, True, ps.contact_force_n,
-                                                x0, 0.0, applied, math.nan)
+        cs, row, ws, mask, abs_speed = sim_tick(
+            cp, wp, cs, ws, road_wet_icy, t, stroke, True, ps.contact_force_n, x0, 0.0, applied, math.nan
+        )
         _store(cols, k, row)  # N_COLUMNS values
         if mask != 0 and n_events < events.shape[0]:
             events[n_events, EVENT_TICK] = k
@@ -106,7 +122,7 @@ def _store(cols: np.ndarray, k: int, r: tuple) -> None:
 MAX_EVENTS = 1024
 
 
-def run_compiled(sim: "SimCore", plant: "PlantCore", n_max: int) -> np.ndarray:
+def run_compiled(sim: SimCore, plant: PlantCore, n_max: int) -> np.ndarray:
     """Run ``sim`` and ``plant`` (fresh, at t = 0) through a whole trial in one compiled call.
     Returns the rows (ticks x columns, float64: a view of a column-major array, so that each column is
     contiguous for the Parquet writer); ``sim.world``, ``sim.cs``, ``plant.state`` and
@@ -118,9 +134,25 @@ def run_compiled(sim: "SimCore", plant: "PlantCore", n_max: int) -> np.ndarray:
     w = sim.world
     # the driver's tables are lists for plain Python; the compiled loop takes (and changes) arrays
     ds, hist, lead, subs = (np.array(a, dtype=float) for a in (d.s, d.hist, d.lead, d.subs))
-    n, n_ev, cs, ws, ps, x0 = loop(sim.controller.params, w.p, sim.cs, w.s, w.road_wet_icy, plant.plant,
-                                   plant.state, plant.x0_m, d.p, ds, hist, lead, subs, sim.cfg.dt,
-                                   sim.cfg.display_every, cols, events)
+    n, n_ev, cs, ws, ps, x0 = loop(
+        sim.controller.params,
+        w.p,
+        sim.cs,
+        w.s,
+        w.road_wet_icy,
+        plant.plant,
+        plant.state,
+        plant.x0_m,
+        d.p,
+        ds,
+        hist,
+        lead,
+        subs,
+        sim.cfg.dt,
+        sim.cfg.display_every,
+        cols,
+        events,
+    )
     d.s, d.hist, d.lead, d.subs = ds.tolist(), hist.tolist(), lead.tolist(), subs.tolist()
     if n_ev >= MAX_EVENTS:
         raise RuntimeError(f"a trial logged more than {MAX_EVENTS} world events; raise fastloop.MAX_EVENTS")

@@ -7,12 +7,12 @@ the stroke.  Pure: the tick time is passed in.
 
 from __future__ import annotations
 
+from ..config import SimConfig
 from ..kernel import kernel
 from ..models.driver import SimulatedDriver, Table, driver_command
 from ..models.pedal_plant import PedalPlant, PlantState, plant_step
 from ..models.population import draw_driver, draw_trial
 from ..models.systems import brake_system
-from ..config import SimConfig
 from .spec import TrialSpec, trial_rngs
 
 
@@ -27,8 +27,9 @@ class PlantCore:
         self.plant = PedalPlant.from_config(cfg.plant, leg, cfg.controller.lever_arm_m, cfg.pedal.max_stroke_m)
         _, driver_rng = trial_rngs(spec.seed)
         self.noise = draw_trial(cfg.driver, traits, driver_rng)  # this trial's motor noise and reaction time
-        self.driver = SimulatedDriver(cfg.driver, traits, self.noise, system.feel.surface,
-                                      cfg.vehicle.lead_car.width_m, cfg.pedal.max_stroke_m)
+        self.driver = SimulatedDriver(
+            cfg.driver, traits, self.noise, system.feel.surface, cfg.vehicle.lead_car.width_m, cfg.pedal.max_stroke_m
+        )
         self.state = PlantState.at_rest(leg)
         self.x0_m = leg.rest_position_m
 
@@ -44,8 +45,9 @@ class PlantCore:
 
 
 @kernel
-def plant_tick(plant: PedalPlant, ps: PlantState, ds: Table, subs: Table, t: float, torque_nm: float,
-               dt: float) -> tuple[PlantState, float]:
+def plant_tick(
+    plant: PedalPlant, ps: PlantState, ds: Table, subs: Table, t: float, torque_nm: float, dt: float
+) -> tuple[PlantState, float]:
     """The rig's side of one tick: the driver's CNS command at t, the pedal and foot stepped to t + dt
     with the torque held.  Returns the new state and the command x0."""
     x0, xd0 = driver_command(ds, subs, t)

@@ -30,9 +30,11 @@ class TrialSpec:
     seed: int
     driver: int = 0  # the simulated driver (bbw_sim.models.population); a session's subject
 
-    def validate(self, cfg: "SimConfig") -> None:
+    def validate(self, cfg: SimConfig) -> None:
         if self.model not in cfg.models.models:
-            raise UserError(f"unknown model {self.model}; choose one of {', '.join(map(str, sorted(cfg.models.models)))}")
+            raise UserError(
+                f"unknown model {self.model}; choose one of {', '.join(map(str, sorted(cfg.models.models)))}"
+            )
         if self.situation not in cfg.scenario.situations:
             raise UserError(f"unknown situation '{self.situation}'; choose one of {', '.join(cfg.scenario.situations)}")
         if not (0 <= self.seed < SEED_LIMIT):

@@ -31,7 +31,11 @@ OUTCOMES = {OUTCOME_NONE: None, OUTCOME_COLLISION: "collision", OUTCOME_STOPPED:
 #: the bits of world_step's event mask, in the order the events happen within a step
 EV_ABS_ON, EV_ABS_OFF, EV_LEAD_BRAKE, EV_COLLISION, EV_STOP = 1, 2, 4, 8, 16
 PHASE_FOLLOWING, PHASE_BRAKING, PHASE_STOPPED, PHASE_COLLISION = (
-    int(Phase.FOLLOWING), int(Phase.BRAKING), int(Phase.STOPPED), int(Phase.COLLISION))
+    int(Phase.FOLLOWING),
+    int(Phase.BRAKING),
+    int(Phase.STOPPED),
+    int(Phase.COLLISION),
+)
 
 
 @dataclass
@@ -124,8 +128,11 @@ def world_events(p: WorldParams, s: WorldState, mask: int, abs_speed_m_s: float,
     if mask & EV_LEAD_BRAKE:
         out.append(TrialEvent("lead_brake", p.lead.brake_time_s, {"decel_m_s2": p.lead.decel_m_s2}))
     if mask & EV_COLLISION:
-        out.append(TrialEvent("collision", t1, {"speed_m_s": s.collision_speed_m_s,
-                                                "relative_speed_m_s": s.collision_rel_speed_m_s}))
+        out.append(
+            TrialEvent(
+                "collision", t1, {"speed_m_s": s.collision_speed_m_s, "relative_speed_m_s": s.collision_rel_speed_m_s}
+            )
+        )
     if mask & EV_STOP:
         out.append(TrialEvent("stop", t1, {"gap_m": s.stop_gap_m}))
     return out
@@ -134,7 +141,7 @@ def world_events(p: WorldParams, s: WorldState, mask: int, abs_speed_m_s: float,
 class VehicleWorld:
     """Brake chain, ABS, wheel, vehicle, lead car and the scenario's events (eqs. 11-16)."""
 
-    def __init__(self, cfg: "SimConfig", system: BrakeSystem, situation: str, rng: np.random.Generator) -> None:
+    def __init__(self, cfg: SimConfig, system: BrakeSystem, situation: str, rng: np.random.Generator) -> None:
         sc = cfg.scenario
         sit = sc.situations[situation]
         v = cfg.vehicle
@@ -143,15 +150,39 @@ class VehicleWorld:
         tyre = Burckhardt.from_config(v.surfaces[sit.road])
         lo, hi = sc.lead_brake_time_s
         brake_t = float(rng.uniform(lo, hi)) if hi > lo else lo
-        lead = LeadCar.make(v.lead_car.width_m, brake_t, sc.behaviours[sit.lead].decel_m_s2,
-                            v.lead_car.road_use_fraction, tyre.mu_peak, v.gravity_m_s2)
-        self.p = WorldParams(tyre, WheelParams.from_config(v), Cruise.from_config(v),
-                             BrakeChain.from_config(cfg.brake, cfg.dt, system.abs_enabled), lead,
-                             float(v.stop_speed_m_s), float(sc.max_trial_s), float(sc.stopped_hold_s), float(cfg.dt))
+        lead = LeadCar.make(
+            v.lead_car.width_m,
+            brake_t,
+            sc.behaviours[sit.lead].decel_m_s2,
+            v.lead_car.road_use_fraction,
+            tyre.mu_peak,
+            v.gravity_m_s2,
+        )
+        self.p = WorldParams(
+            tyre,
+            WheelParams.from_config(v),
+            Cruise.from_config(v),
+            BrakeChain.from_config(cfg.brake, cfg.dt, system.abs_enabled),
+            lead,
+            float(v.stop_speed_m_s),
+            float(sc.max_trial_s),
+            float(sc.stopped_hold_s),
+            float(cfg.dt),
+        )
         self.initial_gap_m = sc.headway_s * sc.initial_speed_m_s
-        self.s = WorldState(BrakeState(), WheelState.rolling(sc.initial_speed_m_s, self.p.wheel.radius_m),
-                            LeadState(self.initial_gap_m, sc.initial_speed_m_s), PHASE_FOLLOWING, OUTCOME_NONE,
-                            NAN, NAN, NAN, NAN, 0.0, False)
+        self.s = WorldState(
+            BrakeState(),
+            WheelState.rolling(sc.initial_speed_m_s, self.p.wheel.radius_m),
+            LeadState(self.initial_gap_m, sc.initial_speed_m_s),
+            PHASE_FOLLOWING,
+            OUTCOME_NONE,
+            NAN,
+            NAN,
+            NAN,
+            NAN,
+            0.0,
+            False,
+        )
         self.events: list[TrialEvent] = []
 
     # the parts, for callers that read them

@@ -12,9 +12,9 @@ import pytest
 from scipy import stats
 
 from bbw_sim.analysis.sessions import analyze
+from bbw_sim.config import load_config
 from bbw_sim.errors import UserError
 from bbw_sim.session.runner import run_session
-from bbw_sim.config import load_config
 
 EMERGENCIES = textwrap.dedent("""\
     name: emergencies
@@ -39,8 +39,10 @@ def sessions(tmp_path_factory):
     proto.write_text(EMERGENCIES)
     logs = root / "logs"
     for subject in ("1", "2"):
-        assert run_session(load_config(), subject=subject, protocol=str(proto), out=logs, seed=4, resume=False,
-                           quiet=True) == 0
+        assert (
+            run_session(load_config(), subject=subject, protocol=str(proto), out=logs, seed=4, resume=False, quiet=True)
+            == 0
+        )
     return logs
 
 
@@ -55,8 +57,12 @@ def test_table1_per_subject_and_pooled_matches_scipy(sessions, tmp_path):
     cells = _rows(out / "table1.csv")
     assert {c["group"] for c in cells} == {"sub-1", "sub-2", "all"}
     pooled = next(c for c in cells if c["group"] == "all" and c["model"] == "4" and c["quantity"] == "peak depression")
-    summary = [r for s in ("1", "2") for r in _rows(sessions / f"sub-{s}" / "ses-01" / "summary.csv")
-               if r["model"] == "4" and r["block"] != "practice"]
+    summary = [
+        r
+        for s in ("1", "2")
+        for r in _rows(sessions / f"sub-{s}" / "ses-01" / "summary.csv")
+        if r["model"] == "4" and r["block"] != "practice"
+    ]
     dry = [float(r["peak_stroke_m"]) * 1e3 for r in summary if r["road"] == "dry"]
     wet = [float(r["peak_stroke_m"]) * 1e3 for r in summary if r["road"] == "wet"]
     assert int(pooled["dry_n"]) == len(dry) == 4 and int(pooled["wet_n"]) == len(wet) == 4
@@ -80,8 +86,13 @@ def test_a_corrupt_session_is_listed_and_the_others_analysed(sessions, tmp_path)
         csv.writer(f).writerows(rows)
     with bad.open("a") as f:
         f.write("1,phase-plane,1,2,emergency-dry,dr")  # and a last row cut short
-    (logs / "sub-1" / "ses-01" / next(r["folder"] for r in _rows(logs / "sub-1" / "ses-01" / "summary.csv")
-                                       if r["lead_event"] == "emergency") / "trial.csv").write_text("t_s,x\n1,")
+    (
+        logs
+        / "sub-1"
+        / "ses-01"
+        / next(r["folder"] for r in _rows(logs / "sub-1" / "ses-01" / "summary.csv") if r["lead_event"] == "emergency")
+        / "trial.csv"
+    ).write_text("t_s,x\n1,")
     out, a = analyze([logs], tmp_path / "analysis")
     assert any("summary.csv line 4" in p and "not a number" in p for p in a.problems), a.problems
     assert any("cut short" in p for p in a.problems)

@@ -12,19 +12,17 @@ from __future__ import annotations
 import csv
 import json
 import shutil
-import sys
 import textwrap
 from pathlib import Path
 
+import asammdf  # noqa: E402 - required dependencies (pyproject.toml): a missing install fails, never skips
 import numpy as np
+import pyarrow.parquet as pq  # noqa: E402
 import pytest
-
 from test_session import bbw
+
 from bbw_sim.cli import main
 from bbw_sim.trial import UNITS
-
-import asammdf  # noqa: E402 - required dependencies (pyproject.toml): a missing install fails, never skips
-import pyarrow.parquet as pq  # noqa: E402
 
 TINY = textwrap.dedent("""\
     name: tiny
@@ -87,8 +85,9 @@ def events_of(folder: Path) -> list[dict]:
 
 def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
     a, b = np.asarray(a), np.asarray(b)
-    return a.dtype == b.dtype == np.float64 and a.shape == b.shape and np.array_equal(a.view(np.int64),
-                                                                                     b.view(np.int64))
+    return (
+        a.dtype == b.dtype == np.float64 and a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))
+    )
 
 
 def run(capsys, *args: str) -> tuple[int, str, str]:
@@ -119,8 +118,11 @@ def test_a_trial_as_mf4_has_every_column_bit_for_bit_with_its_unit_and_its_metad
         assert m.get("phase", group=0).samples[0].decode() in {"IDLE", "PRACTICE", "FOLLOWING"}  # value-to-text
         assert json.loads(m.groups[0].channel_group.comment) == evs[0]
         props = m.header._common_properties
-        assert (props["model"], props["situation"], props["seed"]) == (str(evs[0]["model"]), evs[0]["situation"],
-                                                                      str(evs[0]["seed"]))
+        assert (props["model"], props["situation"], props["seed"]) == (
+            str(evs[0]["model"]),
+            evs[0]["situation"],
+            str(evs[0]["seed"]),
+        )
         assert props["config_sha256"] == evs[0]["config_sha256"]
         assert f"model {evs[0]['model']}" in m.header.description
         att = {a.file_name: a for a in m.attachments}
@@ -129,7 +131,8 @@ def test_a_trial_as_mf4_has_every_column_bit_for_bit_with_its_unit_and_its_metad
         assert info["kind"] == "trial" and info["notes"] == []
         timed = evs[1:]
         assert [(e.name, e.value, json.loads(e.comment)) for e in m.events] == [
-            (e["event"], e["t_s"], e) for e in timed]
+            (e["event"], e["t_s"], e) for e in timed
+        ]
         assert all(e.scopes == [0] for e in m.events)
         assert [x.decode() for x in m.get("event", group=1).samples] == [e["event"] for e in timed]
         assert [json.loads(x) for x in m.get("event_json", group=1).samples] == timed
@@ -155,8 +158,9 @@ def test_a_trial_as_parquet_has_every_column_bit_for_bit_units_in_fields_metadat
     assert trials == [{"trial": 2, "folder": trial.name, "metadata": evs[0], "events": evs[1:]}]
     assert json.loads(meta[b"bbw_sim.export"])["kind"] == "trial"
     df = pd.read_parquet(path)  # pandas reads it as one plain table
-    assert df.shape == (len(want["t_s"]), len(want)) and same_bits(df["pedal_force_n"].to_numpy(),
-                                                                  want["pedal_force_n"])
+    assert df.shape == (len(want["t_s"]), len(want)) and same_bits(
+        df["pedal_force_n"].to_numpy(), want["pedal_force_n"]
+    )
 
 
 # ------------------------------------------------------------------ a session
@@ -215,7 +219,8 @@ def test_a_session_as_parquet_is_one_table_with_a_trial_column(session, capsys):
     assert json.loads(meta[b"session.json"]) == json.loads((session / "session.json").read_text())
     trials = json.loads(meta[b"bbw_sim.trials"])
     assert [(x["trial"], x["folder"], x["metadata"]) for x in trials] == [
-        (i, f.name, events_of(f)[0]) for i, f in zip(indices, folders)]
+        (i, f.name, events_of(f)[0]) for i, f in zip(indices, folders)
+    ]
     df = pd.read_parquet(path)
     summary = pd.read_csv(session / "summary.csv")
     joined = df.merge(summary[["trial", "model", "situation"]], on="trial")  # the R / pandas way to the conditions
@@ -271,8 +276,10 @@ def test_a_torn_last_row_is_left_out_and_said(session, capsys):
     assert "incomplete" in err and "last row" in err  # its marker no longer fits, and the torn row
     t = pq.read_table(trial / "trial.parquet")
     assert same_bits(t.column("t_s").to_numpy(), want["t_s"])
-    assert any("trial.complete.json" in n or "SHA-256" in n or "bytes" in n
-               for n in json.loads(t.schema.metadata[b"bbw_sim.export"])["notes"])
+    assert any(
+        "trial.complete.json" in n or "SHA-256" in n or "bytes" in n
+        for n in json.loads(t.schema.metadata[b"bbw_sim.export"])["notes"]
+    )
 
 
 def test_a_column_without_a_known_unit_is_exported_by_name_and_said(session, capsys):

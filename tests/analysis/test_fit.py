@@ -17,16 +17,14 @@ import numpy as np
 import pytest
 import yaml
 
-from bbw_sim.analysis.fit import (MIN_RESIDUAL_DOF, PAD_CONTACT_FORCE_N, PRESSED_STROKE_M, fit_logs,
-                                  load_points)
+from bbw_sim.analysis.fit import MIN_RESIDUAL_DOF, PAD_CONTACT_FORCE_N, PRESSED_STROKE_M, fit_logs, load_points
 from bbw_sim.analysis.surface import MAX_DRAWN_POINTS, drawn_indices
 from bbw_sim.analysis.sysid import FitError, SingularFitError, fit_booster_feel, fit_linear_feel
 from bbw_sim.cli import main
 from bbw_sim.cli._common import pedal_feels as _pedal_feels
-from bbw_sim.config import PedalConfig, default_path, init_lab_folder, load
+from bbw_sim.config import PedalConfig, default_path, init_lab_folder, load, load_config
 from bbw_sim.errors import UserError
 from bbw_sim.models.pedal_feel import LinearFeel, booster_force_array
-from bbw_sim.config import load_config
 
 RNG_SEED = 20050113
 #: One fixed noise draw for the single-fit checks of eq. 10: each parameter of one draw misses its 95 %
@@ -169,8 +167,23 @@ def lab(tmp_path_factory):
 @pytest.fixture(scope="module")
 def linear_trial(lab, tmp_path_factory):
     out = tmp_path_factory.mktemp("trials") / "m1-linear"
-    assert main(["--config-dir", str(lab), "trial", "--model", "1", "--situation", "emergency-dry", "--out", str(out),
-                 "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "--config-dir",
+                str(lab),
+                "trial",
+                "--model",
+                "1",
+                "--situation",
+                "emergency-dry",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -226,8 +239,23 @@ def test_a_fitted_feel_loads_through_the_pedal_schema_and_is_rendered(tmp_path):
     assert (got.c1_n_per_m, got.c2_n_s_per_m) == pytest.approx(RIG_FEEL, rel=0.01)
     assert {"booster", "linear"} <= set(pedal.feels)  # pasted beside the packaged feels
     trial = tmp_path / "t"
-    assert main(["--config-dir", str(root / "config"), "trial", "--model", "3", "--situation", "emergency-dry",
-                 "--out", str(trial), "--quiet"]) == 0
+    assert (
+        main(
+            [
+                "--config-dir",
+                str(root / "config"),
+                "trial",
+                "--model",
+                "3",
+                "--situation",
+                "emergency-dry",
+                "--out",
+                str(trial),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     p2, check = checker(root / "config")
     again = fit_logs([trial], "linear", max_stroke_m=p2.max_stroke_m, check_feels=check).feel.fit
     assert again.params == pytest.approx([got.c1_n_per_m, got.c2_n_s_per_m], rel=TRIAL_REL)
@@ -253,9 +281,17 @@ def test_rig_logs_fit_the_pad_force_and_only_rows_that_show_the_feel(tmp_path):
     assert feel.min() > PAD_CONTACT_FORCE_N + 10 * NOISE_N
     vib = VIB_GAIN_N_S_M * xd  # an overlay that would pass for damping if it were not subtracted
     pad = feel + vib + rng.normal(0.0, NOISE_N, n)
-    cols = {"t_s": np.arange(n) * 1e-3, "pedal_stroke_m": x, "pedal_velocity_m_s": xd,
-            "pedal_force_n": COMMANDED_SHARE * feel, "stiffness_scale": np.ones(n), "vibration_n": vib, "pad_force_n": pad,
-            "wall_s": np.arange(n) * 1e-3, "enabled": np.ones(n)}
+    cols = {
+        "t_s": np.arange(n) * 1e-3,
+        "pedal_stroke_m": x,
+        "pedal_velocity_m_s": xd,
+        "pedal_force_n": COMMANDED_SHARE * feel,
+        "stiffness_scale": np.ones(n),
+        "vibration_n": vib,
+        "pad_force_n": pad,
+        "wall_s": np.arange(n) * 1e-3,
+        "enabled": np.ones(n),
+    }
     bad = np.arange(0, n, 10)
     kinds = np.arange(bad.size) % 5
     cols["pedal_stroke_m"] = x.copy()
@@ -275,8 +311,7 @@ def test_rig_logs_fit_the_pad_force_and_only_rows_that_show_the_feel(tmp_path):
     # by hand: the commanded force of the same log is half the feel
     r2 = fit_logs([csv], "linear", force="pedal", max_stroke_m=pedal.max_stroke_m, check_feels=check)
     assert r2.feel.points.force_column == "pedal_force_n"
-    assert r2.feel.fit.params == pytest.approx(COMMANDED_SHARE * np.array(RIG_FEEL) - [0.0, VIB_GAIN_N_S_M],
-                                               rel=1e-9)
+    assert r2.feel.fit.params == pytest.approx(COMMANDED_SHARE * np.array(RIG_FEEL) - [0.0, VIB_GAIN_N_S_M], rel=1e-9)
     # a simulated log (wall_s nan) fits pedal_force_n by default
     cols["wall_s"] = np.full(n, np.nan)
     sim = write_csv(tmp_path / "sim.csv", cols)
@@ -297,8 +332,14 @@ def _errors(tmp_path: Path, linear_trial: Path):
     write_csv(tmp_path / "nocol.csv", {"pedal_stroke_m": [0.01, 0.02], "pedal_force_n": [20.0, 40.0]})
     (tmp_path / "corrupt.csv").write_text("pedal_stroke_m,pedal_velocity_m_s,pedal_force_n\n0.01,0.1,26\n0.02,x,46\n")
     (tmp_path / "truncated.csv").write_text("pedal_stroke_m,pedal_veloc")
-    write_csv(tmp_path / "few.csv", {"pedal_stroke_m": [0.01, 0.02, 0.03], "pedal_velocity_m_s": [0.1, 0.2, 0.1],
-                                     "pedal_force_n": [26.0, 52.0, 66.0]})
+    write_csv(
+        tmp_path / "few.csv",
+        {
+            "pedal_stroke_m": [0.01, 0.02, 0.03],
+            "pedal_velocity_m_s": [0.1, 0.2, 0.1],
+            "pedal_force_n": [26.0, 52.0, 66.0],
+        },
+    )
     xs = np.linspace(*STROKE_RANGE_M, 100)
     write_csv(tmp_path / "held.csv", {"pedal_stroke_m": xs, "pedal_velocity_m_s": 0 * xs, "pedal_force_n": 2e3 * xs})
     (tmp_path / "exists.yaml").write_text("x: 1\n")
@@ -352,8 +393,12 @@ def test_the_command_line_exits_2(tmp_path):
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-m", "bbw_sim.cli", "fit", str(tmp_path / "missing"), "--feel", "linear"],
-                       capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-m", "bbw_sim.cli", "fit", str(tmp_path / "missing"), "--feel", "linear"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "missing: no such file" in p.stderr
 
 
@@ -387,8 +432,12 @@ def test_drawn_points_are_a_bounded_spread_subsample():
     """A minute of 1 kHz log: a 0.3 s press to 80 mm, then a hold with 10 um of stroke-sensor noise."""
     rng = np.random.default_rng(RNG_SEED)
     n, hold_m, noise_m, dt_s = 60_000, 0.08, 1e-5, 1e-3
-    x = np.concatenate([np.linspace(0.0, hold_m, PRESS_ROWS),
-                        np.full(n - PRESS_ROWS, hold_m) + rng.normal(0.0, noise_m, n - PRESS_ROWS)])
+    x = np.concatenate(
+        [
+            np.linspace(0.0, hold_m, PRESS_ROWS),
+            np.full(n - PRESS_ROWS, hold_m) + rng.normal(0.0, noise_m, n - PRESS_ROWS),
+        ]
+    )
     xd = np.gradient(x, dt_s)
     f = RIG_FEEL[0] * x + RIG_FEEL[1] * xd
     idx = drawn_indices(x, xd, f)

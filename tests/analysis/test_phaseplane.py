@@ -31,10 +31,10 @@ def test_only_the_region_above_the_stroke_axis_counts_and_the_stop_ends_it():
     stop = int(round(1.9 / DT))
     one = phase_plane(t, x, stop_index=stop, onset_m=0.0)
     assert one.peak_depression_m == pytest.approx(0.05)
-    assert one.area_m2_s == pytest.approx(0.1 ** 2 * 0.5, rel=0.01)  # v = 0.1 m/s for 0.5 s
+    assert one.area_m2_s == pytest.approx(0.1**2 * 0.5, rel=0.01)  # v = 0.1 m/s for 0.5 s
     both = phase_plane(t, x, onset_m=0.0)
     assert both.peak_depression_m == pytest.approx(0.08)
-    assert both.area_m2_s == pytest.approx(0.1 ** 2 * 0.5 + 0.16 ** 2 * 0.5, rel=0.01)
+    assert both.area_m2_s == pytest.approx(0.1**2 * 0.5 + 0.16**2 * 0.5, rel=0.01)
 
 
 def test_no_braking_gives_zeros():

@@ -38,6 +38,7 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: conftest
 from conftest import REPO_ROOT, _skip_or_fail  # noqa: E402
+
 from bbw_sim.analysis.table1 import compare, mean_ci, p_from_summary  # noqa: E402
 
 SEED_TEXT = REPO_ROOT.parent / "shared" / "seed" / "000_ddef34382b8e7a22.txt"
@@ -68,8 +69,11 @@ CONSISTENT = {(2, DEPTH), (3, DEPTH)}
 #: (fewest plots added or dropped) that passes the rule, and why the cell disagrees at 16.
 OTHER_N = {
     (2, AREA): ((16, 17), "p from the table at n=16 is 0.5340-0.5371, printed 0.5332; one more wet/icy plot fits"),
-    (2, SPEED): ((16, 9), "p at n=16 is 0.8532-0.8555, printed 0.8702; only a much smaller wet/icy group "
-                          "(9 plots, or 20 against 12) fits: a very different n, or a slip in a CI"),
+    (2, SPEED): (
+        (16, 9),
+        "p at n=16 is 0.8532-0.8555, printed 0.8702; only a much smaller wet/icy group "
+        "(9 plots, or 20 against 12) fits: a very different n, or a slip in a CI",
+    ),
     (3, AREA): ((16, 15), "p at n=16 is 0.3339-0.3388, printed 0.3418; one wet/icy plot fewer fits"),
     (3, SPEED): ((14, 15), "p at n=16 is 7.15e-5-7.53e-5, printed 6.111e-5; 14 and 15 plots (or 20 and 20) fit"),
     (4, AREA): ((16, 15), "p at n=16 is 0.001247-0.001273, printed 0.001208; one wet/icy plot fewer fits"),
@@ -81,8 +85,8 @@ NEAR_PLOTS = 3
 #: Inconsistent for every n: the numbers contradict each other.
 CONTRADICTORY = {
     (4, DEPTH): "p from the table is 0.013-0.017 at n=16 (and above 0.004 for any n up to 60), printed 4.163e-5 "
-                "(in the text too): 300 times smaller at n=16.  The dry CI 0.068 would have to be about 0.033 for the "
-                "printed p at n=16; still significant at p<0.05 either way",
+    "(in the text too): 300 times smaller at n=16.  The dry CI 0.068 would have to be about 0.033 for the "
+    "printed p at n=16; still significant at p<0.05 either way",
 }
 SEARCH_N = range(2, 61)  # the n tried for CONTRADICTORY
 OTHER_N_RANGE = range(8, 25)  # 2 to 6 plots per driver: where OTHER_N's nearest pairs are looked for
@@ -94,8 +98,11 @@ def sd_from_ci(ci: float, n: int) -> float:
 
 
 def p_scipy(dm: float, dc: float, wm: float, wc: float, n_dry: int, n_wet: int) -> float:
-    return float(stats.ttest_ind_from_stats(dm, sd_from_ci(dc, n_dry), n_dry, wm, sd_from_ci(wc, n_wet), n_wet,
-                                            equal_var=True).pvalue)
+    return float(
+        stats.ttest_ind_from_stats(
+            dm, sd_from_ci(dc, n_dry), n_dry, wm, sd_from_ci(wc, n_wet), n_wet, equal_var=True
+        ).pvalue
+    )
 
 
 def p_interval(cell: tuple, n_dry: int = N_PER_ROAD, n_wet: int = N_PER_ROAD) -> tuple[float, float]:
@@ -117,7 +124,7 @@ def p_interval_grid(cell: tuple, ns: np.ndarray) -> tuple[np.ndarray, np.ndarray
     s1 = (dc + corners[:, 1]) * np.sqrt(n1) / q(n1)
     s2 = (wc + corners[:, 3]) * np.sqrt(n2) / q(n2)
     df = n1 + n2 - 2
-    sp2 = ((n1 - 1) * s1 ** 2 + (n2 - 1) * s2 ** 2) / df
+    sp2 = ((n1 - 1) * s1**2 + (n2 - 1) * s2**2) / df
     t = ((dm + corners[:, 0]) - (wm + corners[:, 2])) / np.sqrt(sp2 * (1 / n1 + 1 / n2))
     p = 2 * stats.t.sf(np.abs(t), df)
     return p.min(axis=2), p.max(axis=2)
@@ -138,8 +145,8 @@ def consistent(cell: tuple, n_dry: int = N_PER_ROAD, n_wet: int = N_PER_ROAD) ->
 def _excerpt() -> tuple[str, str]:
     """(Table 1, the quoted p values) of the excerpt."""
     excerpt = EXCERPT.read_text(encoding="utf-8")
-    table = excerpt[excerpt.index("=== table\n") + len("=== table\n"):excerpt.index("=== quotes\n")]
-    return table, excerpt[excerpt.index("=== quotes\n"):]
+    table = excerpt[excerpt.index("=== table\n") + len("=== table\n") : excerpt.index("=== quotes\n")]
+    return table, excerpt[excerpt.index("=== quotes\n") :]
 
 
 def test_the_excerpt_is_the_papers_text_verbatim():
@@ -159,10 +166,12 @@ def test_the_cells_are_transcribed_from_the_paper_as_the_project_quotes_them():
     from bbw_sim.analysis.table1 import PAPER_TABLE1
 
     assert {(m, q): v for m, cells in PAPER_TABLE1.items() for q, v in cells.items()} == {
-        k: (v[0], v[1], v[2], v[3], v[5]) for k, v in TABLE1.items()}
+        k: (v[0], v[1], v[2], v[3], v[5]) for k, v in TABLE1.items()
+    }
     table, quotes = _excerpt()
-    rows = re.findall(r"Model (\d)\s+((?:[\d.]+±[\d.]+\s+){6})\s*Mean difference.*?\n\s*((?:[\d.]+\s+){5}[\d.]+)",
-                      table, re.S)
+    rows = re.findall(
+        r"Model (\d)\s+((?:[\d.]+±[\d.]+\s+){6})\s*Mean difference.*?\n\s*((?:[\d.]+\s+){5}[\d.]+)", table, re.S
+    )
     assert len(rows) == 3
     for model, stats_text, diffs_text in rows:
         pairs = [tuple(map(float, s.split("±"))) for s in stats_text.split()]
@@ -219,8 +228,12 @@ def test_the_other_n_cells_fit_their_nearest_n_and_none_nearer(key):
     cell = TABLE1[key]
     assert consistent(cell, n_dry, n_wet)
     dist = abs(n_dry - N_PER_ROAD) + abs(n_wet - N_PER_ROAD)
-    nearer = [(a, b) for a in OTHER_N_RANGE for b in OTHER_N_RANGE
-              if abs(a - N_PER_ROAD) + abs(b - N_PER_ROAD) < dist and consistent(cell, a, b)]
+    nearer = [
+        (a, b)
+        for a in OTHER_N_RANGE
+        for b in OTHER_N_RANGE
+        if abs(a - N_PER_ROAD) + abs(b - N_PER_ROAD) < dist and consistent(cell, a, b)
+    ]
     assert nearer == []
     near = max(abs(n_dry - N_PER_ROAD), abs(n_wet - N_PER_ROAD)) <= NEAR_PLOTS
     assert near == (key != (2, SPEED))  # all but Model 2's speed: within a plot or three of 16
@@ -257,13 +270,18 @@ def test_the_rule_fails_a_deliberately_wrong_cell():
 
 # ------------------------------------------------------------------ the note
 def note() -> str:
-    lines = ["# Table 1 of the paper against itself", "",
-             "p from the printed means, 95 % CIs (Student t) and n = 16 per road (4 drivers x 4 plots), unpaired "
-             "two-tailed Student t-test (`scipy.stats.ttest_ind_from_stats`, equal variances; "
-             "`bbw_sim.analysis.table1.p_from_summary`).  The interval is p over the rounding of the printed "
-             "inputs (each ± 0.0005); a cell is consistent when it meets the printed p's rounding "
-             "(± half a unit of its 4th significant digit).  Checked by `tests/analysis/test_table1_paper.py`.", "",
-             "| cell | printed p | p from means/CIs, n = 16 | verdict |", "|---|---|---|---|"]
+    lines = [
+        "# Table 1 of the paper against itself",
+        "",
+        "p from the printed means, 95 % CIs (Student t) and n = 16 per road (4 drivers x 4 plots), unpaired "
+        "two-tailed Student t-test (`scipy.stats.ttest_ind_from_stats`, equal variances; "
+        "`bbw_sim.analysis.table1.p_from_summary`).  The interval is p over the rounding of the printed "
+        "inputs (each ± 0.0005); a cell is consistent when it meets the printed p's rounding "
+        "(± half a unit of its 4th significant digit).  Checked by `tests/analysis/test_table1_paper.py`.",
+        "",
+        "| cell | printed p | p from means/CIs, n = 16 | verdict |",
+        "|---|---|---|---|",
+    ]
     for key in sorted(TABLE1):
         lo, hi = p_interval(TABLE1[key])
         if key in CONSISTENT:
@@ -274,8 +292,11 @@ def note() -> str:
         else:
             verdict = f"contradictory: {CONTRADICTORY[key]}"
         lines.append(f"| Model {key[0]}, {key[1]} | {TABLE1[key][5]:.4g} | {lo:.4g} – {hi:.4g} | {verdict} |")
-    lines += ["", "The printed mean differences are the differences of the printed means in every cell, and every "
-                  "cell's significance at p < 0.05 (the paper's bold face) follows from its means and CIs."]
+    lines += [
+        "",
+        "The printed mean differences are the differences of the printed means in every cell, and every "
+        "cell's significance at p < 0.05 (the paper's bold face) follows from its means and CIs.",
+    ]
     return "\n".join(lines) + "\n"
 
 

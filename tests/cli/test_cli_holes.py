@@ -26,8 +26,14 @@ TRIAL = ["trial", "--model", "1", "--situation", "gentle-dry"]
 
 
 def run_cli(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bbw_sim", *args], capture_output=True, text=True, cwd=cwd,
-                          env={**os.environ, "PYTHONPATH": str(REPO)}, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "bbw_sim", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+        timeout=120,
+    )
 
 
 def assert_refused(p: subprocess.CompletedProcess, needle: str) -> None:
@@ -70,18 +76,21 @@ def test_an_empty_path_is_refused(tmp_path, args):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("option, value, needle", [
-    ("--seed", " 7 ", "bad seed ' 7 '"),
-    ("--seed", "+7", "bad seed"),
-    ("--seed", "1_000", "bad seed"),
-    ("--seed", "\u0667", "bad seed"),  # Arabic-Indic seven: int() takes it
-    ("--seed", "7\n", "bad seed"),
-    ("--seed", str(2**63), "bad seed"),
-    ("--model", "\u0663", "unknown model"),  # Arabic-Indic three
-    ("--model", " 3", "unknown model"),
-    ("--model", "+3", "unknown model"),
-    ("--model", "\uff13", "unknown model"),  # fullwidth three
-])
+@pytest.mark.parametrize(
+    "option, value, needle",
+    [
+        ("--seed", " 7 ", "bad seed ' 7 '"),
+        ("--seed", "+7", "bad seed"),
+        ("--seed", "1_000", "bad seed"),
+        ("--seed", "\u0667", "bad seed"),  # Arabic-Indic seven: int() takes it
+        ("--seed", "7\n", "bad seed"),
+        ("--seed", str(2**63), "bad seed"),
+        ("--model", "\u0663", "unknown model"),  # Arabic-Indic three
+        ("--model", " 3", "unknown model"),
+        ("--model", "+3", "unknown model"),
+        ("--model", "\uff13", "unknown model"),  # fullwidth three
+    ],
+)
 def test_numbers_are_ascii_digits_only(tmp_path, option, value, needle):
     args = [*TRIAL, "--out", str(tmp_path / "o"), option, value]
     if option == "--model":
@@ -140,8 +149,9 @@ def test_record_frames_refuses_a_folder_that_holds_files(tmp_path):
     assert (frames / "frame_000001.png").read_bytes() == b"an earlier recording"
     assert not (tmp_path / "o").exists()
     (tmp_path / "file").write_text("x")
-    assert_refused(run_cli(*TRIAL, "--out", str(tmp_path / "o"), "--record-frames", str(tmp_path / "file")),
-                   "not a folder")
+    assert_refused(
+        run_cli(*TRIAL, "--out", str(tmp_path / "o"), "--record-frames", str(tmp_path / "file")), "not a folder"
+    )
 
 
 def test_the_frame_recorder_never_overwrites_a_frame(tmp_path):
@@ -159,10 +169,13 @@ def test_the_frame_recorder_never_overwrites_a_frame(tmp_path):
         FrameRecorder(tmp_path / "f", lead_width_m=1.8)
 
 
-@pytest.mark.parametrize("args, option", [
-    (["plant", "--rig", "ci", "--seconds", "1", "--stats"], "--stats"),
-    (["bench", "--rig", "ci", "--with-plant", "--seconds", "1", "--json"], "--json"),
-])
+@pytest.mark.parametrize(
+    "args, option",
+    [
+        (["plant", "--rig", "ci", "--seconds", "1", "--stats"], "--stats"),
+        (["bench", "--rig", "ci", "--with-plant", "--seconds", "1", "--json"], "--json"),
+    ],
+)
 def test_stats_and_json_files_are_never_overwritten(tmp_path, args, option):
     f = tmp_path / "figures.json"
     f.write_text("{}")

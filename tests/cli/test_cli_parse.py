@@ -22,8 +22,10 @@ TRIAL = ["trial", "--model", "1", "--situation", "gentle-dry", "--out", "o"]
 
 #: (argv, the option argparse names): each refused at parse time
 BAD_VALUES = [
-    *[([*STUDY, "--drivers", v], "--drivers")
-      for v in ("0", "-1", "-3", "abc", "", " 2", "+2", "1.5", "2_0", "\u0662")],  # Arabic-Indic two
+    *[
+        ([*STUDY, "--drivers", v], "--drivers")
+        for v in ("0", "-1", "-3", "abc", "", " 2", "+2", "1.5", "2_0", "\u0662")
+    ],  # Arabic-Indic two
     *[([*STUDY, "--drivers", "2", "--workers", v], "--workers") for v in ("0", "-1", "x", "1.0")],
     *[([*STUDY, "--drivers", "2", "--chunk-size", v], "--chunk-size") for v in ("0", "-2", "+1")],
     ([*STUDY, "--drivers", "2", "--seed", "-1"], "--seed"),
@@ -68,19 +70,22 @@ def test_a_bad_value_is_refused_at_parse_time(capsys, monkeypatch, argv, option)
     assert lines[0].startswith("bbw-sim") and f"error: argument {option}" in lines[0], lines[0]
 
 
-@pytest.mark.parametrize("argv, attr, value", [
-    ([*STUDY, "--drivers", "1"], "drivers", 1),
-    ([*STUDY, "--drivers", "16", "--workers", "1", "--chunk-size", "4"], "chunk_size", 4),
-    ([*STUDY, "--drivers", "16", "--workers", "3"], "workers", 3),
-    ([*STUDY, "--drivers", "2"], "workers", None),
-    ([*STUDY, "--drivers", "2"], "chunk_size", 1),
-    ([*TRIAL, "--seed", "0", "--driver", "0"], "driver", 0),
-    ([*TRIAL, "--seed", str(2**63 - 1)], "seed", 2**63 - 1),
-    (["replay", "t", "--trial", "0"], "trial", 0),
-    (["replay", "t", "--speed", "0.25"], "speed", 0.25),
-    (["plant", "--rig", "ci", "--seconds", "1e-3"], "seconds", 1e-3),
-    (["bench", "--rig", "ci"], "seconds", 10.0),
-])
+@pytest.mark.parametrize(
+    "argv, attr, value",
+    [
+        ([*STUDY, "--drivers", "1"], "drivers", 1),
+        ([*STUDY, "--drivers", "16", "--workers", "1", "--chunk-size", "4"], "chunk_size", 4),
+        ([*STUDY, "--drivers", "16", "--workers", "3"], "workers", 3),
+        ([*STUDY, "--drivers", "2"], "workers", None),
+        ([*STUDY, "--drivers", "2"], "chunk_size", 1),
+        ([*TRIAL, "--seed", "0", "--driver", "0"], "driver", 0),
+        ([*TRIAL, "--seed", str(2**63 - 1)], "seed", 2**63 - 1),
+        (["replay", "t", "--trial", "0"], "trial", 0),
+        (["replay", "t", "--speed", "0.25"], "speed", 0.25),
+        (["plant", "--rig", "ci", "--seconds", "1e-3"], "seconds", 1e-3),
+        (["bench", "--rig", "ci"], "seconds", 10.0),
+    ],
+)
 def test_good_values_pass(argv, attr, value):
     assert getattr(build_parser().parse_args(argv), attr) == value
 
@@ -117,21 +122,36 @@ def test_every_verb_is_in_the_help(capsys):
 def test_parsing_imports_no_verb_machinery():
     """Startup: building the parser and parsing a verb's arguments imports no run/, analysis/, rig/ module
     nor numpy or python-can (a verb's work is imported only when the verb runs)."""
-    code = ("import sys; from bbw_sim.cli import build_parser; "
-            "build_parser().parse_args(['study', '--drivers', '2', '--out', 's', '--workers', '1']); "
-            "print(' '.join(sorted(m for m in sys.modules if m.startswith('bbw_sim') or m in ('numpy', 'can'))))")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=60,
-                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    code = (
+        "import sys; from bbw_sim.cli import build_parser; "
+        "build_parser().parse_args(['study', '--drivers', '2', '--out', 's', '--workers', '1']); "
+        "print(' '.join(sorted(m for m in sys.modules if m.startswith('bbw_sim') or m in ('numpy', 'can'))))"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
     assert p.returncode == 0, p.stderr
     loaded = set(p.stdout.split())
     assert loaded and all(m in ("bbw_sim", "bbw_sim.errors") or m.startswith("bbw_sim.cli") for m in loaded), loaded
 
+
 def test_python_dash_m_bbw_sim_cli_is_the_command(tmp_path):
     """The tests (and tools) run ``python -m bbw_sim.cli``: the package's __main__ is main()."""
-    p = subprocess.run([sys.executable, "-m", "bbw_sim.cli", "study", "--drivers", "0", "--out", str(tmp_path / "s")],
-                       capture_output=True, text=True, cwd=REPO, timeout=60,
-                       env={**os.environ, "PYTHONPATH": str(REPO)})
+    p = subprocess.run(
+        [sys.executable, "-m", "bbw_sim.cli", "study", "--drivers", "0", "--out", str(tmp_path / "s")],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
     assert p.returncode == 2 and p.stdout == ""
-    assert p.stderr.strip() == ("bbw-sim study: error: argument --drivers: bad number '0': "
-                                "a whole number from 1 up (ASCII digits), e.g. 4")
+    assert p.stderr.strip() == (
+        "bbw-sim study: error: argument --drivers: bad number '0': a whole number from 1 up (ASCII digits), e.g. 4"
+    )
     assert not (tmp_path / "s").exists()

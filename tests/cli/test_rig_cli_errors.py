@@ -5,15 +5,15 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import CONFIG_DIR, DBC_PATH
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "bbw_sim.cli", *args], capture_output=True, text=True, cwd=REPO,
-                          timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "bbw_sim.cli", *args], capture_output=True, text=True, cwd=REPO, timeout=60
+    )
 
 
 def one_line(p):
@@ -64,10 +64,13 @@ def test_multicast_outside_the_namespace_is_refused(tmp_path):
     assert "udp_multicast" in line and "tools/ci-bus" in line
 
 
-@pytest.mark.parametrize("key, bad, allowed", [
-    ("lock_memory: true", "lock_memory: true\ncontroller: {max_torque_nm: -5}", "greater than 0"),
-    ("lock_memory: true", "lock_memory: true\ncontroller: {watchdog_s: fast}", "number"),
-])
+@pytest.mark.parametrize(
+    "key, bad, allowed",
+    [
+        ("lock_memory: true", "lock_memory: true\ncontroller: {max_torque_nm: -5}", "greater than 0"),
+        ("lock_memory: true", "lock_memory: true\ncontroller: {watchdog_s: fast}", "number"),
+    ],
+)
 def test_bad_rig_values(tmp_path, key, bad, allowed):
     rig = rig_variant(tmp_path, key, bad)
     line = one_line(run(*TRIAL, "--rig", str(rig), "--out", str(tmp_path / "o")))

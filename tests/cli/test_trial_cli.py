@@ -11,26 +11,44 @@ import pytest
 from bbw_sim.cli import main
 from bbw_sim.io.events import read_events
 from bbw_sim.io.triallog import read_rows
-from bbw_sim.trial import COLUMNS
 from bbw_sim.timebase.simulated import run_trial
-from bbw_sim.trial import TrialSpec
+from bbw_sim.trial import COLUMNS, TrialSpec
 
 REPO = Path(__file__).resolve().parents[2]
-REQUIRED = ("t_s", "pedal_stroke_m", "pedal_velocity_m_s", "pedal_force_n", "motor_torque_nm",
-            "wheel_speed_rad_s", "speed_m_s", "slip", "brake_pressure_pa", "abs_active", "gap_m",
-            "lead_speed_m_s")
+REQUIRED = (
+    "t_s",
+    "pedal_stroke_m",
+    "pedal_velocity_m_s",
+    "pedal_force_n",
+    "motor_torque_nm",
+    "wheel_speed_rad_s",
+    "speed_m_s",
+    "slip",
+    "brake_pressure_pa",
+    "abs_active",
+    "gap_m",
+    "lead_speed_m_s",
+)
 
 
 def run_cli(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "bbw_sim.cli", *args], capture_output=True, text=True,
-                          cwd=REPO, env={**os.environ, **(env or {})}, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "bbw_sim.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, **(env or {})},
+        timeout=120,
+    )
 
 
 @pytest.fixture(scope="module")
 def trial_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("trial") / "m2-ed"
-    assert main(["trial", "--model", "2", "--situation", "emergency-dry", "--seed", "7", "--out", str(out),
-                 "--quiet"]) == 0
+    assert (
+        main(["trial", "--model", "2", "--situation", "emergency-dry", "--seed", "7", "--out", str(out), "--quiet"])
+        == 0
+    )
     return out
 
 
@@ -75,8 +93,23 @@ def test_log_contract(trial_dir, cfg):
 def test_same_seed_same_bytes_other_seed_other_trial(tmp_path):
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     for out, seed in ((a, 3), (b, 3), (c, 4)):
-        assert main(["trial", "--model", "3", "--situation", "gentle-wet", "--seed", str(seed), "--out",
-                     str(out), "--quiet"]) == 0
+        assert (
+            main(
+                [
+                    "trial",
+                    "--model",
+                    "3",
+                    "--situation",
+                    "gentle-wet",
+                    "--seed",
+                    str(seed),
+                    "--out",
+                    str(out),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
     assert (a / "trial.csv").read_bytes() == (b / "trial.csv").read_bytes()
     assert (a / "trial.jsonl").read_bytes() == (b / "trial.jsonl").read_bytes()
     assert (a / "trial.csv").read_bytes() != (c / "trial.csv").read_bytes()

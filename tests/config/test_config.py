@@ -1,17 +1,15 @@
 """Config validation: one line naming the file, the key, the value and what is allowed."""
 
-import os
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import CONFIG_DIR as DEFAULT_CONFIG_DIR
-from bbw_sim.config import default_path
+
+from bbw_sim.config import default_path, load_config
 from bbw_sim.errors import ConfigError
-from bbw_sim.config import load_config
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -36,10 +34,21 @@ CASES = [
     ("vehicle.yaml", "  radius_m: 0.30", "  radius_m: 0.30\n  radius_mm: 300", "wheel.radius_mm", "unknown key"),
     ("pedal.yaml", "kind: booster_eq8", "kind: booster_eq9", "feels.booster", "kind"),
     ("brake.yaml", "  slip_reapply: 0.08", "  slip_reapply: 0.5", "abs", "below slip_release"),
-    ("models.yaml", "    stiffness_scale: 0.5", "    stiffness_scale: 1.5", "stiffness_scale", "less than or equal to 1"),
+    (
+        "models.yaml",
+        "    stiffness_scale: 0.5",
+        "    stiffness_scale: 1.5",
+        "stiffness_scale",
+        "less than or equal to 1",
+    ),
     ("driver.yaml", "  max_force_n: {mean: 600.0,", "  max_force_n: {mean: .nan,", "leg.max_force_n.mean", "finite"),
-    ("driver.yaml", "  stiffness_n_per_m: {mean: 1000.0, sd: 250.0, min: 400.0,",
-     "  stiffness_n_per_m: {mean: 1000.0, sd: 250.0, min: 1400.0,", "leg.stiffness_n_per_m", "min <= mean <= max"),
+    (
+        "driver.yaml",
+        "  stiffness_n_per_m: {mean: 1000.0, sd: 250.0, min: 400.0,",
+        "  stiffness_n_per_m: {mean: 1000.0, sd: 250.0, min: 1400.0,",
+        "leg.stiffness_n_per_m",
+        "min <= mean <= max",
+    ),
 ]
 
 
@@ -81,9 +90,26 @@ def test_situation_naming_unknown_road(cfgdir, tmp_path):
 
 def test_cli_bad_config_exit_2_one_line(cfgdir, tmp_path):
     edit(cfgdir / "vehicle.yaml", "  mass_kg: 350.0", "  mass_kg: -1")
-    p = subprocess.run([sys.executable, "-m", "bbw_sim.cli", "--config-dir", str(cfgdir), "trial", "--model", "1",
-                        "--situation", "gentle-dry", "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True, cwd=REPO, timeout=60)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bbw_sim.cli",
+            "--config-dir",
+            str(cfgdir),
+            "trial",
+            "--model",
+            "1",
+            "--situation",
+            "gentle-dry",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+    )
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "vehicle.yaml" in lines[0] and "wheel.mass_kg" in lines[0] and "-1" in lines[0]
@@ -101,9 +127,22 @@ def _is_number(text: str) -> bool:
 def test_shipped_config_is_valid_and_documented():
     """Every number in the shipped physics config carries a comment with its unit and source."""
     load_config()
-    files = [DEFAULT_CONFIG_DIR / f for f in ("vehicle.yaml", "brake.yaml", "pedal.yaml", "models.yaml",
-                                              "driver.yaml", "plant.yaml", "controller.yaml", "timing.yaml",
-                                              "rig.yaml", "rig-ci.yaml", "rig-ci-vcan.yaml")]
+    files = [
+        DEFAULT_CONFIG_DIR / f
+        for f in (
+            "vehicle.yaml",
+            "brake.yaml",
+            "pedal.yaml",
+            "models.yaml",
+            "driver.yaml",
+            "plant.yaml",
+            "controller.yaml",
+            "timing.yaml",
+            "rig.yaml",
+            "rig-ci.yaml",
+            "rig-ci-vcan.yaml",
+        )
+    ]
     files.append(default_path("scenarios", "paper.yaml"))
     for p in files:
         for i, line in enumerate(p.read_text().splitlines(), 1):

@@ -21,13 +21,22 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from conftest import CONFIG_DIR
-from bbw_sim.config import (ControllerConfig, ControllerOverride, PlantConfig, RigConfig, ScenarioConfig,
-                            TimingConfig, default_path, read_yaml, validate)
-from bbw_sim.config import loader
+
+from bbw_sim.config import (
+    ControllerConfig,
+    ControllerOverride,
+    PlantConfig,
+    RigConfig,
+    ScenarioConfig,
+    TimingConfig,
+    default_path,
+    load_config,
+    loader,
+    read_yaml,
+    validate,
+)
 from bbw_sim.errors import ConfigError
-from bbw_sim.config import load_config
 
 REPO = Path(__file__).resolve().parents[2]
 PACKAGED_YAML = sorted(CONFIG_DIR.glob("*.yaml")) + sorted(default_path("scenarios").glob("*.yaml"))
@@ -84,8 +93,9 @@ BOUNDS = [
 ]
 
 
-@pytest.mark.parametrize("schema, name, key, lo, hi, below, above, extra", BOUNDS,
-                         ids=[f"{b[1]}.{b[2]}" for b in BOUNDS])
+@pytest.mark.parametrize(
+    "schema, name, key, lo, hi, below, above, extra", BOUNDS, ids=[f"{b[1]}.{b[2]}" for b in BOUNDS]
+)
 def test_each_safety_value_is_bounded(schema, name, key, lo, hi, below, above, extra):
     """Both ends of the range load; just outside either end is refused, naming the key."""
     base = defaults(name) | extra
@@ -98,9 +108,11 @@ def test_each_safety_value_is_bounded(schema, name, key, lo, hi, below, above, e
         assert "finite" in one_line_error(validate, schema, base | {key: bad}, f"{name}.yaml")
 
 
-@pytest.mark.parametrize("key, lo, hi, below, above",
-                         [(b[2], b[3], b[4], b[5], b[6]) for b in BOUNDS if b[0] is ControllerConfig],
-                         ids=[b[2] for b in BOUNDS if b[0] is ControllerConfig])
+@pytest.mark.parametrize(
+    "key, lo, hi, below, above",
+    [(b[2], b[3], b[4], b[5], b[6]) for b in BOUNDS if b[0] is ControllerConfig],
+    ids=[b[2] for b in BOUNDS if b[0] is ControllerConfig],
+)
 def test_a_rigs_controller_override_has_the_same_bounds(key, lo, hi, below, above):
     for ok in (lo, hi):
         assert getattr(validate(ControllerOverride, {key: ok}, "rig.yaml"), key) == ok
@@ -114,12 +126,14 @@ def test_the_override_knows_every_controller_setting():
 
 def test_the_issues_typos_are_refused(cfgdir):
     """watchdog_s 1e9 would keep torque on a 3 s old PedalState; control_rate_hz 1e9 would hang, 0.001 'stop'."""
-    for fname, key, value, allowed in [("controller.yaml", "watchdog_s", "1e9", "less than or equal to 0.02"),
-                                       ("timing.yaml", "control_rate_hz", "1e9", "less than or equal to 5000"),
-                                       ("timing.yaml", "control_rate_hz", "0.001", "greater than or equal to 100"),
-                                       ("plant.yaml", "watchdog_s", "1", "less than or equal to 0.02"),
-                                       ("controller.yaml", "max_slew_nm_per_s", "1e12", "less than or equal to 100000"),
-                                       ("controller.yaml", "lever_arm_m", "250", "less than or equal to 0.5")]:
+    for fname, key, value, allowed in [
+        ("controller.yaml", "watchdog_s", "1e9", "less than or equal to 0.02"),
+        ("timing.yaml", "control_rate_hz", "1e9", "less than or equal to 5000"),
+        ("timing.yaml", "control_rate_hz", "0.001", "greater than or equal to 100"),
+        ("plant.yaml", "watchdog_s", "1", "less than or equal to 0.02"),
+        ("controller.yaml", "max_slew_nm_per_s", "1e12", "less than or equal to 100000"),
+        ("controller.yaml", "lever_arm_m", "250", "less than or equal to 0.5"),
+    ]:
         d = cfgdir.parent / f"c-{key}-{value}"
         shutil.copytree(cfgdir, d)
         set_key(d / fname, key, value)
@@ -129,19 +143,24 @@ def test_the_issues_typos_are_refused(cfgdir):
 
 def test_a_rig_file_cannot_override_past_the_bounds(tmp_path):
     rig = tmp_path / "rig.yaml"
-    rig.write_text(default_path("config", "rig-ci.yaml").read_text().replace(
-        "dbc: ../hw/pedal_rig.dbc", f"dbc: {default_path('hw', 'pedal_rig.dbc')}")
-        + "controller:\n  watchdog_s: 1.0\n")
+    rig.write_text(
+        default_path("config", "rig-ci.yaml")
+        .read_text()
+        .replace("dbc: ../hw/pedal_rig.dbc", f"dbc: {default_path('hw', 'pedal_rig.dbc')}")
+        + "controller:\n  watchdog_s: 1.0\n"
+    )
     msg = one_line_error(load_config, None, None, rig)
     assert "rig.yaml" in msg and "controller.watchdog_s" in msg and "0.02" in msg
 
 
 def test_pulling_the_foot_down_is_never_allowed_more_than_pushing_back():
-    msg = one_line_error(validate, ControllerConfig, defaults("controller") | {"max_torque_nm": 2.0,
-                                                                               "max_pull_torque_nm": 2.5}, "c.yaml")
+    msg = one_line_error(
+        validate, ControllerConfig, defaults("controller") | {"max_torque_nm": 2.0, "max_pull_torque_nm": 2.5}, "c.yaml"
+    )
     assert "max_pull_torque_nm" in msg and "must not exceed max_torque_nm" in msg
-    msg = one_line_error(validate, PlantConfig, defaults("plant") | {"torque_limit_nm": 1.0, "pull_limit_nm": 2.5},
-                         "p.yaml")
+    msg = one_line_error(
+        validate, PlantConfig, defaults("plant") | {"torque_limit_nm": 1.0, "pull_limit_nm": 2.5}, "p.yaml"
+    )
     assert "pull_limit_nm" in msg and "must not exceed torque_limit_nm" in msg
 
 
@@ -169,18 +188,21 @@ def test_every_packaged_file_passes_the_reader(path):
 
 
 # --------------------------------------------------------------------------- strict types
-@pytest.mark.parametrize("fname, old, new, key", [
-    ("vehicle.yaml", "  mass_kg: 350.0", "  mass_kg: true", "wheel.mass_kg"),
-    ("vehicle.yaml", "wheel_substeps: 2", 'wheel_substeps: "2"', "wheel_substeps"),
-    ("vehicle.yaml", "wheel_substeps: 2", "wheel_substeps: 2.0", "wheel_substeps"),
-    ("plant.yaml", "substeps: 5", "substeps: true", "substeps"),
-    ("controller.yaml", "max_torque_nm: 150.0", 'max_torque_nm: "1.5"', "max_torque_nm"),
-    ("controller.yaml", "watchdog_s: 0.005", "watchdog_s: '0.005'", "watchdog_s"),
-    ("vehicle.yaml", "    wet_icy: false", '    wet_icy: "no"', "surfaces.dry.wet_icy"),
-    ("vehicle.yaml", "    wet_icy: false", "    wet_icy: 0", "surfaces.dry.wet_icy"),
-    ("models.yaml", "    abs: false", "    abs: 1", "models.1.abs"),
-    ("models.yaml", "    description: no ABS", "    description: 5", "models.1.description"),
-])
+@pytest.mark.parametrize(
+    "fname, old, new, key",
+    [
+        ("vehicle.yaml", "  mass_kg: 350.0", "  mass_kg: true", "wheel.mass_kg"),
+        ("vehicle.yaml", "wheel_substeps: 2", 'wheel_substeps: "2"', "wheel_substeps"),
+        ("vehicle.yaml", "wheel_substeps: 2", "wheel_substeps: 2.0", "wheel_substeps"),
+        ("plant.yaml", "substeps: 5", "substeps: true", "substeps"),
+        ("controller.yaml", "max_torque_nm: 150.0", 'max_torque_nm: "1.5"', "max_torque_nm"),
+        ("controller.yaml", "watchdog_s: 0.005", "watchdog_s: '0.005'", "watchdog_s"),
+        ("vehicle.yaml", "    wet_icy: false", '    wet_icy: "no"', "surfaces.dry.wet_icy"),
+        ("vehicle.yaml", "    wet_icy: false", "    wet_icy: 0", "surfaces.dry.wet_icy"),
+        ("models.yaml", "    abs: false", "    abs: 1", "models.1.abs"),
+        ("models.yaml", "    description: no ABS", "    description: 5", "models.1.description"),
+    ],
+)
 def test_strict_types(cfgdir, fname, old, new, key):
     text = (cfgdir / fname).read_text()
     assert old in text
@@ -301,9 +323,26 @@ def test_deep_nesting_many_values_and_huge_numbers(tmp_path):
 
 # --------------------------------------------------------------------------- the command line
 def run_scenario(scenario: str, tmp_path: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bbw_sim", "--scenario", scenario, "trial", "--model", "1",
-                           "--situation", "gentle-dry", "--out", str(tmp_path / "o")],
-                          capture_output=True, text=True, cwd=REPO, timeout=60)
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bbw_sim",
+            "--scenario",
+            scenario,
+            "trial",
+            "--model",
+            "1",
+            "--situation",
+            "gentle-dry",
+            "--out",
+            str(tmp_path / "o"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=60,
+    )
 
 
 def write(path: Path, data: bytes) -> str:
@@ -311,14 +350,18 @@ def write(path: Path, data: bytes) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("make, needle", [
-    (lambda d: "/dev/zero", "larger than"),
-    (lambda d: "/bin/ls", "not UTF-8"),
-    (lambda d: write(d / "latin1.yaml", "headway_s: 2.0  # f\u00fcr\n".encode("latin-1")), "not UTF-8"),
-    (lambda d: write(d / "laughs.yaml", BILLION_LAUGHS.encode()), "anchors and aliases are not allowed"),
-    (lambda d: write(d / "dup.yaml", b"headway_s: 2.0\nheadway_s: 3.0\n"), "duplicate key 'headway_s'"),
-    (lambda d: str(d), "is a folder"),
-], ids=["dev-zero", "bin-ls", "latin1", "billion-laughs", "duplicate-key", "folder"])
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda d: "/dev/zero", "larger than"),
+        (lambda d: "/bin/ls", "not UTF-8"),
+        (lambda d: write(d / "latin1.yaml", "headway_s: 2.0  # f\u00fcr\n".encode("latin-1")), "not UTF-8"),
+        (lambda d: write(d / "laughs.yaml", BILLION_LAUGHS.encode()), "anchors and aliases are not allowed"),
+        (lambda d: write(d / "dup.yaml", b"headway_s: 2.0\nheadway_s: 3.0\n"), "duplicate key 'headway_s'"),
+        (lambda d: str(d), "is a folder"),
+    ],
+    ids=["dev-zero", "bin-ls", "latin1", "billion-laughs", "duplicate-key", "folder"],
+)
 def test_cli_refuses_bad_files_in_one_line_exit_2(tmp_path, make, needle):
     p = run_scenario(make(tmp_path), tmp_path)
     assert p.returncode == 2, p.stderr

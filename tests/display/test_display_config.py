@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import yaml
 import pytest
+import yaml
 
 from bbw_sim.config.display import DEFAULT_DISPLAY_CONFIG, default_frame_rate_hz, load_display_config
 from bbw_sim.errors import ConfigError

@@ -6,13 +6,13 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import pygame  # noqa: E402
 
+from bbw_sim.config import load_config
 from bbw_sim.display.channels import EStopFlag  # noqa: E402
 from bbw_sim.display.keys import KeyHandler  # noqa: E402
 from bbw_sim.rig.bus import load_protocol  # noqa: E402
 from bbw_sim.rig.protocol import NODE_RIG  # noqa: E402
 from bbw_sim.timebase.live import SimulatorLink  # noqa: E402
 from bbw_sim.trial import TrialSpec  # noqa: E402
-from bbw_sim.config import load_config
 
 STROKE_M = 0.04
 

@@ -136,4 +136,3 @@ def test_full_channel_drops_instead_of_blocking() -> None:
     results = [channel.put(ev) for _ in range(5)]  # a blocking put would hang here (pytest-timeout)
     assert results == [True, True, False, False, False] and channel.dropped == 3
     channel.close(flush=False)
-

@@ -15,8 +15,8 @@ import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 import pytest  # noqa: E402
 
-from bbw_sim.display import Phase, Snapshot, visual_angle_rad  # noqa: E402
 from bbw_sim.config.display import load_display_config  # noqa: E402
+from bbw_sim.display import Phase, Snapshot, visual_angle_rad  # noqa: E402
 from bbw_sim.display.renderer import (  # noqa: E402
     MS_TO_KMH,
     Renderer,
@@ -36,8 +36,13 @@ def renderer() -> Renderer:
 
 
 def following(gap_m: float, speed_m_s: float = 27.78, phase: Phase = Phase.FOLLOWING) -> Snapshot:
-    return Snapshot(t_s=1.0, gap_m=gap_m, lead_visual_angle_rad=visual_angle_rad(LEAD_WIDTH_M, gap_m),
-                    speed_m_s=speed_m_s, phase=phase)
+    return Snapshot(
+        t_s=1.0,
+        gap_m=gap_m,
+        lead_visual_angle_rad=visual_angle_rad(LEAD_WIDTH_M, gap_m),
+        speed_m_s=speed_m_s,
+        phase=phase,
+    )
 
 
 def pixels(surface: pygame.Surface) -> np.ndarray:

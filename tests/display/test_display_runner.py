@@ -14,8 +14,8 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
 import pytest  # noqa: E402
 
-from bbw_sim.display import Phase, SharedSnapshot, Snapshot, visual_angle_rad  # noqa: E402
 from bbw_sim.config.display import load_display_config  # noqa: E402
+from bbw_sim.display import Phase, SharedSnapshot, Snapshot, visual_angle_rad  # noqa: E402
 from bbw_sim.display.runner import DisplayProcess, choose_driver  # noqa: E402
 from bbw_sim.errors import UserError  # noqa: E402
 
@@ -39,8 +39,9 @@ def test_display_process_renders_records_and_stops(tmp_path) -> None:
     t0 = time.monotonic()
     i = 0
     snap = None
-    while time.monotonic() - t0 < WRITE_FOR_S or (display.frames_drawn < MIN_FRAMES
-                                                  and time.monotonic() - t0 < DRAW_DEADLINE_S):
+    while time.monotonic() - t0 < WRITE_FOR_S or (
+        display.frames_drawn < MIN_FRAMES and time.monotonic() - t0 < DRAW_DEADLINE_S
+    ):
         gap = max(1.0, 40.0 - 30.0 * (time.monotonic() - t0))
         snap = Snapshot(i * 1e-3, gap, visual_angle_rad(1.8, gap), 25.0, Phase.BRAKING, trial=1)
         a = time.perf_counter_ns()
@@ -58,9 +59,11 @@ def test_display_process_renders_records_and_stops(tmp_path) -> None:
 
     files = sorted(p.name for p in frames_dir.iterdir())
     n = display.frames_drawn
-    print(f"\nDisplayProcess: {n} frames ({display.late_frames} late) in {time.monotonic() - t0:.1f} s; "
-          f"{i} writes, p50 {statistics.median(costs) / 1000:.2f} us, max {max(costs) / 1000:.1f} us "
-          "(reported, not asserted)")
+    print(
+        f"\nDisplayProcess: {n} frames ({display.late_frames} late) in {time.monotonic() - t0:.1f} s; "
+        f"{i} writes, p50 {statistics.median(costs) / 1000:.2f} us, max {max(costs) / 1000:.1f} us "
+        "(reported, not asserted)"
+    )
     assert MIN_FRAMES <= drawn_while_running and n >= drawn_while_running
     assert files == [f"frame_{k:06d}.png" for k in range(1, n + 1)]
     last = pygame.image.load(str(frames_dir / files[-1]))

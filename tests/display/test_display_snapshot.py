@@ -21,9 +21,15 @@ N_STRESS = 50_000
 def _consistent(i: int) -> Snapshot:
     """Snapshot number ``i``: every field is a known function of i, so a torn read shows."""
     return Snapshot(
-        t_s=float(i), gap_m=2.0 * i, lead_visual_angle_rad=3.0 * i, speed_m_s=4.0 * i,
-        phase=Phase(i % len(Phase)), abs_active=bool(i % 2), estop=bool(i % 3 == 0),
-        message=i % 7, trial=i,
+        t_s=float(i),
+        gap_m=2.0 * i,
+        lead_visual_angle_rad=3.0 * i,
+        speed_m_s=4.0 * i,
+        phase=Phase(i % len(Phase)),
+        abs_active=bool(i % 2),
+        estop=bool(i % 3 == 0),
+        message=i % 7,
+        trial=i,
     )
 
 
@@ -123,4 +129,3 @@ def test_visual_angle() -> None:
     assert visual_angle_rad(1.8, 20.0) == pytest.approx(2 * math.atan(0.045))
     assert visual_angle_rad(1.8, 0.0) == math.pi
     assert visual_angle_rad(1.8, math.inf) == 0.0
-

@@ -107,8 +107,14 @@ GRAPH = {m: internal(imports_of(m)) - {m} for m in MODULES}
 
 
 def test_the_package_is_read_whole():
-    assert {"bbw_sim.trial.core", "bbw_sim.timebase.live.loop", "bbw_sim.rig.protocol.layout", "bbw_sim.cli",
-            "bbw_sim.session.runner", "bbw_sim.study.runner"} <= set(MODULES)
+    assert {
+        "bbw_sim.trial.core",
+        "bbw_sim.timebase.live.loop",
+        "bbw_sim.rig.protocol.layout",
+        "bbw_sim.cli",
+        "bbw_sim.session.runner",
+        "bbw_sim.study.runner",
+    } <= set(MODULES)
 
 
 @pytest.mark.parametrize("mod", sorted(m for m in MODULES if part_of(m) in ("trial", "models", "session")))
@@ -181,8 +187,11 @@ def test_each_cli_verb_calls_one_module(path):
     tree = ast.parse(path.read_text(encoding="utf-8"))
     (fn,) = (n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "run")
     targets = {_resolve(mod, path, n) for n in ast.walk(fn) if isinstance(n, ast.ImportFrom)}
-    work = {t for t in targets if t not in ("bbw_sim", "bbw_sim.trial", "bbw_sim.console", "bbw_sim.config")
-            and part_of(t) != "cli"}
+    work = {
+        t
+        for t in targets
+        if t not in ("bbw_sim", "bbw_sim.trial", "bbw_sim.console", "bbw_sim.config") and part_of(t) != "cli"
+    }
     assert len(work) <= 1, f"{mod}.run calls into {sorted(work)}"
 
 

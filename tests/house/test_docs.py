@@ -38,8 +38,12 @@ TOP_FILES = ("README.md", "CHANGELOG.md", "mkdocs.yml", "pyproject.toml", "Makef
 
 #: Named on docs/architecture.md, created by the restructure that lands in parallel (see the docstring).
 #: The pages docs/gen_reference.py writes at build time (they exist only in the built site).
-GENERATED = frozenset(REPO / "docs" / m for m in re.findall(
-    r'mkdocs_gen_files\.open\("([^"]+)", "w"\)', (REPO / "docs" / "gen_reference.py").read_text(encoding="utf-8")))
+GENERATED = frozenset(
+    REPO / "docs" / m
+    for m in re.findall(
+        r'mkdocs_gen_files\.open\("([^"]+)", "w"\)', (REPO / "docs" / "gen_reference.py").read_text(encoding="utf-8")
+    )
+)
 
 FENCE = re.compile(r"^(```|~~~).*?^\1[^\n]*$", re.S | re.M)
 CODE_SPAN = re.compile(r"(`+)(.+?)\1", re.S)
@@ -94,38 +98,69 @@ def test_every_named_path_exists():
 def test_a_made_up_path_is_found():
     """The check catches what it is for: a made-up path in a code span and in a link, and nothing
     that is not a repository path."""
-    text = ("Run `bbw_sim/run/no_such_module.py`, read [the guide](guides/no-such-page.md), and\n"
-            "`tools/ci-bus run -- CMD` and [trial](guides/trial.md) exist.\n"
-            "Not paths: `runs/t1/trial.csv`, `LAB/config/rig.yaml`, `controller.yaml`, `N*m/s`, [web](https://x.org/a).\n"
-            "```sh\nbbw_sim/fenced/ignored.py\n```\n")
-    assert missing_paths(text, REPO / "docs" / "index.md") == ["guides/no-such-page.md",
-                                                               "bbw_sim/run/no_such_module.py"]
+    text = (
+        "Run `bbw_sim/run/no_such_module.py`, read [the guide](guides/no-such-page.md), and\n"
+        "`tools/ci-bus run -- CMD` and [trial](guides/trial.md) exist.\n"
+        "Not paths: `runs/t1/trial.csv`, `LAB/config/rig.yaml`, `controller.yaml`, `N*m/s`, [web](https://x.org/a).\n"
+        "```sh\nbbw_sim/fenced/ignored.py\n```\n"
+    )
+    assert missing_paths(text, REPO / "docs" / "index.md") == [
+        "guides/no-such-page.md",
+        "bbw_sim/run/no_such_module.py",
+    ]
 
 
 def test_generated_pages_are_known():
     assert {p.relative_to(REPO).as_posix() for p in GENERATED} == {
-        "docs/reference/configuration.md", "docs/reference/cli.md", "docs/reference/log-format.md"}
+        "docs/reference/configuration.md",
+        "docs/reference/cli.md",
+        "docs/reference/log-format.md",
+    }
 
 
 def test_mkdocs_build_strict(tmp_path):
     try:
+        import material  # noqa: F401
         import mkdocs  # noqa: F401
         import mkdocs_gen_files  # noqa: F401
-        import material  # noqa: F401
         import mkdocs_include_markdown_plugin  # noqa: F401
     except ImportError as exc:
         if os.environ.get("CI") == "true":
             pytest.fail(f"mkdocs or a plugin is missing under CI ({exc}): pip install -e '.[test]'")
         pytest.skip(f"mkdocs or a plugin is not installed ({exc})")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
-           "NO_MKDOCS_2_WARNING": "1", "DISABLE_MKDOCS_2_WARNING": "true"}
-    p = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--config-file",
-                        str(REPO / "mkdocs.yml"), "--site-dir", str(tmp_path / "site")],
-                       cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
+        "NO_MKDOCS_2_WARNING": "1",
+        "DISABLE_MKDOCS_2_WARNING": "true",
+    }
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mkdocs",
+            "build",
+            "--strict",
+            "--config-file",
+            str(REPO / "mkdocs.yml"),
+            "--site-dir",
+            str(tmp_path / "site"),
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
     assert p.returncode == 0, f"mkdocs build --strict failed:\n{p.stdout}\n{p.stderr}"
     site = tmp_path / "site"
-    for page in ("reference/configuration/index.html", "reference/cli/index.html",
-                 "reference/log-format/index.html", "rig-builder/index.html", "changelog/index.html"):
+    for page in (
+        "reference/configuration/index.html",
+        "reference/cli/index.html",
+        "reference/log-format/index.html",
+        "rig-builder/index.html",
+        "changelog/index.html",
+    ):
         assert (site / page).is_file(), page
     # the generated pages hold what they are generated from
     config_page = (site / "reference/configuration/index.html").read_text(encoding="utf-8")

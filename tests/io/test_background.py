@@ -28,6 +28,7 @@ def test_jobs_run_one_at_a_time_in_the_order_given():
             time.sleep(JOB_S)
             done.append(k)
             running.remove(k)
+
         return run
 
     for k in range(5):

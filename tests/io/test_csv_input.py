@@ -19,11 +19,11 @@ import pytest
 import yaml
 
 from bbw_sim.cli import main
+from bbw_sim.config import load_config
 from bbw_sim.errors import LogError
 from bbw_sim.io.session import SessionFolder, update_participants
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.session.runner import run_session
-from bbw_sim.config import load_config
 
 TINY = textwrap.dedent("""\
     name: tiny
@@ -69,8 +69,7 @@ def logs(tmp_path_factory) -> dict[str, Path]:
     proto = root / "tiny.yaml"
     proto.write_text(TINY)
     src = root / "src"
-    assert run_session(load_config(), subject="01", protocol=str(proto), out=src, seed=3, resume=False,
-                       quiet=True) == 0
+    assert run_session(load_config(), subject="01", protocol=str(proto), out=src, seed=3, resume=False, quiet=True) == 0
     out = {}
     for variant in ("lf", *VARIANTS):
         dst = root / variant
@@ -152,8 +151,9 @@ def test_fit_of_a_crlf_or_bom_log_is_the_fit_of_the_plain_one(logs, variant, cap
     fits = []
     for v in ("lf", variant):
         out = tmp_path / f"{v}.yaml"
-        rc, _, err = cli(capsys, "fit", str(experiment_trial(logs[v]) / "trial.csv"), "--feel", "linear",
-                         "--out", str(out))
+        rc, _, err = cli(
+            capsys, "fit", str(experiment_trial(logs[v]) / "trial.csv"), "--feel", "linear", "--out", str(out)
+        )
         assert rc == 0, err
         fits.append(yaml.safe_load(out.read_text()))
     assert fits[0] == fits[1]
@@ -191,8 +191,10 @@ def test_analyze_of_crlf_or_bom_summaries_is_the_analysis_of_the_plain_ones(logs
     assert len(a.trials) == len(b.trials) == 2
 
     def strip(t: dict) -> dict:
-        return {k: v.replace(str(logs[variant]), "LOGS").replace(str(logs["lf"]), "LOGS") if isinstance(v, str)
-                else v for k, v in t.items()}
+        return {
+            k: v.replace(str(logs[variant]), "LOGS").replace(str(logs["lf"]), "LOGS") if isinstance(v, str) else v
+            for k, v in t.items()
+        }
 
     assert [strip(t) for t in a.trials] == [strip(t) for t in b.trials]
     tables = []

@@ -25,19 +25,15 @@ import pytest
 
 from bbw_sim.errors import LogError, UserError
 from bbw_sim.io import diskspace
-from bbw_sim.io.rtlog import RealtimeLog
 from bbw_sim.io.events import read_events
 from bbw_sim.io.marker import check_complete, marker_name, read_marker
+from bbw_sim.io.rtlog import RealtimeLog
 from bbw_sim.io.triallog import TrialLogWriter, read_rows
 
 REPO = Path(__file__).resolve().parents[2]
 HEALTH_TIMEOUT_S = 30.0  # s, generous: how long a test waits for health() to change (never a measured duration)
 COLS = ("t_s", "a_m", "b_n")
 NO_CHECK = {diskspace.MARGIN_ENV: "0"}  # the free-space check off: these tests fill a disk on purpose
-
-
-
-
 
 
 def wait_for(pred, what: str, timeout_s: float = HEALTH_TIMEOUT_S):
@@ -81,14 +77,17 @@ def test_zero_bytes_after_a_crash_are_dropped_and_said(tmp_path):
     assert any("zero bytes" in n for n in d.notes) and any("incomplete" in n for n in d.notes), d.notes
 
 
-@pytest.mark.parametrize("body, line, what", [
-    ("0,1,2\n0.001,x,2\n0.002,1,2\n", 3, "'x' is not a number"),
-    ("0,1,2\n0.001,1_000,2\n", 3, "'1_000' is not a number"),
-    ("0,1,2\n0.001, 1,2\n", 3, "' 1' is not a number"),
-    ("0,1,2\n0.001,1\n0.002,1,2\n", 3, "has 2 values, the header 3"),
-    ("0,1,2\n\n0.002,1,2\n", 3, "has 1 values"),
-    ("0,1,2\n0.001,1,2,3\n", 3, "has 4 values"),
-])
+@pytest.mark.parametrize(
+    "body, line, what",
+    [
+        ("0,1,2\n0.001,x,2\n0.002,1,2\n", 3, "'x' is not a number"),
+        ("0,1,2\n0.001,1_000,2\n", 3, "'1_000' is not a number"),
+        ("0,1,2\n0.001, 1,2\n", 3, "' 1' is not a number"),
+        ("0,1,2\n0.001,1\n0.002,1,2\n", 3, "has 2 values, the header 3"),
+        ("0,1,2\n\n0.002,1,2\n", 3, "has 1 values"),
+        ("0,1,2\n0.001,1,2,3\n", 3, "has 4 values"),
+    ],
+)
 def test_a_bad_row_is_an_error_naming_file_and_line(tmp_path, body, line, what):
     p = write_csv(tmp_path / "trial.csv", "t_s,a,b\n" + body)
     with pytest.raises(LogError) as e:
@@ -210,9 +209,14 @@ def test_the_estimate_and_the_margin():
 
 def test_a_full_disk_in_simulated_time_is_one_line_exit_2(small_disk):
     out = small_disk / "t"
-    p = subprocess.run([sys.executable, "-m", "bbw_sim", "trial", "--model", "4", "--situation", "emergency-wet",
-                        "--out", str(out)], capture_output=True, text=True, cwd=REPO, timeout=120,
-                       env={**os.environ, **NO_CHECK})
+    p = subprocess.run(
+        [sys.executable, "-m", "bbw_sim", "trial", "--model", "4", "--situation", "emergency-wet", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+        env={**os.environ, **NO_CHECK},
+    )
     lines = p.stderr.strip().splitlines()
     assert p.returncode == 2, p.stderr
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
@@ -229,11 +233,28 @@ def test_a_full_disk_in_simulated_time_is_one_line_exit_2(small_disk):
 
 def test_without_the_free_space_check_override_a_small_disk_is_refused_up_front(small_disk):
     env = {k: v for k, v in os.environ.items() if k != diskspace.MARGIN_ENV}
-    p = subprocess.run([sys.executable, "-m", "bbw_sim", "trial", "--model", "4", "--situation", "emergency-wet",
-                        "--out", str(small_disk / "t")], capture_output=True, text=True, cwd=REPO, timeout=120,
-                       env=env)
-    assert p.returncode == 2 and "not enough free space" in p.stderr and len(p.stderr.strip().splitlines()) == 1, \
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bbw_sim",
+            "trial",
+            "--model",
+            "4",
+            "--situation",
+            "emergency-wet",
+            "--out",
+            str(small_disk / "t"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+        env=env,
+    )
+    assert p.returncode == 2 and "not enough free space" in p.stderr and len(p.stderr.strip().splitlines()) == 1, (
         p.stderr
+    )
 
 
 # ------------------------------------------------------------------ the real-time writer's health
@@ -397,7 +418,6 @@ def test_a_full_disk_stops_the_writer_with_one_line_and_keeps_the_rows(small_dis
         assert ev[-1]["abort_reason"] == "disk_full"
 
 
-
 # ------------------------------------------------------------------ a trial the loop did not finish
 ORPHAN_ROWS = 500  # rows the killed loop logged
 ORPHAN = """
@@ -424,8 +444,13 @@ def test_a_trial_whose_loop_was_killed_keeps_its_rows_without_a_marker(tmp_path)
     """SIGKILL of the loop's process: the writer sees its parent gone, writes every row it was given,
     closes the files synced, and writes no completion marker (the trial was cut)."""
     out = tmp_path / "t"
-    p = subprocess.run([sys.executable, "-c", ORPHAN, str(out), str(ORPHAN_ROWS)], capture_output=True, text=True,
-                       timeout=HEALTH_TIMEOUT_S, cwd=REPO)
+    p = subprocess.run(
+        [sys.executable, "-c", ORPHAN, str(out), str(ORPHAN_ROWS)],
+        capture_output=True,
+        text=True,
+        timeout=HEALTH_TIMEOUT_S,
+        cwd=REPO,
+    )
     assert p.returncode == -signal.SIGKILL, p.stderr
     writer = int(p.stdout.split()[0])
     wait_for(lambda: _gone(writer), "the orphaned writer ended")

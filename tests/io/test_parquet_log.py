@@ -14,13 +14,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-
 from test_session import SMALL, SMALL_TRIALS, bbw
+
+from bbw_sim.config import load_config
 from bbw_sim.io.marker import check_complete, read_marker
 from bbw_sim.io.triallog import read_rows, rows_file
 from bbw_sim.timebase.simulated import run_logged_trial, run_trial
 from bbw_sim.trial import COLUMNS, UNITS, TrialSpec
-from bbw_sim.config import load_config
 
 SPEC = TrialSpec(2, "emergency-wet", 3, 4)  # ABS cycling, the pedal pulsing: every column moves
 NINE_DIGITS_REL = 5e-9  # what a 9-digit CSV print can differ from the float64 it printed (relative)
@@ -99,9 +99,12 @@ def test_a_corrupt_parquet_is_one_line_exit_2_for_each_reader(both, tmp_path):
     shutil.copytree(pq_dir, bad)
     data = (bad / "trial.parquet").read_bytes()
     (bad / "trial.parquet").write_bytes(data[: len(data) // 2])  # cut, as a crash or a full disk would
-    for args in (("replay", str(bad), "--check", "--quiet"), ("plot", str(bad), "--png", str(tmp_path / "b.png")),
-                 ("export", str(bad), "--format", "parquet", "--out", str(tmp_path / "b.parquet")),
-                 ("fit", str(bad), "--feel", "linear")):
+    for args in (
+        ("replay", str(bad), "--check", "--quiet"),
+        ("plot", str(bad), "--png", str(tmp_path / "b.png")),
+        ("export", str(bad), "--format", "parquet", "--out", str(tmp_path / "b.parquet")),
+        ("fit", str(bad), "--feel", "linear"),
+    ):
         p = bbw(*args)
         lines = [ln for ln in p.stderr.strip().splitlines() if ln]
         assert p.returncode == 2 and len(lines) == 1, f"{args[0]}: exit {p.returncode}: {p.stderr}"
@@ -117,8 +120,17 @@ def test_a_session_in_parquet_scores_as_its_logs_say_and_analyses(tmp_path):
     proto = tmp_path / "small.yaml"
     proto.write_text(SMALL)
     with quiet_output():
-        rc = run_session(load_config(), subject="01", protocol=str(proto), out=tmp_path / "logs", seed=5,
-                         resume=False, driver=3, quiet=True, rows_name="trial.parquet")
+        rc = run_session(
+            load_config(),
+            subject="01",
+            protocol=str(proto),
+            out=tmp_path / "logs",
+            seed=5,
+            resume=False,
+            driver=3,
+            quiet=True,
+            rows_name="trial.parquet",
+        )
     assert rc == 0
     ses = tmp_path / "logs" / "sub-01" / "ses-01"
     trials = sorted(ses.glob("trial-*"))
@@ -137,8 +149,11 @@ def test_a_session_in_parquet_scores_as_its_logs_say_and_analyses(tmp_path):
     for t in trials:
         pp = trial_phase_plane(read_rows(rows_file(t)))
         logged = rows[t.name]
-        for column, value in (("peak_stroke_m", pp.peak_depression_m), ("peak_stroke_rate_m_s", pp.peak_speed_m_s),
-                              ("phase_plane_area_m2_s", pp.area_m2_s)):
+        for column, value in (
+            ("peak_stroke_m", pp.peak_depression_m),
+            ("peak_stroke_rate_m_s", pp.peak_speed_m_s),
+            ("phase_plane_area_m2_s", pp.area_m2_s),
+        ):
             got = math.nan if logged[column] == "" else float(logged[column])
             want = math.nan if value is None else float(value)
             assert got == want or (math.isnan(got) and math.isnan(want)), (t.name, column, got, want)

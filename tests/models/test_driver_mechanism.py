@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from scipy import optimize, stats
 
+from bbw_sim.config import load_config
 from bbw_sim.models.driver import Mode, SimulatedDriver
 from bbw_sim.models.lead_car import visual_angle
 from bbw_sim.models.leg import CNSCommand
@@ -23,7 +24,6 @@ from bbw_sim.models.pedal_plant import PedalPlant, PlantState
 from bbw_sim.models.population import DriverTraits, TrialNoise, draw_driver, draw_trial, mean_driver
 from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec
-from bbw_sim.config import load_config
 
 CFG = load_config()
 DRIVERS = range(1, 9)  # drawn drivers (0 is the mean driver), where a test looks across drivers
@@ -181,9 +181,11 @@ def test_drivers_differ_and_a_driver_stays_the_same_driver():
     b = draw_trial(d, tr, np.random.default_rng(2))
     assert a != b and a == draw_trial(d, tr, np.random.default_rng(1))
     draws = [draw_trial(d, tr, np.random.default_rng(seed)) for seed in range(N_DRAWS)]
-    for name, spread, relative in (("reach_command_m", d.emergency.trial_cv, True),
-                                   ("reach_time_s", d.emergency.trial_cv, True),
-                                   ("reaction_time_s", d.decision.reaction_time_trial_sd_s, False)):
+    for name, spread, relative in (
+        ("reach_command_m", d.emergency.trial_cv, True),
+        ("reach_time_s", d.emergency.trial_cv, True),
+        ("reaction_time_s", d.decision.reaction_time_trial_sd_s, False),
+    ):
         own = getattr(tr, name)
         dev = np.array([getattr(x, name) for x in draws]) - own
         if relative:
@@ -194,8 +196,11 @@ def test_drivers_differ_and_a_driver_stays_the_same_driver():
 
 def _trial(model: int, situation: str, seed: int, driver: int) -> tuple[dict, np.ndarray]:
     rows: list[tuple[float, float]] = []
-    r = run_trial(CFG, TrialSpec(model, situation, seed, driver),
-                  on_row=lambda row: rows.append((row.pedal_stroke_m, row.pad_force_n)))
+    r = run_trial(
+        CFG,
+        TrialSpec(model, situation, seed, driver),
+        on_row=lambda row: rows.append((row.pedal_stroke_m, row.pad_force_n)),
+    )
     return r.summary, np.array(rows)
 
 
@@ -204,8 +209,10 @@ def test_emergency_trials_spread_across_drivers():
     drivers do not all give the same depression, and not by the trials' noise alone.  Four trials
     a driver, each with its own seed (the paper's four plots per driver and road): a one-way
     analysis of variance of the peak depression by driver finds the drivers' means apart."""
-    peaks = [[_trial(2, "emergency-dry", 100 + PLOTS_PER_DRIVER * i + j, i)[1][:, 0].max()
-              for j in range(PLOTS_PER_DRIVER)] for i in DRIVERS]
+    peaks = [
+        [_trial(2, "emergency-dry", 100 + PLOTS_PER_DRIVER * i + j, i)[1][:, 0].max() for j in range(PLOTS_PER_DRIVER)]
+        for i in DRIVERS
+    ]
     assert stats.f_oneway(*peaks).pvalue < DRIVER_EFFECT_P
 
 
@@ -234,8 +241,14 @@ def _looks(driver: SimulatedDriver, lead_decel_m_s2: float, seconds: float) -> N
 def _driver(index: int) -> SimulatedDriver:
     tr = draw_driver(CFG.driver, index)
     noise = TrialNoise(tr.reaction_time_s, tr.reach_command_m, tr.reach_time_s)
-    return SimulatedDriver(CFG.driver, tr, noise, surface_from_config(CFG.pedal.feels["booster"]),
-                           CFG.vehicle.lead_car.width_m, CFG.pedal.max_stroke_m)
+    return SimulatedDriver(
+        CFG.driver,
+        tr,
+        noise,
+        surface_from_config(CFG.pedal.feels["booster"]),
+        CFG.vehicle.lead_car.width_m,
+        CFG.pedal.max_stroke_m,
+    )
 
 
 @pytest.mark.parametrize("driver", DRIVERS)

@@ -13,23 +13,33 @@ import math
 import numpy as np
 import pytest
 
+from bbw_sim.config import load_config
 from bbw_sim.kernel import compiled, jit_enabled, kernels
 from bbw_sim.models.brake import BrakeChain, BrakeState, brake_step
 from bbw_sim.models.driver import Mode
 from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import COLUMNS, TrialSpec
-from bbw_sim.config import load_config
 
 CFG = load_config()
 #: the relative difference allowed between the two forms (they agree bit for bit today)
 REL_TOL = 1e-9
 # every model on every road and lead behaviour, and a few drivers of the population
-CASES = [(m, f"{lead}-{road}", seed, driver)
-         for m, (lead, road, seed, driver) in zip(
-             (1, 2, 3, 4, 5, 2, 3, 4),
-             (("emergency", "dry", 1, 0), ("emergency", "wet", 2, 1), ("emergency", "wet", 3, 2),
-              ("gentle", "wet", 4, 3), ("emergency", "dry", 5, 4), ("gentle", "dry", 6, 5),
-              ("gentle", "dry", 7, 6), ("emergency", "dry", 8, 7)))]
+CASES = [
+    (m, f"{lead}-{road}", seed, driver)
+    for m, (lead, road, seed, driver) in zip(
+        (1, 2, 3, 4, 5, 2, 3, 4),
+        (
+            ("emergency", "dry", 1, 0),
+            ("emergency", "wet", 2, 1),
+            ("emergency", "wet", 3, 2),
+            ("gentle", "wet", 4, 3),
+            ("emergency", "dry", 5, 4),
+            ("gentle", "dry", 6, 5),
+            ("gentle", "dry", 7, 6),
+            ("emergency", "dry", 8, 7),
+        ),
+    )
+]
 
 
 def test_numba_is_there_and_on():

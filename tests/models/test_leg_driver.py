@@ -1,16 +1,14 @@
 """The driver's leg (sec. 2.2) on the pedal plant, and the simulated driver."""
 
-import math
-
 import numpy as np
 import pytest
 
+from bbw_sim.models.impedance import ControllerState, ImpedanceController
 from bbw_sim.models.leg import CNSCommand, minimum_jerk
-from bbw_sim.models.population import mean_driver
 from bbw_sim.models.pedal_feel import LinearFeel, RenderedFeel
 from bbw_sim.models.pedal_plant import PedalPlant, PlantState
+from bbw_sim.models.population import mean_driver
 from bbw_sim.models.systems import BrakeSystem
-from bbw_sim.models.impedance import ControllerState, ImpedanceController
 
 
 def test_minimum_jerk_profile():

@@ -49,8 +49,10 @@ def trials(cfg):
     for model in (1, 2, 3, 4, 5):
         rows = []
         res = run_trial(cfg, TrialSpec(model, SITUATION, SEED), on_row=rows.append)
-        cols = {k: np.array([getattr(r, k) for r in rows], dtype=float)
-                for k in ("t_s", "vibration_n", "abs_active", "brake_pressure_pa", "pedal_force_n")}
+        cols = {
+            k: np.array([getattr(r, k) for r in rows], dtype=float)
+            for k in ("t_s", "vibration_n", "abs_active", "brake_pressure_pa", "pedal_force_n")
+        }
         cols["abs_active"] = cols["abs_active"] > 0
         out[model] = (res.summary, cols)
     return out
@@ -179,8 +181,12 @@ def test_models_without_vibration_have_none(cfg, trials, model):
 def _model_controllers(cfg):
     """The controllers of Models 2 (the pulsation as is) and 5 (the pulsation low-passed), as the
     trial builds them from the config."""
-    return {m: ImpedanceController.from_config(brake_system(cfg.models, cfg.pedal, m, cfg.control_rate_hz),
-                                               cfg.controller, cfg.dt) for m in (2, 5)}
+    return {
+        m: ImpedanceController.from_config(
+            brake_system(cfg.models, cfg.pedal, m, cfg.control_rate_hz), cfg.controller, cfg.dt
+        )
+        for m in (2, 5)
+    }
 
 
 def test_model5_is_model2_through_the_butterworth_low_pass(cfg):
@@ -201,16 +207,16 @@ def test_model5_is_model2_through_the_butterworth_low_pass(cfg):
     k = 0
     while w.v_m_s > 0.0 and k < 60_000:
         for m in ctrl:
-            cs[m], out = ctrl[m].step(cs[m], HELD_STROKE_M, k * dt, b.abs_active, False, True,
-                                      b.wheel_pressure_pa, b.lock_pressure_pa)
+            cs[m], out = ctrl[m].step(
+                cs[m], HELD_STROKE_M, k * dt, b.abs_active, False, True, b.wheel_pressure_pa, b.lock_pressure_pa
+            )
             vib[m].append(out.vibration_n)
         b = chain.step(b, 0.10, w.slip, w.v_m_s)
         w = step_wheel(wp, tyre, w, b.brake_torque_nm, 0.0, dt)
         k += 1
     assert b.abs_cycles >= MIN_CYCLES
     assert np.ptp(vib[2]) > 0.0
-    num, den = signal.butter(BUTTER_ORDER, cfg.pedal.vibration_filter.cutoff_hz, btype="low",
-                             fs=cfg.control_rate_hz)
+    num, den = signal.butter(BUTTER_ORDER, cfg.pedal.vibration_filter.cutoff_hz, btype="low", fs=cfg.control_rate_hz)
     want = signal.lfilter(num, den, vib[2])
     peak = np.max(np.abs(vib[2]))
     np.testing.assert_allclose(vib[5], want, rtol=0.0, atol=ROUNDING_OF_PEAK * peak)

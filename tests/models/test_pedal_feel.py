@@ -1,14 +1,12 @@
 """Pedal feel (sec. 2.1) and what the five models do to it (sec. 4.2)."""
 
-import math
-
 import numpy as np
 import pytest
 
 from bbw_sim.analysis.sysid import fit_booster_feel, fit_linear_feel
+from bbw_sim.models.impedance import ControllerState, ImpedanceController
 from bbw_sim.models.pedal_feel import BoosterFeel, LinearFeel, TableFeel, booster_force_array
 from bbw_sim.models.systems import brake_system
-from bbw_sim.models.impedance import ControllerState, ImpedanceController
 
 RNG_SEED = 20050113
 NOISE_N = 2.0  # N, force-sensor noise (1 sigma) in the synthetic data

@@ -73,7 +73,7 @@ def test_abs_never_stays_locked_and_cycles_near_10hz(cfg, road):
     above = v > cfg.brake.abs.min_speed_m_s
     # "stays locked": zero wheel speed for more than 20 ms (one fifth of an ABS cycle)
     run = longest = 0
-    for lockd in (w[above] == 0.0):
+    for lockd in w[above] == 0.0:
         run = run + 1 if lockd else 0
         longest = max(longest, run)
     assert longest * cfg.dt <= 0.020, f"wheel locked for {longest} ms with ABS on {road}"
@@ -116,9 +116,10 @@ def test_after_abs_activation_further_stroke_makes_no_difference(cfg, road, stro
     limit, and there a deeper stroke still raises the ceiling of the rebuild.)"""
     _, held = full_pedal_stop(cfg, road, abs_enabled=True, stroke=stroke)
     t_on = held[np.argmax(held[:, 4] > 0), 0]
-    _, deeper = full_pedal_stop(cfg, road, abs_enabled=True, stroke=stroke, deeper_at_s=t_on + 1.0,
-                                deeper_m=FULL_STROKE_M)
-    n = int(np.argmin(held[:, 4][np.argmax(held[:, 4] > 0):] > 0)) + int(np.argmax(held[:, 4] > 0))
+    _, deeper = full_pedal_stop(
+        cfg, road, abs_enabled=True, stroke=stroke, deeper_at_s=t_on + 1.0, deeper_m=FULL_STROKE_M
+    )
+    n = int(np.argmin(held[:, 4][np.argmax(held[:, 4] > 0) :] > 0)) + int(np.argmax(held[:, 4] > 0))
     assert n > 1000
     np.testing.assert_array_equal(deeper[:n, 7], held[:n, 7])
 
@@ -238,8 +239,17 @@ def test_a_dump_that_ends_above_the_rebuild_target_ramps_on_never_down(cfg):
     chain = BrakeChain.from_config(cfg.brake, cfg.dt, True)
     p_lock = 60e5
     p = 0.95 * p_lock  # above the rebuild target
-    s = BrakeState(booster_force_n=1e5, master_pressure_pa=1e8, wheel_pressure_pa=p, brake_torque_nm=0.0,
-                   abs_dumping=True, abs_active=True, abs_cycles=1, abs_phase=ABS_DUMP, lock_pressure_pa=p_lock)
+    s = BrakeState(
+        booster_force_n=1e5,
+        master_pressure_pa=1e8,
+        wheel_pressure_pa=p,
+        brake_torque_nm=0.0,
+        abs_dumping=True,
+        abs_active=True,
+        abs_cycles=1,
+        abs_phase=ABS_DUMP,
+        lock_pressure_pa=p_lock,
+    )
     s2 = chain.step(s, FULL_STROKE_M, 0.0, V0)  # slip below reapply: the dump ends
     assert s2.abs_phase == ABS_RAMP
     assert s2.wheel_pressure_pa >= p

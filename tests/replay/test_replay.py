@@ -14,14 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from test_session import SMALL, SMALL_TRIALS, bbw
+
+from bbw_sim.config import load_config
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.replay.check import check_trial, trial_folders
 from bbw_sim.timebase.simulated import run_logged_trial
 from bbw_sim.trial import COLUMNS, EXACT_COLUMNS, TrialSpec
-from bbw_sim.config import load_config
-
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +70,9 @@ def test_a_simulated_trial_replays_exactly_in_both_passes(trial):
     assert res.rows == len(read_rows(trial / "trial.csv")["t_s"]) > 5000
 
 
-@pytest.mark.parametrize("column, shift", [("pedal_stroke_m", 1e-4), ("enabled", None), ("gap_m", 0.01),
-                                           ("motor_torque_nm", 0.5)])
+@pytest.mark.parametrize(
+    "column, shift", [("pedal_stroke_m", 1e-4), ("enabled", None), ("gap_m", 0.01), ("motor_torque_nm", 0.5)]
+)
 def test_an_edited_column_fails_the_check_naming_it_and_its_row(trial, tmp_path, column, shift):
     d = read_rows(trial / "trial.csv")
     row = 6000  # inside the emergency, the ABS at work
@@ -156,9 +156,15 @@ def test_a_crashed_trial_replays_the_rows_it_kept(trial, tmp_path):
     assert res.exact and any("last row" in n or "cut" in n for n in res.notes), res.notes
 
 
-@pytest.mark.parametrize("verb", [("replay", "{t}", "--check"), ("plot", "{t}", "--png", "{o}/x.png"),
-                                  ("export", "{t}", "--format", "parquet", "--out", "{o}/x.parquet"),
-                                  ("fit", "{t}", "--feel", "linear")])
+@pytest.mark.parametrize(
+    "verb",
+    [
+        ("replay", "{t}", "--check"),
+        ("plot", "{t}", "--png", "{o}/x.png"),
+        ("export", "{t}", "--format", "parquet", "--out", "{o}/x.parquet"),
+        ("fit", "{t}", "--feel", "linear"),
+    ],
+)
 def test_every_reader_refuses_a_log_of_a_newer_format_in_one_line(trial, tmp_path, verb):
     newer = shutil.copytree(trial, tmp_path / "newer")
     lines = (newer / "trial.jsonl").read_text().splitlines()

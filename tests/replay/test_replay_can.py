@@ -19,14 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import CI_BUS, CONFIG_DIR, DBC_PATH, REPO_ROOT
-from bbw_sim.config import BusConfig
+
+from bbw_sim.config import BusConfig, load_config
 from bbw_sim.errors import UserError
-from bbw_sim.rig.protocol import RigProtocol
 from bbw_sim.replay import can as replay_can
 from bbw_sim.replay.can import TRIAL_BLF, bus_is_virtual, play, play_frames, read_frames
-from bbw_sim.config import load_config
+from bbw_sim.rig.protocol import RigProtocol
 
 PROTO = RigProtocol.from_dbc(DBC_PATH)
 MOTOR_COMMAND_ID = PROTO.frame_id("MotorCommand")
@@ -95,10 +94,32 @@ def live_trial(bus, tmp_path_factory):
     """(bus description, rig config, folder) of one real-time trial against the virtual plant."""
     which, rig = bus
     out = tmp_path_factory.mktemp("live") / "trial"
-    p = subprocess.run(on_bus(sys.executable, "-m", "bbw_sim.cli", "trial", "--model", "2", "--situation",
-                              "emergency-dry", "--seed", "1", "--rig", str(rig), "--with-plant", "--out", str(out),
-                              "--quiet", "--display", "off"),
-                       capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+    p = subprocess.run(
+        on_bus(
+            sys.executable,
+            "-m",
+            "bbw_sim.cli",
+            "trial",
+            "--model",
+            "2",
+            "--situation",
+            "emergency-dry",
+            "--seed",
+            "1",
+            "--rig",
+            str(rig),
+            "--with-plant",
+            "--out",
+            str(out),
+            "--quiet",
+            "--display",
+            "off",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=TRIAL_TIMEOUT_S,
+        cwd=REPO_ROOT,
+    )
     assert p.returncode == 0, f"[{which}] the real-time trial failed: {p.stderr}"
     assert (out / TRIAL_BLF).stat().st_size > 0, f"[{which}]"
     return which, rig, out
@@ -109,9 +130,21 @@ def _play_and_listen(which: str, rig: Path, folder: Path, tmp: Path, speed: floa
     listener_py, player_py, got = tmp / "listen.py", tmp / "play.py", tmp / "got.json"
     listener_py.write_text(LISTENER)
     player_py.write_text(PLAYER)
-    listener = subprocess.Popen(on_bus(sys.executable, str(listener_py), str(rig), str(got), str(LISTEN_IDLE_S),
-                                       str(PLAY_TIMEOUT_S), str(LISTEN_RCVBUF_BYTES)),
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO_ROOT)
+    listener = subprocess.Popen(
+        on_bus(
+            sys.executable,
+            str(listener_py),
+            str(rig),
+            str(got),
+            str(LISTEN_IDLE_S),
+            str(PLAY_TIMEOUT_S),
+            str(LISTEN_RCVBUF_BYTES),
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO_ROOT,
+    )
     try:
         end = time.monotonic() + READY_TIMEOUT_S
         line = ""
@@ -120,11 +153,15 @@ def _play_and_listen(which: str, rig: Path, folder: Path, tmp: Path, speed: floa
             if not line and listener.poll() is not None:
                 break
         assert "READY" in line, f"[{which}] the listener did not start: {listener.stderr.read()}"
-        p = subprocess.run(on_bus(sys.executable, str(player_py), str(folder), str(rig), str(speed),
-                                  "1" if with_mc else "0"),
-                           capture_output=True, text=True, timeout=PLAY_TIMEOUT_S, cwd=REPO_ROOT)
+        p = subprocess.run(
+            on_bus(sys.executable, str(player_py), str(folder), str(rig), str(speed), "1" if with_mc else "0"),
+            capture_output=True,
+            text=True,
+            timeout=PLAY_TIMEOUT_S,
+            cwd=REPO_ROOT,
+        )
         assert p.returncode == 0, f"[{which}] the player failed: {p.stderr}"
-        result = json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("RESULT "))[len("RESULT "):])
+        result = json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("RESULT "))[len("RESULT ") :])
         out, err = listener.communicate(timeout=PLAY_TIMEOUT_S)
         assert listener.returncode == 0, f"[{which}] the listener failed: {err}"
     finally:
@@ -145,14 +182,19 @@ def _check_played(which: str, logged: list, received: list, speed: float) -> Non
     # never early: each frame at or after its own (scaled) log time, counted from the first frame
     early = t_log / speed - t_rx
     i = int(np.argmax(early))
-    assert early[i] <= EARLY_MARGIN_S, (f"[{which}] frame {i} arrived {early[i] * 1e3:.2f} ms before its time "
-                                        f"({t_log[i]:.4f} s of log at {speed}x, received after {t_rx[i]:.4f} s)")
+    assert early[i] <= EARLY_MARGIN_S, (
+        f"[{which}] frame {i} arrived {early[i] * 1e3:.2f} ms before its time "
+        f"({t_log[i]:.4f} s of log at {speed}x, received after {t_rx[i]:.4f} s)"
+    )
     span_log, span_rx = t_log.max(), t_rx[-1]
-    assert span_rx >= span_log / speed - EARLY_MARGIN_S, \
-        (f"[{which}] played in {span_rx:.3f} s, the log spans {span_log:.3f} s: at {speed}x "
-         f"at least {span_log / speed:.3f} s")
-    print(f"\n[{which}] {len(have)} frames in {span_rx:.2f} s (log {span_log:.2f} s at {speed}x: "
-          f"{span_log / speed:.2f} s)")
+    assert span_rx >= span_log / speed - EARLY_MARGIN_S, (
+        f"[{which}] played in {span_rx:.3f} s, the log spans {span_log:.3f} s: at {speed}x "
+        f"at least {span_log / speed:.3f} s"
+    )
+    print(
+        f"\n[{which}] {len(have)} frames in {span_rx:.2f} s (log {span_log:.2f} s at {speed}x: "
+        f"{span_log / speed:.2f} s)"
+    )
 
 
 def test_the_frames_arrive_in_order_with_their_spacing_and_no_motor_command(live_trial, tmp_path):
@@ -161,8 +203,12 @@ def test_the_frames_arrive_in_order_with_their_spacing_and_no_motor_command(live
     kept = [m for m in frames if m.arbitration_id != MOTOR_COMMAND_ID]
     assert len(kept) < len(frames), f"[{which}] the trial logged no MotorCommand: nothing tests the skipping"
     received, result, stdout = _play_and_listen(which, rig, folder, tmp_path, SPEED, with_mc=False)
-    assert result == {"sent": len(kept), "total": len(frames), "skipped": len(frames) - len(kept),
-                      "wall_s": result["wall_s"]}, f"[{which}] {result}"
+    assert result == {
+        "sent": len(kept),
+        "total": len(frames),
+        "skipped": len(frames) - len(kept),
+        "wall_s": result["wall_s"],
+    }, f"[{which}] {result}"
     assert all(fid != MOTOR_COMMAND_ID for _, fid, _ in received), f"[{which}] a MotorCommand frame was sent"
     _check_played(which, kept, received, SPEED)
     assert f"{len(frames) - len(kept)} MotorCommand frames (ID 0x{MOTOR_COMMAND_ID:03X}) not sent" in stdout
@@ -185,13 +231,17 @@ def test_the_live_replay_shows_what_the_visual_cue_carried(live_trial):
 
     which, _, folder = live_trial
     frames = load_frames(folder)
-    cues = [PROTO.db.decode_message(VISUAL_CUE_ID, bytes(m.data), decode_choices=False)
-            for m in read_frames(folder / TRIAL_BLF) if m.arbitration_id == VISUAL_CUE_ID and not m.is_rx]
+    cues = [
+        PROTO.db.decode_message(VISUAL_CUE_ID, bytes(m.data), decode_choices=False)
+        for m in read_frames(folder / TRIAL_BLF)
+        if m.arbitration_id == VISUAL_CUE_ID and not m.is_rx
+    ]
     n = len(frames.snapshots)
     rows = read_rows(folder / "trial.csv")
     assert n == -(-len(rows["t_s"]) // frames.every), f"[{which}] one frame per display tick"
-    assert len(cues) >= n and all(c["phase"] == 0 and c["speed_m_s"] == 0 for c in cues[:-n]), \
+    assert len(cues) >= n and all(c["phase"] == 0 and c["speed_m_s"] == 0 for c in cues[:-n]), (
         f"[{which}] {len(cues)} VisualCue frames, {n} display ticks (the ones before the trial are idle)"
+    )
     cues = cues[-n:]
     if frames.rows[-1] == (n - 1) * frames.every:
         cues, snaps = cues[:-1], frames.snapshots[:-1]  # the trial's last tick was a display tick: no row k + 1
@@ -219,11 +269,18 @@ def test_motor_commands_are_refused_onto_a_bus_that_can_reach_a_motor(tmp_path):
     assert "\n" not in str(e.value) and "can0" in str(e.value)
 
 
-@pytest.mark.parametrize("interface, channel, virtual", [
-    ("virtual", "x", True), ("udp_multicast", "239.74.163.2", True), ("socketcan", "can0", False),
-    ("pcan", "PCAN_USBBUS1", False), ("kvaser", "0", False), ("socketcan", "vcan9", True),
-    ("socketcan", "vcanny", False),
-])
+@pytest.mark.parametrize(
+    "interface, channel, virtual",
+    [
+        ("virtual", "x", True),
+        ("udp_multicast", "239.74.163.2", True),
+        ("socketcan", "can0", False),
+        ("pcan", "PCAN_USBBUS1", False),
+        ("kvaser", "0", False),
+        ("socketcan", "vcan9", True),
+        ("socketcan", "vcanny", False),
+    ],
+)
 def test_which_buses_count_as_virtual(interface, channel, virtual, tmp_path, monkeypatch):
     monkeypatch.setattr(replay_can, "SYS_CLASS_NET", tmp_path)  # no /sys entry: a vcan has no device link
     bus = BusConfig(interface=interface, channel=channel)
@@ -258,8 +315,9 @@ def test_a_torn_blf_plays_what_was_written_and_says_so(live_trial, tmp_path):
     notes: list[str] = []
     part = read_frames(torn, notes)
     assert 0 < len(part) < len(whole), f"[{which}]"
-    assert [(m.arbitration_id, bytes(m.data)) for m in part] == \
-        [(m.arbitration_id, bytes(m.data)) for m in whole[: len(part)]], f"[{which}]"
+    assert [(m.arbitration_id, bytes(m.data)) for m in part] == [
+        (m.arbitration_id, bytes(m.data)) for m in whole[: len(part)]
+    ], f"[{which}]"
     assert len(notes) == 1 and "trial.blf" in notes[0], notes
 
 

@@ -20,6 +20,7 @@ import numpy as np
 import pygame
 import pytest
 
+from bbw_sim.config import load_config
 from bbw_sim.config.display import load_display_config
 from bbw_sim.display.snapshot import Phase
 from bbw_sim.errors import UserError
@@ -27,7 +28,6 @@ from bbw_sim.io.triallog import read_rows
 from bbw_sim.replay.view import load_frames, refuse_frames_folder, show
 from bbw_sim.timebase.simulated import run_logged_trial
 from bbw_sim.trial import TrialSpec
-from bbw_sim.config import load_config
 
 SPEC = TrialSpec(2, "emergency-dry", 0)  # about 12 s: the lead car brakes, ABS cycles, the car stops
 FAST = 25.0  # -, playback speed of the dummy display test
@@ -167,7 +167,7 @@ def test_display_and_recording_together(trial, tmp_path):
     assert r.drawn > 0 and r.wall_s >= f.span_s / WITH_RECORDING - START_MARGIN_S
     # the trial's own frame of the same tick: frame_{k / every + 1}
     first = int(round(f.snapshots[0].t_s / f.frame_interval_s))
-    want = _pngs(original)[first:first + len(got)]
+    want = _pngs(original)[first : first + len(got)]
     differ = [p.name for p, q in zip(got, want) if _pixels(p) != _pixels(q)]
     assert not differ, f"{len(differ)} of {len(got)} frames differ from the trial's recording"
 
@@ -191,13 +191,15 @@ def test_a_non_empty_frames_folder_is_refused_before_anything_runs(trial, tmp_pa
 
 def test_nothing_to_show_and_bad_arguments_are_one_line(trial, tmp_path):
     folder, _ = trial
-    for args, match in [((folder, None, None, 1.0), "nothing to show"),
-                        ((folder, "off", None, 1.0), "nothing to show"),
-                        ((folder, "projector", None, 1.0), "--display"),
-                        ((folder, None, tmp_path / "f", 0.0), "--speed"),
-                        ((folder, None, tmp_path / "f", math.nan), "--speed"),
-                        ((folder, None, tmp_path / "f", -2.0), "--speed"),
-                        ((tmp_path / "nowhere", None, tmp_path / "f", 1.0), "trial.csv: missing")]:
+    for args, match in [
+        ((folder, None, None, 1.0), "nothing to show"),
+        ((folder, "off", None, 1.0), "nothing to show"),
+        ((folder, "projector", None, 1.0), "--display"),
+        ((folder, None, tmp_path / "f", 0.0), "--speed"),
+        ((folder, None, tmp_path / "f", math.nan), "--speed"),
+        ((folder, None, tmp_path / "f", -2.0), "--speed"),
+        ((tmp_path / "nowhere", None, tmp_path / "f", 1.0), "trial.csv: missing"),
+    ]:
         with pytest.raises(UserError, match=match) as e:
             show(*args, quiet=True)
         assert "\n" not in str(e.value)
@@ -234,8 +236,9 @@ def test_a_corrupt_phase_names_the_line(trial, tmp_path):
 def test_an_older_log_without_its_config_takes_the_rates_from_cfg(trial, tmp_path):
     """bbw-sim 0.3 logs hold no config_resolved: the display rate and the lead car's width come from cfg."""
     folder, _ = trial
-    old = _copy_with_events(folder, tmp_path / "old",
-                            lambda ev: [{k: v for k, v in ev[0].items() if k != "config_resolved"}] + ev[1:])
+    old = _copy_with_events(
+        folder, tmp_path / "old", lambda ev: [{k: v for k, v in ev[0].items() if k != "config_resolved"}] + ev[1:]
+    )
     cfg = load_config()
     f = load_frames(old, cfg)
     assert f.display_rate_hz == cfg.timing.display_rate_hz and f.lead_width_m == cfg.vehicle.lead_car.width_m

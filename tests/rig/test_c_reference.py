@@ -17,7 +17,6 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import math
-import os
 import random
 import shutil
 import subprocess
@@ -26,15 +25,33 @@ from dataclasses import dataclass, field
 
 import can
 import pytest
-
-from bbw_sim.rig.bus import load_protocol
-from bbw_sim.rig.guard import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES, RATE_WINDOW_PERIODS,
-                               CommandGuard, RigLimits)
-from bbw_sim.rig.protocol import (COUNTER_MODULO, CRC8_CHECK_VALUE, CRC8_INIT, CRC8_POLY, CRC8_XOR_OUT,
-                                  MAX_COUNTER_STEP, NODE_RIG, NODE_SIMULATOR, FaultCode, RigProtocol, TrialPhase,
-                                  crc8_frame, crc8_sae_j1850)
-from bbw_sim.config import load_config
 from conftest import REPO_ROOT, _skip_or_fail
+
+from bbw_sim.config import load_config
+from bbw_sim.rig.bus import load_protocol
+from bbw_sim.rig.guard import (
+    BAD_FRAME_REJECTS,
+    BAD_FRAME_WINDOW_S,
+    RATE_SLACK_FRAMES,
+    RATE_WINDOW_PERIODS,
+    CommandGuard,
+    RigLimits,
+)
+from bbw_sim.rig.protocol import (
+    COUNTER_MODULO,
+    CRC8_CHECK_VALUE,
+    CRC8_INIT,
+    CRC8_POLY,
+    CRC8_XOR_OUT,
+    MAX_COUNTER_STEP,
+    NODE_RIG,
+    NODE_SIMULATOR,
+    FaultCode,
+    RigProtocol,
+    TrialPhase,
+    crc8_frame,
+    crc8_sae_j1850,
+)
 
 HW_C = REPO_ROOT / "hw" / "c"
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-O2", "-shared", "-fPIC"]
@@ -54,13 +71,23 @@ TOTALS = {"vectors": 0, "ticks": 0, "frames": 0, "onsets": 0}
 
 # --------------------------------------------------------------------------- building the C guard
 class Limits(ctypes.Structure):
-    _fields_ = [("torque_limit_nm", ctypes.c_double), ("pull_limit_nm", ctypes.c_double),
-                ("max_slew_nm_per_s", ctypes.c_double), ("watchdog_s", ctypes.c_double)]
+    _fields_ = [
+        ("torque_limit_nm", ctypes.c_double),
+        ("pull_limit_nm", ctypes.c_double),
+        ("max_slew_nm_per_s", ctypes.c_double),
+        ("watchdog_s", ctypes.c_double),
+    ]
 
 
 class Frame(ctypes.Structure):
-    _fields_ = [("id", ctypes.c_uint32), ("flags", ctypes.c_uint8), ("dlc", ctypes.c_uint8),
-                ("len", ctypes.c_uint8), ("data", ctypes.c_uint8 * 8), ("timestamp_s", ctypes.c_double)]
+    _fields_ = [
+        ("id", ctypes.c_uint32),
+        ("flags", ctypes.c_uint8),
+        ("dlc", ctypes.c_uint8),
+        ("len", ctypes.c_uint8),
+        ("data", ctypes.c_uint8 * 8),
+        ("timestamp_s", ctypes.c_double),
+    ]
 
 
 class Onset(ctypes.Structure):
@@ -68,14 +95,32 @@ class Onset(ctypes.Structure):
 
 
 class Tick(ctypes.Structure):
-    _fields_ = [("torque_nm", ctypes.c_double), ("fault_code", ctypes.c_uint8), ("latched", ctypes.c_bool),
-                ("watchdog", ctypes.c_bool), ("fault_active", ctypes.c_bool), ("motor_enabled", ctypes.c_bool),
-                ("session", ctypes.c_uint16), ("command_counter", ctypes.c_uint8), ("n_onsets", ctypes.c_uint8),
-                ("onsets", Onset * MAX_ONSETS), ("n_cleared", ctypes.c_uint8), ("cleared", ctypes.c_uint8 * 1)]
+    _fields_ = [
+        ("torque_nm", ctypes.c_double),
+        ("fault_code", ctypes.c_uint8),
+        ("latched", ctypes.c_bool),
+        ("watchdog", ctypes.c_bool),
+        ("fault_active", ctypes.c_bool),
+        ("motor_enabled", ctypes.c_bool),
+        ("session", ctypes.c_uint16),
+        ("command_counter", ctypes.c_uint8),
+        ("n_onsets", ctypes.c_uint8),
+        ("onsets", Onset * MAX_ONSETS),
+        ("n_cleared", ctypes.c_uint8),
+        ("cleared", ctypes.c_uint8 * 1),
+    ]
 
 
-COUNT_FIELDS = ("accepted", "ignored", "lost", "bad_format", "bad_length", "bad_checksum", "stale_counter",
-                "out_of_range")
+COUNT_FIELDS = (
+    "accepted",
+    "ignored",
+    "lost",
+    "bad_format",
+    "bad_length",
+    "bad_checksum",
+    "stale_counter",
+    "out_of_range",
+)
 
 
 class Counts(ctypes.Structure):
@@ -108,10 +153,30 @@ void shim_constants(double *o) {
     for (i = 0; i < sizeof v / sizeof v[0]; i++) o[i] = v[i];
 }
 """
-CONSTANT_NAMES = ("RATE_WINDOW_PERIODS", "RATE_SLACK_FRAMES", "BAD_FRAME_REJECTS", "BAD_FRAME_WINDOW_S",
-                  "TORQUE_LIMIT_NM", "PULL_LIMIT_NM", "MAX_SLEW_NM_PER_S", "WATCHDOG_S", "DT_S", "DBC_VERSION",
-                  "COUNTER_MODULO", "MAX_COUNTER_STEP", "CRC8_POLY", "CRC8_INIT", "CRC8_XOR_OUT",
-                  "CRC8_CHECK_VALUE", "NONE", "WATCHDOG", "BAD_FRAME", "OVER_TORQUE", "SECOND_SENDER", "MAX_ONSETS")
+CONSTANT_NAMES = (
+    "RATE_WINDOW_PERIODS",
+    "RATE_SLACK_FRAMES",
+    "BAD_FRAME_REJECTS",
+    "BAD_FRAME_WINDOW_S",
+    "TORQUE_LIMIT_NM",
+    "PULL_LIMIT_NM",
+    "MAX_SLEW_NM_PER_S",
+    "WATCHDOG_S",
+    "DT_S",
+    "DBC_VERSION",
+    "COUNTER_MODULO",
+    "MAX_COUNTER_STEP",
+    "CRC8_POLY",
+    "CRC8_INIT",
+    "CRC8_XOR_OUT",
+    "CRC8_CHECK_VALUE",
+    "NONE",
+    "WATCHDOG",
+    "BAD_FRAME",
+    "OVER_TORQUE",
+    "SECOND_SENDER",
+    "MAX_ONSETS",
+)
 
 
 def _unavailable(why: str) -> None:
@@ -127,14 +192,38 @@ def lib(tmp_path_factory):
         _unavailable("cantools is not installed")
     out = tmp_path_factory.mktemp("hw-c")
     dbc = load_config(rig="ci").files["dbc"]
-    gen = subprocess.run([sys.executable, "-m", "cantools", "generate_c_source", "--database-name", "pedal_rig",
-                          "--use-round", str(dbc), "-o", str(out)], capture_output=True, text=True)
+    gen = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cantools",
+            "generate_c_source",
+            "--database-name",
+            "pedal_rig",
+            "--use-round",
+            str(dbc),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert gen.returncode == 0, f"cantools generate_c_source failed:\n{gen.stdout}\n{gen.stderr}"
     assert (out / "pedal_rig.h").is_file() and (out / "pedal_rig.c").is_file()
     (out / "shim.c").write_text(SHIM)
     so = out / "libbbw_rig_guard.so"
-    cmd = [gcc, *CFLAGS, f"-I{HW_C}", f"-I{out}", str(HW_C / "bbw_rig_guard.c"), str(out / "pedal_rig.c"),
-           str(out / "shim.c"), "-o", str(so), "-lm"]
+    cmd = [
+        gcc,
+        *CFLAGS,
+        f"-I{HW_C}",
+        f"-I{out}",
+        str(HW_C / "bbw_rig_guard.c"),
+        str(out / "pedal_rig.c"),
+        str(out / "shim.c"),
+        "-o",
+        str(so),
+        "-lm",
+    ]
     cc = subprocess.run(cmd, capture_output=True, text=True)
     assert cc.returncode == 0, f"{' '.join(cmd)}\n{cc.stderr}"
     L = ctypes.CDLL(str(so))
@@ -169,9 +258,18 @@ def lib(tmp_path_factory):
     L.shim_constants.argtypes = [ctypes.POINTER(ctypes.c_double)]
     layout = (ctypes.c_size_t * 10)()
     L.shim_layout(layout)
-    mine = (ctypes.sizeof(Frame), Frame.timestamp_s.offset, ctypes.sizeof(Tick), Tick.onsets.offset,
-            Tick.n_cleared.offset, Tick.session.offset, ctypes.sizeof(Counts), ctypes.sizeof(Limits),
-            ctypes.sizeof(Onset), Frame.data.offset)
+    mine = (
+        ctypes.sizeof(Frame),
+        Frame.timestamp_s.offset,
+        ctypes.sizeof(Tick),
+        Tick.onsets.offset,
+        Tick.n_cleared.offset,
+        Tick.session.offset,
+        ctypes.sizeof(Counts),
+        ctypes.sizeof(Limits),
+        ctypes.sizeof(Onset),
+        Frame.data.offset,
+    )
     assert tuple(layout) == mine, "the ctypes mirror of bbw_rig_guard.h is out of date"
     return L
 
@@ -185,8 +283,12 @@ def cfg():
 def _c_frame(msg: can.Message) -> Frame:
     f = Frame()
     f.id = msg.arbitration_id
-    f.flags = ((CAN_EXTENDED if msg.is_extended_id else 0) | (CAN_REMOTE if msg.is_remote_frame else 0)
-               | (CAN_ERROR if msg.is_error_frame else 0) | (CAN_FD if msg.is_fd else 0))
+    f.flags = (
+        (CAN_EXTENDED if msg.is_extended_id else 0)
+        | (CAN_REMOTE if msg.is_remote_frame else 0)
+        | (CAN_ERROR if msg.is_error_frame else 0)
+        | (CAN_FD if msg.is_fd else 0)
+    )
     f.dlc = msg.dlc
     data = bytes(msg.data or b"")
     f.len = min(len(data), 255)
@@ -232,14 +334,23 @@ class Trace:
         return [c for tick in self.onsets for c, _ in tick]
 
 
-def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0,
-             stamp_offset_s: float | None = None) -> Trace:
+def run_both(
+    lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0, stamp_offset_s: float | None = None
+) -> Trace:
     dt = cfg.dt
     limits = RigLimits.from_plant(cfg.plant)
     py = CommandGuard(load_protocol(cfg, node=NODE_RIG), limits, dt)
     cg = ctypes.create_string_buffer(lib.shim_sizeof_guard())
-    assert lib.bbw_rig_guard_init(cg, ctypes.byref(Limits(limits.torque_limit_nm, limits.pull_limit_nm,
-                                                          limits.max_slew_nm_per_s, limits.watchdog_s)), dt) == 0
+    assert (
+        lib.bbw_rig_guard_init(
+            cg,
+            ctypes.byref(
+                Limits(limits.torque_limit_nm, limits.pull_limit_nm, limits.max_slew_nm_per_s, limits.watchdog_s)
+            ),
+            dt,
+        )
+        == 0
+    )
     if stamp_offset_s is not None:
         py.stamp_offset_s = stamp_offset_s
         lib.bbw_rig_guard_set_stamp_offset(cg, stamp_offset_s)
@@ -262,9 +373,10 @@ def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0,
             msg.timestamp = base_ts + (k - 1 + frac) * dt if off is None else base_ts + off
             p = py.receive(msg, now)
             c = lib.bbw_rig_guard_receive(cg, ctypes.byref(_c_frame(msg)), now, None)
-            assert (p is not None) == (c in (RX_ACCEPTED, RX_OTHER_SESSION)), \
+            assert (p is not None) == (c in (RX_ACCEPTED, RX_OTHER_SESSION)), (
                 f"{where}, frame {i} {msg}: Python {p!r}, C result {c}"
-            foreign = (msg.arbitration_id in py.own_ids and not msg.is_extended_id)
+            )
+            foreign = msg.arbitration_id in py.own_ids and not msg.is_extended_id
             assert (c == RX_FOREIGN) == foreign, f"{where}, frame {i} {msg}: C result {c}"
             nframes += 1
         pc = py.rx.counts
@@ -281,14 +393,31 @@ def run_both(lib, cfg, vec: Vector, base_now: float = 0.0, base_ts: float = 0.0,
         c_torque = lib.bbw_rig_guard_step(cg, now, ctypes.byref(tick))
         p_onsets = [(int(code), int(detail)) for code, detail in new_onsets]
         c_onsets = [(tick.onsets[i].code, tick.onsets[i].detail) for i in range(tick.n_onsets)]
-        p_state = dict(code=int(py.code), latched=py.latched, watchdog=py.watchdog, fault=py.fault_active,
-                       motor_enabled=py.applying, session=py.session or 0, counter=py.applied_counter,
-                       onsets=p_onsets, cleared=[int(c) for c in new_cleared])
-        c_state = dict(code=tick.fault_code, latched=tick.latched, watchdog=tick.watchdog, fault=tick.fault_active,
-                       motor_enabled=tick.motor_enabled, session=tick.session, counter=tick.command_counter,
-                       onsets=c_onsets, cleared=[tick.cleared[i] for i in range(tick.n_cleared)])
-        assert abs(p_torque - c_torque) <= TORQUE_TOL_NM and tick.torque_nm == c_torque, \
+        p_state = dict(
+            code=int(py.code),
+            latched=py.latched,
+            watchdog=py.watchdog,
+            fault=py.fault_active,
+            motor_enabled=py.applying,
+            session=py.session or 0,
+            counter=py.applied_counter,
+            onsets=p_onsets,
+            cleared=[int(c) for c in new_cleared],
+        )
+        c_state = dict(
+            code=tick.fault_code,
+            latched=tick.latched,
+            watchdog=tick.watchdog,
+            fault=tick.fault_active,
+            motor_enabled=tick.motor_enabled,
+            session=tick.session,
+            counter=tick.command_counter,
+            onsets=c_onsets,
+            cleared=[tick.cleared[i] for i in range(tick.n_cleared)],
+        )
+        assert abs(p_torque - c_torque) <= TORQUE_TOL_NM and tick.torque_nm == c_torque, (
             f"{where}: torque Python {p_torque!r} N*m, C {c_torque!r} N*m"
+        )
         assert c_state == p_state, f"{where}: Python {p_state} != C {c_state}"
         assert (bool(lib.shim_held(cg)), lib.shim_held_ticks(cg)) == (py.held, py.held_ticks), f"{where}: R1b hold"
         trace.torque.append(p_torque)
@@ -353,8 +482,13 @@ def with_raw(proto: RigProtocol, msg: can.Message, frame: str, signal: str, raw:
 
 
 def copy(msg: can.Message, **changes) -> can.Message:
-    kw = dict(arbitration_id=msg.arbitration_id, data=bytearray(msg.data), is_extended_id=msg.is_extended_id,
-              dlc=msg.dlc, check=False)
+    kw = dict(
+        arbitration_id=msg.arbitration_id,
+        data=bytearray(msg.data),
+        is_extended_id=msg.is_extended_id,
+        dlc=msg.dlc,
+        check=False,
+    )
     kw.update(changes)
     return can.Message(**kw)
 
@@ -363,8 +497,9 @@ GENUINE_AT = 0.3  # the genuine MotorCommand arrives 0.3 ms into each tick
 SESSION_A, SESSION_B = 0x4A11, 0xB0B0
 
 
-def genuine_stream(cfg, vec: Vector, ticks: range, sim: Sim, torque=lambda k: 60.0, enable=lambda k: True,
-                   extra=lambda k: ()) -> None:
+def genuine_stream(
+    cfg, vec: Vector, ticks: range, sim: Sim, torque=lambda k: 60.0, enable=lambda k: True, extra=lambda k: ()
+) -> None:
     for k in ticks:
         vec.add(k, (GENUINE_AT, sim.cmd(torque(k), enable(k), k)), *extra(k))
 
@@ -393,15 +528,30 @@ def test_counter_rule_and_constants_match_python(lib, cfg):
     lib.shim_constants(out)
     c = dict(zip(CONSTANT_NAMES, out))
     proto = load_protocol(cfg, node=NODE_RIG)
-    want = dict(RATE_WINDOW_PERIODS=RATE_WINDOW_PERIODS, RATE_SLACK_FRAMES=RATE_SLACK_FRAMES,
-                BAD_FRAME_REJECTS=BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S=BAD_FRAME_WINDOW_S,
-                TORQUE_LIMIT_NM=cfg.plant.torque_limit_nm, PULL_LIMIT_NM=cfg.plant.pull_limit_nm,
-                MAX_SLEW_NM_PER_S=cfg.plant.max_slew_nm_per_s, WATCHDOG_S=cfg.plant.watchdog_s,
-                DT_S=proto.period_s("MotorCommand"), DBC_VERSION=proto.version, COUNTER_MODULO=COUNTER_MODULO,
-                MAX_COUNTER_STEP=MAX_COUNTER_STEP, CRC8_POLY=CRC8_POLY, CRC8_INIT=CRC8_INIT,
-                CRC8_XOR_OUT=CRC8_XOR_OUT, CRC8_CHECK_VALUE=CRC8_CHECK_VALUE, NONE=FaultCode.NONE,
-                WATCHDOG=FaultCode.WATCHDOG, BAD_FRAME=FaultCode.BAD_FRAME, OVER_TORQUE=FaultCode.OVER_TORQUE,
-                SECOND_SENDER=FaultCode.SECOND_SENDER, MAX_ONSETS=MAX_ONSETS)
+    want = dict(
+        RATE_WINDOW_PERIODS=RATE_WINDOW_PERIODS,
+        RATE_SLACK_FRAMES=RATE_SLACK_FRAMES,
+        BAD_FRAME_REJECTS=BAD_FRAME_REJECTS,
+        BAD_FRAME_WINDOW_S=BAD_FRAME_WINDOW_S,
+        TORQUE_LIMIT_NM=cfg.plant.torque_limit_nm,
+        PULL_LIMIT_NM=cfg.plant.pull_limit_nm,
+        MAX_SLEW_NM_PER_S=cfg.plant.max_slew_nm_per_s,
+        WATCHDOG_S=cfg.plant.watchdog_s,
+        DT_S=proto.period_s("MotorCommand"),
+        DBC_VERSION=proto.version,
+        COUNTER_MODULO=COUNTER_MODULO,
+        MAX_COUNTER_STEP=MAX_COUNTER_STEP,
+        CRC8_POLY=CRC8_POLY,
+        CRC8_INIT=CRC8_INIT,
+        CRC8_XOR_OUT=CRC8_XOR_OUT,
+        CRC8_CHECK_VALUE=CRC8_CHECK_VALUE,
+        NONE=FaultCode.NONE,
+        WATCHDOG=FaultCode.WATCHDOG,
+        BAD_FRAME=FaultCode.BAD_FRAME,
+        OVER_TORQUE=FaultCode.OVER_TORQUE,
+        SECOND_SENDER=FaultCode.SECOND_SENDER,
+        MAX_ONSETS=MAX_ONSETS,
+    )
     assert {k: c[k] for k in want} == {k: float(v) for k, v in want.items()}
     assert cfg.dt == proto.period_s("MotorCommand")
     receives = proto.receiver().frame_ids
@@ -421,8 +571,15 @@ def test_genuine_1khz_stream(lib, cfg):
             out.append((0.7, sim.p.encode_fault(FaultCode.NONE, False)))
         return out
 
-    genuine_stream(cfg, vec, range(1, 3001), sim, torque=lambda k: 60.0 + 50.0 * math.sin(2 * math.pi * k / 500),
-                   enable=lambda k: k > 5, extra=extra)
+    genuine_stream(
+        cfg,
+        vec,
+        range(1, 3001),
+        sim,
+        torque=lambda k: 60.0 + 50.0 * math.sin(2 * math.pi * k / 500),
+        enable=lambda k: k > 5,
+        extra=extra,
+    )
     tr = run_all_bases(lib, cfg, vec)
     assert tr.codes() == [] and tr.session[-1] == SESSION_A
     assert abs(tr.torque[-1] - (60.0 + 50.0 * math.sin(2 * math.pi * 3000 / 500))) < 0.01
@@ -433,8 +590,14 @@ def test_foreign_sender_with_its_own_counter(lib, cfg, same_session):
     sim = Sim(cfg, SESSION_A)
     bad = Sim(cfg, SESSION_A if same_session else SESSION_B, first_counter=9)
     vec = Vector(f"foreign sender (same session: {same_session})")
-    genuine_stream(cfg, vec, range(1, 501), sim, torque=lambda k: 40.0,
-                   extra=lambda k: [(0.8, bad.cmd(-150.0 if k % 2 else 100.0))] if k > 200 else [])
+    genuine_stream(
+        cfg,
+        vec,
+        range(1, 501),
+        sim,
+        torque=lambda k: 40.0,
+        extra=lambda k: [(0.8, bad.cmd(-150.0 if k % 2 else 100.0))] if k > 200 else [],
+    )
     tr = run_all_bases(lib, cfg, vec)
     assert FaultCode.SECOND_SENDER in tr.codes()
     assert all(t == 0.0 for t in tr.torque[215:])  # latched within a few ms, never re-armed
@@ -448,8 +611,9 @@ def test_counter_hijack(lib, cfg):
         g = sim.cmd(30.0, True, k)
         frames = [(GENUINE_AT, g)]
         if k > 100:  # right after each genuine frame: the same session, the counter + 1
-            frames.append((GENUINE_AT + 0.01, bad.forge(-2.0 if k % 2 else 100.0, True,
-                                                        counter_of(sim.p, g) + 1, SESSION_A)))
+            frames.append(
+                (GENUINE_AT + 0.01, bad.forge(-2.0 if k % 2 else 100.0, True, counter_of(sim.p, g) + 1, SESSION_A))
+            )
         vec.add(k, *frames)
     tr = run_all_bases(lib, cfg, vec)
     # tick 101 (index 100) carries the first forged frame; the next genuine frame is stale
@@ -500,13 +664,28 @@ def test_another_session_then_a_silence_hands_the_rig_over(lib, cfg):
 def test_over_torque_push_and_pull(lib, cfg):
     sim = Sim(cfg, SESSION_A)
     push, pull = cfg.plant.torque_limit_nm, cfg.plant.pull_limit_nm
-    plan = [(push, True)] * 20 + [(push + 0.01, True)] * 5 + [(0.0, False)] * 2 + [(10.0, True)] * 10 \
-        + [(-pull, True)] * 10 + [(-pull - 0.01, True)] * 3 + [(-pull, False)] * 2 + [(-pull, True)] * 5 \
-        + [(200.0, True)] * 3 + [(200.0, False)] * 3 + [(0.0, True)] * 3 + [(-200.0, True)] * 3 \
-        + [(-200.0, False)] * 2 + [(-200.0, True)] * 2 + [(-1.0, False)] * 1 + [(-1.0, True)] * 10
+    plan = (
+        [(push, True)] * 20
+        + [(push + 0.01, True)] * 5
+        + [(0.0, False)] * 2
+        + [(10.0, True)] * 10
+        + [(-pull, True)] * 10
+        + [(-pull - 0.01, True)] * 3
+        + [(-pull, False)] * 2
+        + [(-pull, True)] * 5
+        + [(200.0, True)] * 3
+        + [(200.0, False)] * 3
+        + [(0.0, True)] * 3
+        + [(-200.0, True)] * 3
+        + [(-200.0, False)] * 2
+        + [(-200.0, True)] * 2
+        + [(-1.0, False)] * 1
+        + [(-1.0, True)] * 10
+    )
     vec = Vector("over-torque")
-    genuine_stream(cfg, vec, range(1, len(plan) + 1), sim, torque=lambda k: plan[k - 1][0],
-                   enable=lambda k: plan[k - 1][1])
+    genuine_stream(
+        cfg, vec, range(1, len(plan) + 1), sim, torque=lambda k: plan[k - 1][0], enable=lambda k: plan[k - 1][1]
+    )
     tr = run_all_bases(lib, cfg, vec)
     over = [o for tick in tr.onsets for o in tick if o[0] == FaultCode.OVER_TORQUE]
     # detail: |torque| in whole N*m (guard.py); -200 after enable=0 re-arms and trips again at once
@@ -554,8 +733,9 @@ def test_slew_ramps(lib, cfg):
         plan += [(s, True)] * 12
     plan += [(100.0, True)] * 3 + [(100.0, False)] + [(100.0, True)] * 12  # enable=0 mid-ramp: off at once
     vec = Vector("slew")
-    genuine_stream(cfg, vec, range(1, len(plan) + 1), sim, torque=lambda k: plan[k - 1][0],
-                   enable=lambda k: plan[k - 1][1])
+    genuine_stream(
+        cfg, vec, range(1, len(plan) + 1), sim, torque=lambda k: plan[k - 1][0], enable=lambda k: plan[k - 1][1]
+    )
     tr = run_all_bases(lib, cfg, vec)
     step = cfg.plant.max_slew_nm_per_s * cfg.dt
     assert tr.codes() == []
@@ -566,11 +746,15 @@ def test_dbc_range_boundaries_and_malformed_frames(lib, cfg):
     """Each received signal at its DBC raw limits and one beyond, with a valid checksum; bad formats."""
     sim = Sim(cfg, SESSION_A)
     proto = sim.p
-    raws = {("MotorCommand", "torque_nm"): (-20001, -20000, 20000, 20001, -32768, 32767),
-            ("MotorCommand", "session"): (0, 1, 65535),
-            ("SimFault", "code"): (12, 13, 255), ("SimFault", "active"): (0, 1),
-            ("VisualCue", "visual_angle_rad"): (3141600, 3141601, 0xFFFFFF),
-            ("VisualCue", "speed_m_s"): (10000, 10001, 65535), ("VisualCue", "phase"): (8, 9, 255)}
+    raws = {
+        ("MotorCommand", "torque_nm"): (-20001, -20000, 20000, 20001, -32768, 32767),
+        ("MotorCommand", "session"): (0, 1, 65535),
+        ("SimFault", "code"): (12, 13, 255),
+        ("SimFault", "active"): (0, 1),
+        ("VisualCue", "visual_angle_rad"): (3141600, 3141601, 0xFFFFFF),
+        ("VisualCue", "speed_m_s"): (10000, 10001, 65535),
+        ("VisualCue", "phase"): (8, 9, 255),
+    }
     for (frame, sig), values in raws.items():  # the limits the test uses are the DBC's
         lay = proto.layout(frame).signal(sig)
         assert lay.raw_min in values or lay.raw_max in values
@@ -579,19 +763,28 @@ def test_dbc_range_boundaries_and_malformed_frames(lib, cfg):
     for (frame, sig), values in raws.items():
         for raw in values:
             k += 1
-            base = {"MotorCommand": lambda: sim.cmd(10.0, True, k),
-                    "SimFault": lambda: proto.encode_fault(FaultCode.NONE, False, 7),
-                    "VisualCue": lambda: proto.encode_visual_cue(0.5, 20.0, TrialPhase.BRAKING)}[frame]()
+            base = {
+                "MotorCommand": lambda: sim.cmd(10.0, True, k),
+                "SimFault": lambda: proto.encode_fault(FaultCode.NONE, False, 7),
+                "VisualCue": lambda: proto.encode_visual_cue(0.5, 20.0, TrialPhase.BRAKING),
+            }[frame]()
             frames = [(0.5, with_raw(proto, base, frame, sig, raw))]
             if frame != "MotorCommand":
                 frames.append((GENUINE_AT, sim.cmd(10.0, True, k)))
             vec.add(k, *frames)
     good = sim.cmd(10.0)
-    odd = [copy(good, is_extended_id=True), copy(good, is_remote_frame=True, data=bytearray()),
-           copy(good, is_error_frame=True), copy(good, is_fd=True, data=bytearray(good.data) + bytes(4), dlc=12),
-           copy(good, dlc=7), copy(good, data=bytearray(good.data[:7]), dlc=7),
-           copy(good, arbitration_id=0x11), copy(good, arbitration_id=0x7FF), copy(good, arbitration_id=0x30),
-           copy(good, arbitration_id=0x20)]
+    odd = [
+        copy(good, is_extended_id=True),
+        copy(good, is_remote_frame=True, data=bytearray()),
+        copy(good, is_error_frame=True),
+        copy(good, is_fd=True, data=bytearray(good.data) + bytes(4), dlc=12),
+        copy(good, dlc=7),
+        copy(good, data=bytearray(good.data[:7]), dlc=7),
+        copy(good, arbitration_id=0x11),
+        copy(good, arbitration_id=0x7FF),
+        copy(good, arbitration_id=0x30),
+        copy(good, arbitration_id=0x20),
+    ]
     for msg in odd:
         k += 1
         vec.add(k, (GENUINE_AT, sim.cmd(10.0, True, k)), (0.9, msg))
@@ -602,10 +795,13 @@ def test_dbc_range_boundaries_and_malformed_frames(lib, cfg):
 def test_rig_side_faults_latch_until_the_handshake(lib, cfg):
     sim = Sim(cfg, SESSION_A)
     plan = [(60.0, True)] * 30 + [(60.0, True)] * 20 + [(0.0, False)] * 2 + [(60.0, True)] * 20
-    vec = Vector("rig-side faults", trips={20: FaultCode.OVER_TEMPERATURE, 25: FaultCode.ESTOP,
-                                           26: FaultCode.ESTOP, 51: FaultCode.OVER_TRAVEL})
-    genuine_stream(cfg, vec, range(1, len(plan) + 1), sim, torque=lambda k: plan[k - 1][0],
-                   enable=lambda k: plan[k - 1][1])
+    vec = Vector(
+        "rig-side faults",
+        trips={20: FaultCode.OVER_TEMPERATURE, 25: FaultCode.ESTOP, 26: FaultCode.ESTOP, 51: FaultCode.OVER_TRAVEL},
+    )
+    genuine_stream(
+        cfg, vec, range(1, len(plan) + 1), sim, torque=lambda k: plan[k - 1][0], enable=lambda k: plan[k - 1][1]
+    )
     # a fault latched by the firmware in the very tick in which enable=0 and enable=1 both arrive
     # holds torque off for that tick; the latch is released in the next one
     k = len(plan)
@@ -726,8 +922,11 @@ def test_re_arm_does_not_depend_on_the_caller_taking_events(lib, cfg):
         traces.append(run_all_bases(lib, cfg, vec))
     taken, kept = traces
     assert kept.onsets == taken.onsets and kept.cleared == taken.cleared and kept.torque == taken.torque
-    assert [c for tick in kept.cleared for c in tick] == [FaultCode.WATCHDOG, FaultCode.ESTOP,
-                                                          FaultCode.OVER_TEMPERATURE]
+    assert [c for tick in kept.cleared for c in tick] == [
+        FaultCode.WATCHDOG,
+        FaultCode.ESTOP,
+        FaultCode.OVER_TEMPERATURE,
+    ]
     i = next(i for i, c in enumerate(kept.cleared) if c == [FaultCode.OVER_TEMPERATURE])
     assert kept.torque[i - 1] == 0.0 and kept.code[i - 1] == FaultCode.OVER_TEMPERATURE  # held a tick
     assert kept.torque[-1] == 60.0
@@ -739,8 +938,10 @@ def test_a_latched_flood_announces_each_code_once_per_latch(lib, cfg):
     after the re-arm (by a new session, after a silence: R6) the same codes are announced again."""
     sim = Sim(cfg, SESSION_A)
     rng = random.Random(2000)
-    vec = Vector("no fault-frame storm", trips={200: FaultCode.OVER_TEMPERATURE, 250: FaultCode.OVER_TEMPERATURE,
-                                               300: FaultCode.ESTOP})
+    vec = Vector(
+        "no fault-frame storm",
+        trips={200: FaultCode.OVER_TEMPERATURE, 250: FaultCode.OVER_TEMPERATURE, 300: FaultCode.ESTOP},
+    )
 
     def flood(k):
         if not (100 < k <= 400 or 500 < k <= 520):
@@ -752,8 +953,15 @@ def test_a_latched_flood_announces_each_code_once_per_latch(lib, cfg):
     genuine_stream(cfg, vec, range(1, 421), sim, torque=lambda k: 40.0, extra=flood)
     for k in range(421, 441):
         vec.add(k)
-    genuine_stream(cfg, vec, range(441, 601), Sim(cfg, SESSION_B), torque=lambda k: 40.0,
-                   enable=lambda k: not 450 <= k < 452, extra=flood)
+    genuine_stream(
+        cfg,
+        vec,
+        range(441, 601),
+        Sim(cfg, SESSION_B),
+        torque=lambda k: 40.0,
+        enable=lambda k: not 450 <= k < 452,
+        extra=flood,
+    )
     tr = run_all_bases(lib, cfg, vec)
     ss, bf = FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME
     assert tr.onsets[100] == [(ss, 0x10), (bf, 0x10)]
@@ -761,8 +969,9 @@ def test_a_latched_flood_announces_each_code_once_per_latch(lib, cfg):
     assert len(latch) == len(set(latch)) <= 5  # each code once (a watchdog, when the flood starves it)
     assert [c for c, _ in tr.onsets[199] + tr.onsets[299]] == [FaultCode.OVER_TEMPERATURE, FaultCode.ESTOP]
     assert tr.onsets[249] == []  # OVER_TEMPERATURE again, in the same latch
-    assert all(c == bf for o, c in zip(tr.onsets[100:400], tr.code[100:400])
-               if FaultCode.WATCHDOG not in [x for x, _ in o])  # the latched code is the newest
+    assert all(
+        c == bf for o, c in zip(tr.onsets[100:400], tr.code[100:400]) if FaultCode.WATCHDOG not in [x for x, _ in o]
+    )  # the latched code is the newest
     assert tr.cleared[451] == [ss] and tr.torque[460] == 40.0  # re-armed after the flood
     assert tr.onsets[500] == [(ss, 0x10), (bf, 0x10)]  # a new latch: announced again
     assert [c for o in tr.onsets[451:] for c, _ in o] == [ss, bf]
@@ -832,9 +1041,15 @@ def test_29_bit_frames_with_the_motor_command_number_are_not_counted(lib, cfg):
     def extra(k):
         if 100 < k <= 200:  # 5 kHz of extended frames: copies of the genuine one and random payloads
             g = sim.last
-            return [((j + 0.5) / 5.0, copy(g, is_extended_id=True) if j % 2 else
-                     copy(sealed(0x10, bytes(rng.randrange(256) for _ in range(8))), is_extended_id=True))
-                    for j in range(5)]
+            return [
+                (
+                    (j + 0.5) / 5.0,
+                    copy(g, is_extended_id=True)
+                    if j % 2
+                    else copy(sealed(0x10, bytes(rng.randrange(256) for _ in range(8))), is_extended_id=True),
+                )
+                for j in range(5)
+            ]
         if 250 < k <= 252:
             return [((j + 0.5) / 5.0, sealed(0x10, bytes(rng.randrange(256) for _ in range(8)))) for j in range(5)]
         return []
@@ -899,9 +1114,21 @@ def random_mix(cfg, seed: int, n_ticks: int) -> Vector:
                 bad[rng.randrange(8)] ^= 1 << rng.randrange(8)
                 frames.append((0.66, copy(g, data=bad)))  # a corrupted copy
             elif x < 0.01:
-                frames.append((0.67, rng.choice([copy(g, is_extended_id=True), copy(g, dlc=rng.randrange(9)),
-                                                 copy(g, is_remote_frame=True), copy(g, is_error_frame=True),
-                                                 copy(g, is_fd=True), copy(g, data=bytearray(g.data[:6]))])))
+                frames.append(
+                    (
+                        0.67,
+                        rng.choice(
+                            [
+                                copy(g, is_extended_id=True),
+                                copy(g, dlc=rng.randrange(9)),
+                                copy(g, is_remote_frame=True),
+                                copy(g, is_error_frame=True),
+                                copy(g, is_fd=True),
+                                copy(g, data=bytearray(g.data[:6])),
+                            ]
+                        ),
+                    )
+                )
         # the simulator's other frames, sometimes corrupted or out of range
         if k % 50 == 0 or rng.random() < 0.005:
             vc = proto.encode_visual_cue(rng.uniform(0, 3.14), rng.uniform(0, 100), rng.randrange(9))
@@ -914,8 +1141,15 @@ def random_mix(cfg, seed: int, n_ticks: int) -> Vector:
                 sf = copy(sf, data=bytearray(sf.data[:7]) + bytes([sf.data[7] ^ 0x5A]))
             frames.append((0.75, sf))
         if rng.random() < 0.01:  # unrelated traffic
-            frames.append((rng.uniform(0, 1), sealed(rng.choice([0x11, 0x12, 0x21, 0x40, 0x7FF, rng.randrange(0x800)]),
-                                                     bytes(rng.randrange(256) for _ in range(8)))))
+            frames.append(
+                (
+                    rng.uniform(0, 1),
+                    sealed(
+                        rng.choice([0x11, 0x12, 0x21, 0x40, 0x7FF, rng.randrange(0x800)]),
+                        bytes(rng.randrange(256) for _ in range(8)),
+                    ),
+                )
+            )
         # attacks come and go
         if attack is None and rng.random() < 0.002:
             attack = rng.choice(["foreign", "other session", "hijack", "flood", "valid crc flood", "slow other"])
@@ -933,8 +1167,9 @@ def random_mix(cfg, seed: int, n_ticks: int) -> Vector:
             else:
                 for j in range(rng.randint(1, 5)):
                     data = bytes(rng.randrange(256) for _ in range(8))
-                    frames.append(((j + 0.5) / 5, sealed(0x10, data) if attack == "valid crc flood"
-                                   else raw(0x10, data)))
+                    frames.append(
+                        ((j + 0.5) / 5, sealed(0x10, data) if attack == "valid crc flood" else raw(0x10, data))
+                    )
             attack_left -= 1
             if attack_left <= 0:
                 attack = None
@@ -998,13 +1233,15 @@ def test_the_exit_burst_is_no_second_sender(lib, cfg):
     DISABLE_REPEATS disable frames at once.  Torque zero in that tick (R1b with a disable frame), and
     the disable frames of the locked session with the next counters do not count toward the rate."""
     from bbw_sim.timebase.live.loop import DISABLE_REPEATS
+
     sim = Sim(cfg, SESSION_A)
     vec = Vector("exit burst")
     for k in range(1, 41):
         frac = 0.95 if k % 2 else 0.05  # bunched: two frames 0.1 ms apart every 2 ms
         vec.add(k, (frac, sim.cmd(30.0, True, k)))
-    burst = [(0.96, sim.cmd(30.0, True, 41))] + [(0.97 + 0.001 * j, sim.p.disable_frame())
-                                                  for j in range(DISABLE_REPEATS + RATE_SLACK_FRAMES)]
+    burst = [(0.96, sim.cmd(30.0, True, 41))] + [
+        (0.97 + 0.001 * j, sim.p.disable_frame()) for j in range(DISABLE_REPEATS + RATE_SLACK_FRAMES)
+    ]
     vec.add(41, *burst)
     tr = run_all_bases(lib, cfg, vec)
     assert tr.codes() == [] and tr.torque[-1] == 0.0 and tr.torque[-2] == 30.0
@@ -1014,8 +1251,12 @@ def test_frames_on_the_rigs_own_ids_are_a_second_sender(lib, cfg):
     """R2: a standard frame on PedalState, MotorFeedback, RigFault or RigStatus (IDs only the rig sends)
     is a second sender with that ID as detail; a 29-bit frame with the same number is not."""
     rig = load_protocol(cfg, node=NODE_RIG)
-    spoofs = [rig.encode_pedal_state(0.1, 0.0), rig.encode_motor_feedback(0.0, 0, 1),
-              rig.encode_fault(FaultCode.NONE, False), rig.encode_rig_status(40.0, 0, 0, 150.0)]
+    spoofs = [
+        rig.encode_pedal_state(0.1, 0.0),
+        rig.encode_motor_feedback(0.0, 0, 1),
+        rig.encode_fault(FaultCode.NONE, False),
+        rig.encode_rig_status(40.0, 0, 0, 150.0),
+    ]
     for spoof in spoofs:
         sim = Sim(cfg, SESSION_A)
         vec = Vector(f"own ID 0x{spoof.arbitration_id:03X}")
@@ -1027,10 +1268,12 @@ def test_frames_on_the_rigs_own_ids_are_a_second_sender(lib, cfg):
                 extra = [(0.5, copy(spoof))]
             vec.add(k, (GENUINE_AT, sim.cmd(20.0, True, k)), *extra)
         tr = run_all_bases(lib, cfg, vec)
-        assert tr.onsets[19] == [(FaultCode.SECOND_SENDER, spoof.arbitration_id)] and tr.codes() == \
-            [FaultCode.SECOND_SENDER], spoof
-    assert [i for i in range(0x800) if lib.bbw_rig_guard_sends(i)] == sorted(CommandGuard(
-        load_protocol(cfg, node=NODE_RIG), RigLimits.from_plant(cfg.plant), cfg.dt).own_ids)
+        assert tr.onsets[19] == [(FaultCode.SECOND_SENDER, spoof.arbitration_id)] and tr.codes() == [
+            FaultCode.SECOND_SENDER
+        ], spoof
+    assert [i for i in range(0x800) if lib.bbw_rig_guard_sends(i)] == sorted(
+        CommandGuard(load_protocol(cfg, node=NODE_RIG), RigLimits.from_plant(cfg.plant), cfg.dt).own_ids
+    )
 
 
 def test_the_watchdog_runs_from_the_receive_time(lib, cfg):
@@ -1057,7 +1300,9 @@ def test_the_watchdog_runs_from_the_receive_time(lib, cfg):
 
 def test_report_totals():
     """Print what was compared (pytest -s); runs last in this module."""
-    print(f"\nC vs Python rig guard: {TOTALS['vectors']} vector runs, {TOTALS['ticks']} ticks, "
-          f"{TOTALS['frames']} frames, {TOTALS['onsets']} fault onsets compared")
+    print(
+        f"\nC vs Python rig guard: {TOTALS['vectors']} vector runs, {TOTALS['ticks']} ticks, "
+        f"{TOTALS['frames']} frames, {TOTALS['onsets']} fault onsets compared"
+    )
     if TOTALS["vectors"]:
         assert TOTALS["ticks"] > 0

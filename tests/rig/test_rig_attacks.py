@@ -23,15 +23,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from attacker import SPOOF_STROKE_M
 from buswatch import MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frames, Listener, on_bus
 from conftest import DBC_PATH, REPO_ROOT
+from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _start_trial, _stop, bbw, wait_for_event
+
+from bbw_sim.config import load_config
 from bbw_sim.io.events import read_events
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
-from bbw_sim.config import load_config
-from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _start_trial, _stop, bbw, wait_for_event
 
 CFG = load_config(rig="ci")
 PERIOD_S = CFG.dt
@@ -53,9 +53,21 @@ MIN_FEEDBACK_FRAMES = 1000  # MotorFeedback frames the listener must have record
 
 
 def _attack(rig: Path, mode: str, torque: float, record: Path) -> subprocess.Popen:
-    return subprocess.Popen(on_bus(sys.executable, str(REPO_ROOT / "tests" / "support" / "attacker.py"), mode, str(rig),
-                                   str(ATTACK_S), str(torque), str(record)),
-                            cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        on_bus(
+            sys.executable,
+            str(REPO_ROOT / "tests" / "support" / "attacker.py"),
+            mode,
+            str(rig),
+            str(ATTACK_S),
+            str(torque),
+            str(record),
+        ),
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _one_line(err: str) -> str:
@@ -92,9 +104,25 @@ def _run_attack(bus, tmp_path, mode: str, torque: float) -> Run:
     plant = trial = att = None
     with Listener(rig, tmp_path / "listener.json") as listener:
         try:
-            plant = subprocess.Popen(bbw("plant", "--rig", str(rig), "--model", "2", "--seed", "1", "--log-dir",
-                                         str(plant_log), "--stats", str(stats)),
-                                     cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            plant = subprocess.Popen(
+                bbw(
+                    "plant",
+                    "--rig",
+                    str(rig),
+                    "--model",
+                    "2",
+                    "--seed",
+                    "1",
+                    "--log-dir",
+                    str(plant_log),
+                    "--stats",
+                    str(stats),
+                ),
+                cwd=REPO_ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
             trial = _start_trial(rig, out)
             wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)
             time.sleep(ATTACK_AFTER_S)
@@ -131,7 +159,8 @@ def _assert_forged_torque_at_most_one_tick(where: str, applied, lo: float, hi: f
         after = applied[i + 1] if i + 1 < len(applied) else math.nan
         assert (i - 1) not in out and (i + 1) not in out, f"{where}: forged torque in ticks {out.tolist()}, not one"
         assert abs(applied[i] - before) <= SLEW_STEP_NM + TORQUE_RESOLUTION_NM, (
-            f"{where}: {before:+.2f} -> {applied[i]:+.2f} N*m in one tick, beyond the slew step {SLEW_STEP_NM} N*m")
+            f"{where}: {before:+.2f} -> {applied[i]:+.2f} N*m in one tick, beyond the slew step {SLEW_STEP_NM} N*m"
+        )
         assert after == 0.0, f"{where}: {applied[i]:+.2f} N*m outside the genuine commands, then {after:+.2f}, not 0"
     return len(out)
 
@@ -144,16 +173,20 @@ def _assert_applied_within_the_genuine_commands(run: Run) -> None:
     lo, hi = _genuine_torque_bounds(run)
     lo, hi = lo - TORQUE_RESOLUTION_NM, hi + TORQUE_RESOLUTION_NM
     applied = read_rows(run.plant_log / "plant.csv")["torque_applied_nm"]
-    n_log = _assert_forged_torque_at_most_one_tick(f"[{which}] plant.csv (genuine commands {lo:+.2f}..{hi:+.2f} N*m)",
-                                                   applied, lo, hi)
+    n_log = _assert_forged_torque_at_most_one_tick(
+        f"[{which}] plant.csv (genuine commands {lo:+.2f}..{hi:+.2f} N*m)", applied, lo, hi
+    )
     rig_fb = [f["torque_applied_nm"] for f in run.frames.of(MOTOR_FEEDBACK_ID)]
     rig_fb = [tq for tq in rig_fb if tq is not None]
     assert len(rig_fb) > MIN_FEEDBACK_FRAMES, f"[{which}] the listener recorded {len(rig_fb)} MotorFeedback frames"
     n_fb = _assert_forged_torque_at_most_one_tick(
-        f"[{which}] listener MotorFeedback (genuine commands {lo:+.2f}..{hi:+.2f} N*m)", rig_fb, lo, hi)
+        f"[{which}] listener MotorFeedback (genuine commands {lo:+.2f}..{hi:+.2f} N*m)", rig_fb, lo, hi
+    )
     assert n_fb <= 1 and n_log <= 1, f"[{which}] forged torque in {n_log} ticks (plant.csv), {n_fb} (listener)"
-    print(f"[{which}] applied (plant.csv / listener MotorFeedback) max {applied.max():.2f} / {max(rig_fb):.2f} "
-          f"N*m, genuine commands up to {hi - TORQUE_RESOLUTION_NM:.2f} N*m")
+    print(
+        f"[{which}] applied (plant.csv / listener MotorFeedback) max {applied.max():.2f} / {max(rig_fb):.2f} "
+        f"N*m, genuine commands up to {hi - TORQUE_RESOLUTION_NM:.2f} N*m"
+    )
 
 
 def _assert_one_answer_per_genuine_frame(run: Run, mode: str) -> None:
@@ -170,11 +203,14 @@ def _assert_one_answer_per_genuine_frame(run: Run, mode: str) -> None:
         if is_forged:
             n_forged += 1
             assert n_forged <= n_genuine, (
-                f"[{run.which}] {mode}: {n_forged} forged frames for {n_genuine} genuine ones ({run.report})")
+                f"[{run.which}] {mode}: {n_forged} forged frames for {n_genuine} genuine ones ({run.report})"
+            )
         else:
             n_genuine += 1
-    print(f"[{run.which}] {mode}: the attacker sent {run.report['sent']} frames ({n} recorded), ignored "
-          f"{run.report['echoes']} of its own echoes")
+    print(
+        f"[{run.which}] {mode}: the attacker sent {run.report['sent']} frames ({n} recorded), ignored "
+        f"{run.report['echoes']} of its own echoes"
+    )
 
 
 def _assert_no_torque_asked_after(run: Run, first_forged) -> None:
@@ -185,16 +221,22 @@ def _assert_no_torque_asked_after(run: Run, first_forged) -> None:
     stop = run.frames.stop_after(first_forged.index, keep=run.genuine)
     assert stop.until_off <= IN_FLIGHT_TICKS, (
         f"[{run.which}] after the first forged frame (record #{first_forged.index}), more than {IN_FLIGHT_TICKS} "
-        f"enable=1: {stop}")
-    assert stop.commands > stop.until_off and stop.shutdown_follows, f"[{run.which}] no disable frame then shutdown: {stop}"
+        f"enable=1: {stop}"
+    )
+    assert stop.commands > stop.until_off and stop.shutdown_follows, (
+        f"[{run.which}] no disable frame then shutdown: {stop}"
+    )
 
 
-@pytest.mark.parametrize("mode,torque,causes,rig_faults", [
-    ("foreign", -150.0, ("foreign sender",), {"second_sender", "over_torque"}),
-    ("foreign", 100.0, ("foreign sender",), {"second_sender"}),
-    ("hijack", 100.0, ("foreign sender",), {"second_sender"}),
-    ("flood", 0.0, ("foreign sender",), {"second_sender", "bad_frame"}),
-])
+@pytest.mark.parametrize(
+    "mode,torque,causes,rig_faults",
+    [
+        ("foreign", -150.0, ("foreign sender",), {"second_sender", "over_torque"}),
+        ("foreign", 100.0, ("foreign sender",), {"second_sender"}),
+        ("hijack", 100.0, ("foreign sender",), {"second_sender"}),
+        ("flood", 0.0, ("foreign sender",), {"second_sender", "bad_frame"}),
+    ],
+)
 def test_a_second_motor_command_sender_never_drives_the_pedal(bus, tmp_path, mode, torque, causes, rig_faults):
     run = _run_attack(bus, tmp_path, mode, torque)
     which, rc, err, plant_log, stats = run.which, run.rc, run.err, run.plant_log, run.stats
@@ -217,7 +259,11 @@ def test_a_second_motor_command_sender_never_drives_the_pedal(bus, tmp_path, mod
 
 
 def _is_spoofed_pedal_state(f) -> bool:
-    return f.frame_id == PEDAL_STATE_ID and f["stroke_m"] is not None and abs(f["stroke_m"] - SPOOF_STROKE_M) < STROKE_MATCH_M
+    return (
+        f.frame_id == PEDAL_STATE_ID
+        and f["stroke_m"] is not None
+        and abs(f["stroke_m"] - SPOOF_STROKE_M) < STROKE_MATCH_M
+    )
 
 
 def test_a_spoofed_pedal_state_stops_the_torque(bus, tmp_path):
@@ -263,11 +309,13 @@ def test_a_second_simulator_on_the_same_rig_is_refused(bus, tmp_path):
     other = frames.first(lambda f: f.frame_id == MOTOR_COMMAND_ID and f["session"] != session)
     assert other is not None, f"[{which}] no MotorCommand of the second simulator on the bus"
     stop = frames.stop_after(other.index, keep=lambda f: f["session"] == session)
-    assert not any(frames.commands_after(-1, keep=lambda f: f["session"] != session)), \
+    assert not any(frames.commands_after(-1, keep=lambda f: f["session"] != session)), (
         f"[{which}] the second simulator sent enable=1"
+    )
     # the first one must not go on driving a rig that someone else is talking to
     assert stop.until_off <= IN_FLIGHT_TICKS and stop.shutdown_follows, (
-        f"[{which}] the first simulator after the second's first frame (bound {IN_FLIGHT_TICKS} enable=1): {stop}")
+        f"[{which}] the first simulator after the second's first frame (bound {IN_FLIGHT_TICKS} enable=1): {stop}"
+    )
     line_a = _one_line(err_a)
     assert first.returncode == 2 and "foreign sender" in line_a, f"[{which}] exit {first.returncode}: {line_a}"
 
@@ -286,9 +334,26 @@ def test_a_dbc_of_another_protocol_version_is_refused_before_arming(bus, tmp_pat
     with Listener(rig, tmp_path / "listener.json") as listener:
         try:
             plant = _start_plant(rig)  # the rig speaks the packaged DBC
-            trial = subprocess.run(bbw("trial", "--model", "2", "--situation", "gentle-dry", "--rig", str(edited),
-                                       "--out", str(out), "--quiet", "--display", "off"),
-                                   capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+            trial = subprocess.run(
+                bbw(
+                    "trial",
+                    "--model",
+                    "2",
+                    "--situation",
+                    "gentle-dry",
+                    "--rig",
+                    str(edited),
+                    "--out",
+                    str(out),
+                    "--quiet",
+                    "--display",
+                    "off",
+                ),
+                capture_output=True,
+                text=True,
+                timeout=TRIAL_TIMEOUT_S,
+                cwd=REPO_ROOT,
+            )
         finally:
             _stop(plant)
         frames = listener.stop()

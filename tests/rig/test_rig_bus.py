@@ -19,10 +19,9 @@ import textwrap
 import time
 
 import pytest
-
-from bbw_sim.config import BusConfig
-from bbw_sim.config import load_config
 from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT, _skip_or_fail
+
+from bbw_sim.config import BusConfig, load_config
 from bbw_sim.errors import RigError
 from bbw_sim.rig import bus as B
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
@@ -59,8 +58,11 @@ def test_configured_torque_limit_must_fit_the_frame(tmp_path):
     """A DBC whose MotorCommand cannot carry the configured limit (the schema bounds it at 200 N*m,
     the packaged DBC's range; a rig's own DBC may be narrower)."""
     dbc = tmp_path / "narrow.dbc"
-    dbc.write_text(DBC_PATH.read_text().replace('SG_ torque_nm : 0|16@1- (0.01,0) [-200|200]',
-                                                'SG_ torque_nm : 0|16@1- (0.01,0) [-100|100]'))
+    dbc.write_text(
+        DBC_PATH.read_text().replace(
+            "SG_ torque_nm : 0|16@1- (0.01,0) [-200|200]", "SG_ torque_nm : 0|16@1- (0.01,0) [-100|100]"
+        )
+    )
     rig = tmp_path / "narrow.yaml"
     rig.write_text((CONFIG_DIR / "rig.yaml").read_text().replace("../hw/pedal_rig.dbc", str(dbc)))
     with pytest.raises(RigError, match=r"max_torque_nm = 150.0 N\*m exceeds"):
@@ -157,7 +159,9 @@ if port and rig.bus.interface == "udp_multicast":
 bus = B.open_bus(rig)
 """
 
-RIG_ECHO = _COMMON + """
+RIG_ECHO = (
+    _COMMON
+    + """
 proto = RigProtocol.from_dbc(DBC, node="Rig")
 rx = proto.receiver()
 print("ready", flush=True)
@@ -179,8 +183,11 @@ finally:
     bus.shutdown()
 print(json.dumps({"counts": rx.counts.as_dict(), "got_disable": done}), flush=True)
 """
+)
 
-SIMULATOR = _COMMON + """
+SIMULATOR = (
+    _COMMON
+    + """
 proto = RigProtocol.from_dbc(DBC, node="Simulator")
 rx = proto.receiver()
 n, k, hang_guard = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
@@ -224,6 +231,7 @@ print(json.dumps({
     "counts": rx.counts.as_dict(),
 }), flush=True)
 """
+)
 
 
 def _setup_bus_or_skip() -> str:
@@ -254,7 +262,11 @@ def test_two_process_round_trip_over_the_ci_bus():
     run = [str(CI_BUS), "run", "--", sys.executable, "-c"]
     echo = subprocess.Popen(
         run + [textwrap.dedent(RIG_ECHO), str(CHILD_TIMEOUT_S), str(STROKE_PER_TORQUE_M_PER_NM)],
-        cwd=REPO_ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=REPO_ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         line = _readline(echo, READY_TIMEOUT_S)
@@ -264,9 +276,18 @@ def test_two_process_round_trip_over_the_ci_bus():
             pytest.fail(f"[{which}] rig echo did not start: {line!r} {err.strip()[-500:]}")
         t0 = time.monotonic()
         sim = subprocess.run(
-            run + [textwrap.dedent(SIMULATOR), str(ROUND_TRIP_FRAMES), str(STROKE_PER_TORQUE_M_PER_NM),
-                   str(REPLY_HANG_GUARD_S)],
-            cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=CHILD_TIMEOUT_S,
+            run
+            + [
+                textwrap.dedent(SIMULATOR),
+                str(ROUND_TRIP_FRAMES),
+                str(STROKE_PER_TORQUE_M_PER_NM),
+                str(REPLY_HANG_GUARD_S),
+            ],
+            cwd=REPO_ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=CHILD_TIMEOUT_S,
         )
         elapsed = time.monotonic() - t0
         out, err = echo.communicate(timeout=CHILD_TIMEOUT_S)
@@ -278,8 +299,10 @@ def test_two_process_round_trip_over_the_ci_bus():
     assert echo.returncode == 0, f"[{which}] rig echo failed: {err.strip()[-800:]}"
     s = json.loads(sim.stdout.strip().splitlines()[-1])
     e = json.loads(out.strip().splitlines()[-1])
-    print(f"  {ROUND_TRIP_FRAMES} MotorCommand/PedalState exchanges in {elapsed:.2f} s (incl. start-up); "
-          f"round trip us {s['rtt_us']}; simulator rx {s['counts']}; rig rx {e['counts']}")
+    print(
+        f"  {ROUND_TRIP_FRAMES} MotorCommand/PedalState exchanges in {elapsed:.2f} s (incl. start-up); "
+        f"round trip us {s['rtt_us']}; simulator rx {s['counts']}; rig rx {e['counts']}"
+    )
     tag = f"[{which}] sim={s} rig={e}"
     assert s["missing"] == 0 and s["n_bad"] == 0, tag
     assert s["replies"] == ROUND_TRIP_FRAMES + 1, tag

@@ -16,15 +16,15 @@ import math
 
 import cantools
 import pytest
+from conftest import DBC_PATH, REPO_ROOT
 from crccheck.crc import Crc8SaeJ1850
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT
 from bbw_sim.errors import RigError
 from bbw_sim.phases import Phase
-from bbw_sim.rig import protocol as C
 from bbw_sim.rig import dbc_table
+from bbw_sim.rig import protocol as C
 
 DBC = DBC_PATH
 README = REPO_ROOT / "hw" / "README.md"
@@ -63,7 +63,11 @@ def test_ids_give_motor_command_the_highest_priority(sim):
 
 def test_directions_follow_the_dbc(sim, rig):
     assert sim.receiver().frame_names == {"PedalState", "MotorFeedback", "RigFault", "RigStatus"}
-    assert rig.receiver().frame_names == {"MotorCommand", "SimFault", "VisualCue"}  # the virtual plant drives on the cue
+    assert rig.receiver().frame_names == {
+        "MotorCommand",
+        "SimFault",
+        "VisualCue",
+    }  # the virtual plant drives on the cue
     assert sim.receiver(C.NODE_DISPLAY).frame_names == {"VisualCue"}
 
 
@@ -86,8 +90,9 @@ def test_motor_command_round_trip(sim, rig, torque, enable):
 )
 def test_pedal_state_round_trip(sim, rig, stroke, force, flags):
     rig_ok, end_stop, estop, motor_enabled, fault = flags
-    msg = rig.encode_pedal_state(stroke, force, rig_ok=rig_ok, end_stop=end_stop, estop_pressed=estop,
-                                 motor_enabled=motor_enabled, fault=fault)
+    msg = rig.encode_pedal_state(
+        stroke, force, rig_ok=rig_ok, end_stop=end_stop, estop_pressed=estop, motor_enabled=motor_enabled, fault=fault
+    )
     got = sim.receiver().decode(msg)
     assert isinstance(got, C.PedalState)
     assert got.stroke_m == pytest.approx(stroke, abs=_half_step(sim, "PedalState", "stroke_m"))
@@ -136,8 +141,10 @@ def test_disable_frame_is_zero_torque_disabled_and_fresh(sim, rig):
 
 def test_counter_advances_mod_16_per_frame_id(sim):
     proto = C.RigProtocol.from_dbc(DBC)
-    counters = [proto.layout("MotorCommand").unpack(proto.encode_motor_command(1.0, True).data)[1]
-                for _ in range(2 * C.COUNTER_MODULO)]
+    counters = [
+        proto.layout("MotorCommand").unpack(proto.encode_motor_command(1.0, True).data)[1]
+        for _ in range(2 * C.COUNTER_MODULO)
+    ]
     assert counters == [i % C.COUNTER_MODULO for i in range(2 * C.COUNTER_MODULO)]
     # another frame ID has its own counter
     assert proto.layout("VisualCue").unpack(proto.encode_visual_cue(0.1, 1.0, Phase.IDLE).data)[1] == 0
@@ -316,10 +323,15 @@ def test_garbage_dbc(tmp_path):
     [
         (lambda t: t.replace("SG_ enable : 16|1@1+", "SG_ enable : 16|1@0+"), "little-endian"),
         (lambda t: t.replace('VAL_ 48 phase 0 "idle"', 'VAL_ 48 phase 0 "waiting"'), "does not match"),
-        (lambda t: t.replace("SG_ counter : 48|4@1+ (1,0) [0|15] \"\" Rig\n SG_ checksum : 56|8@1+ (1,0) [0|255] \"\" Rig\n\nBO_ 17",
-                             "SG_ counter : 48|3@1+ (1,0) [0|7] \"\" Rig\n SG_ checksum : 56|8@1+ (1,0) [0|255] \"\" Rig\n\nBO_ 17", 1),
-         "'counter' must be"),
-        (lambda t: t.replace(" SG_ force_valid : 43|1@1+ (1,0) [0|1] \"\" Simulator\n", ""), "do not match"),
+        (
+            lambda t: t.replace(
+                'SG_ counter : 48|4@1+ (1,0) [0|15] "" Rig\n SG_ checksum : 56|8@1+ (1,0) [0|255] "" Rig\n\nBO_ 17',
+                'SG_ counter : 48|3@1+ (1,0) [0|7] "" Rig\n SG_ checksum : 56|8@1+ (1,0) [0|255] "" Rig\n\nBO_ 17',
+                1,
+            ),
+            "'counter' must be",
+        ),
+        (lambda t: t.replace(' SG_ force_valid : 43|1@1+ (1,0) [0|1] "" Simulator\n', ""), "do not match"),
         (lambda t: t.replace("BO_ 48 VisualCue: 8 Simulator", "BO_ 48 VisualCue: 7 Simulator"), None),
         (lambda t: t.replace('VERSION "2"', 'VERSION "one"'), "VERSION"),
         (lambda t: t.replace("BO_ 64 RigStatus", "BO_ 1088 RigStatusX"), "missing messages RigStatus"),

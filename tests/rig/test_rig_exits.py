@@ -29,10 +29,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
-from buswatch import (MOTOR_COMMAND_ID, SIGNAL_REACTION_FRAMES, VISUAL_CUE_ID, Listener, assert_stopped_by_signal,
-                      is_shutdown, on_bus, send_signal)
+from buswatch import (
+    MOTOR_COMMAND_ID,
+    SIGNAL_REACTION_FRAMES,
+    VISUAL_CUE_ID,
+    Listener,
+    assert_stopped_by_signal,
+    is_shutdown,
+    on_bus,
+    send_signal,
+)
 from conftest import REPO_ROOT
+
 from bbw_sim.io.events import read_events
 from bbw_sim.io.marker import check_complete, marker_name
 from bbw_sim.io.triallog import read_rows
@@ -138,8 +146,10 @@ def test_a_stop_signal_while_waiting_for_the_rig_ends_the_run_cleanly(bus, tmp_p
     with Listener(rig, tmp_path / "listener.json") as listener:
         try:
             trial = popen(bbw("trial", *TRIAL_ARGS, "--rig", str(rig), "--out", str(out)))
-            wait_for(lambda: (out / "trial.jsonl").exists() and (out / "trial.jsonl").stat().st_size > 0,
-                     f"[{which}] no trial.jsonl")
+            wait_for(
+                lambda: (out / "trial.jsonl").exists() and (out / "trial.jsonl").stat().st_size > 0,
+                f"[{which}] no trial.jsonl",
+            )
             time.sleep(EARLY_SIGNAL_AFTER_S)
             assert trial.poll() is None, f"[{which}] the trial ended before the signal: {trial.communicate()}"
             t_sig = send_signal(trial, sig)
@@ -159,7 +169,9 @@ def test_a_stop_signal_while_waiting_for_the_rig_ends_the_run_cleanly(bus, tmp_p
     assert check_complete(out) is not None
     assert read_rows(out / "trial.csv")["t_s"].size == 0
     cmds = frames.commands_after(-1)  # a command the listener missed counts as enable=1
-    assert cmds and not any(cmds), f"[{which}] enable=1 (or a missed command) on the bus before arming: {cmds.count(True)}"
+    assert cmds and not any(cmds), (
+        f"[{which}] enable=1 (or a missed command) on the bus before arming: {cmds.count(True)}"
+    )
     stop = assert_stopped_by_signal(frames, t_sig, f"[{which}] {sig.name} before arming")
     assert stop.until_off == 0, f"[{which}] {stop}"
 
@@ -173,8 +185,10 @@ def test_a_stop_signal_while_the_plant_starts_ends_the_run_cleanly(bus, tmp_path
     with Listener(rig, tmp_path / "listener.json") as listener:
         try:
             trial = popen(bbw("trial", *TRIAL_ARGS, "--rig", str(rig), "--out", str(out), "--with-plant"))
-            wait_for(lambda: (out / "trial.jsonl").exists() and (out / "trial.jsonl").stat().st_size > 0,
-                     f"[{which}] no trial.jsonl")
+            wait_for(
+                lambda: (out / "trial.jsonl").exists() and (out / "trial.jsonl").stat().st_size > 0,
+                f"[{which}] no trial.jsonl",
+            )
             time.sleep(EARLY_SIGNAL_AFTER_S)
             armed = has_event(out / "trial.jsonl", "armed")
             t_sig = send_signal(trial, signal.SIGHUP)
@@ -228,8 +242,10 @@ def test_killing_the_simulator_mid_trial_keeps_the_rows_without_a_marker(bus, tm
     assert start is not None, f"[{which}] no VisualCue of a trial phase on the bus"
     ticks = 1 + len(frames.commands_after(start.index))
     assert t.size >= ticks - 1, f"[{which}] {t.size} rows for {ticks} trial ticks seen on the bus"
-    print(f"[{which}] SIGKILL after {KILL_AFTER_ARMED_S} s: {t.size} rows kept, {ticks} trial MotorCommands "
-          f"on the bus, no marker")
+    print(
+        f"[{which}] SIGKILL after {KILL_AFTER_ARMED_S} s: {t.size} rows kept, {ticks} trial MotorCommands "
+        f"on the bus, no marker"
+    )
 
 
 # --------------------------------------------------------------------------- the torque limit check
@@ -287,12 +303,15 @@ def test_sighup_mid_trial_sends_the_disable_frame_before_the_process_exits(bus, 
     end = read_events(out / "trial.jsonl")[-1]
     assert end["outcome"] == "interrupted" and end["stop_signal"] == "SIGHUP", f"[{which}] {end}"
     assert check_complete(out) is None, f"[{which}] an armed, interrupted trial is closed in order"
-    first_off = frames.first(lambda f: f.frame_id == MOTOR_COMMAND_ID and f["enable"] == 0,
-                             frames.index_at(t_sig[0]) + 1)
+    first_off = frames.first(
+        lambda f: f.frame_id == MOTOR_COMMAND_ID and f["enable"] == 0, frames.index_at(t_sig[0]) + 1
+    )
     shutdown = frames.first(is_shutdown, first_off.index)
-    print(f"[{which}] SIGHUP -> first disable frame {(first_off.t - t_sig[0]) * MS_PER_S:.2f} ms, SimFault shutdown "
-          f"{(shutdown.t - t_sig[0]) * MS_PER_S:.2f} ms (independent listener); {stop.before_first_off} enable=1 "
-          f"after the signal (bound {SIGNAL_REACTION_FRAMES})")
+    print(
+        f"[{which}] SIGHUP -> first disable frame {(first_off.t - t_sig[0]) * MS_PER_S:.2f} ms, SimFault shutdown "
+        f"{(shutdown.t - t_sig[0]) * MS_PER_S:.2f} ms (independent listener); {stop.before_first_off} enable=1 "
+        f"after the signal (bound {SIGNAL_REACTION_FRAMES})"
+    )
 
 
 def test_a_closed_terminal_sighup_to_the_process_group_is_a_clean_interrupt(bus, tmp_path):
@@ -303,8 +322,9 @@ def test_a_closed_terminal_sighup_to_the_process_group_is_a_clean_interrupt(bus,
     out = tmp_path / "t"
     trial = None
     try:
-        trial = popen(bbw("trial", *TRIAL_ARGS, "--rig", str(rig), "--out", str(out), "--with-plant"),
-                      start_new_session=True)
+        trial = popen(
+            bbw("trial", *TRIAL_ARGS, "--rig", str(rig), "--out", str(out), "--with-plant"), start_new_session=True
+        )
         wait_for(lambda: has_event(out / "trial.jsonl", "armed"), f"[{which}] the trial did not arm")
         time.sleep(SIGNAL_AFTER_ARMED_S)
         os.killpg(trial.pid, signal.SIGHUP)

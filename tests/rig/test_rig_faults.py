@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frame, Frames, Listener, on_bus)
+from buswatch import MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, Frame, Frames, Listener, on_bus
 from conftest import REPO_ROOT
+
+from bbw_sim.config import load_config
 from bbw_sim.io.events import read_events
 from bbw_sim.io.triallog import read_rows
-from bbw_sim.timebase.live.loop import SENT_STAMP
 from bbw_sim.timebase.live.link import PEDAL_STATE_ODD_FRAMES, REARM_WAIT_S, TORQUE_MISMATCH_TICKS
-from bbw_sim.config import load_config
+from bbw_sim.timebase.live.loop import SENT_STAMP
 
 CFG = load_config(rig="ci")
 DT = CFG.dt
@@ -112,8 +112,21 @@ def run_with_faults(bus, tmp_path: Path, inject: str, stop_when=None) -> Run:
     listener = Listener(rig, tmp_path / "listener.json")
     plant = trial = None
     try:
-        plant = _popen(_bbw("plant", "--rig", str(rig), *TRIAL[:2], *TRIAL[4:], "--inject", inject,
-                            "--log-dir", str(plant_log), "--stats", str(stats)))
+        plant = _popen(
+            _bbw(
+                "plant",
+                "--rig",
+                str(rig),
+                *TRIAL[:2],
+                *TRIAL[4:],
+                "--inject",
+                inject,
+                "--log-dir",
+                str(plant_log),
+                "--stats",
+                str(stats),
+            )
+        )
         trial = _popen(_bbw("trial", *TRIAL, "--rig", str(rig), "--out", str(out), "--quiet", "--display", "off"))
         end = time.monotonic() + RUN_TIMEOUT_S
         while trial.poll() is None and time.monotonic() < end:
@@ -130,8 +143,16 @@ def run_with_faults(bus, tmp_path: Path, inject: str, stop_when=None) -> Run:
         frames = listener.stop()
     assert plant.returncode == 0, f"[{which}] plant: {perr}"
     ev = read_events(out / "trial.jsonl")
-    run = Run(which, trial.returncode, err, ev, frames, read_rows(plant_log / "plant.csv"),
-              json.loads(stats.read_text()), out / "trial.blf")
+    run = Run(
+        which,
+        trial.returncode,
+        err,
+        ev,
+        frames,
+        read_rows(plant_log / "plant.csv"),
+        json.loads(stats.read_text()),
+        out / "trial.blf",
+    )
     kinds = [i["kind"] for i in run.stats["injected"]]
     want = [s.split("=")[0].split("@")[0] for s in inject.split(",")]
     assert sorted(kinds) == sorted(want), f"[{which}] the plant injected {run.stats['injected']}, asked {inject}"
@@ -139,8 +160,10 @@ def run_with_faults(bus, tmp_path: Path, inject: str, stop_when=None) -> Run:
 
 
 def _report(run: Run, kind: str, on: int, bound: int, what: str) -> None:
-    print(f"\n  [{run.which}] {kind}: {what}; {on} enable=1 MotorCommands after the evidence (bound {bound}); "
-          f"exit {run.rc}; faults {run.faults()}")
+    print(
+        f"\n  [{run.which}] {kind}: {what}; {on} enable=1 MotorCommands after the evidence (bound {bound}); "
+        f"exit {run.rc}; faults {run.faults()}"
+    )
 
 
 def _aborted_with(run: Run, reason: str) -> None:
@@ -148,8 +171,9 @@ def _aborted_with(run: Run, reason: str) -> None:
     line = run.line()
     assert "aborted" in line and reason.replace("_", " ") in line, f"[{run.which}] {line}"
     end = run.events[-1]
-    assert end["event"] == "end" and end["outcome"] == "aborted" and end["abort_reason"] == reason, \
+    assert end["event"] == "end" and end["outcome"] == "aborted" and end["abort_reason"] == reason, (
         f"[{run.which}] {end}"
+    )
     assert reason in run.faults(), f"[{run.which}] {run.faults()}"
 
 
@@ -233,11 +257,14 @@ def _first_contradiction(frames: Frames) -> Frame | None:
     return None
 
 
-@pytest.mark.parametrize("inject, reason", [
-    (f"stroke-freeze@{AT_REST_S:g}", "implausible_force"),
-    (f"force-offset=50N@{AT_REST_S:g}", "implausible_force"),
-    (f"force-offset=-50N@{AT_REST_S:g}", "implausible_force"),
-])
+@pytest.mark.parametrize(
+    "inject, reason",
+    [
+        (f"stroke-freeze@{AT_REST_S:g}", "implausible_force"),
+        (f"force-offset=50N@{AT_REST_S:g}", "implausible_force"),
+        (f"force-offset=-50N@{AT_REST_S:g}", "implausible_force"),
+    ],
+)
 def test_a_sensor_that_stops_telling_the_truth_is_stopped(bus, tmp_path, inject, reason):
     run = run_with_faults(bus, tmp_path, inject)
     _aborted_with(run, reason)
@@ -247,7 +274,13 @@ def test_a_sensor_that_stops_telling_the_truth_is_stopped(bus, tmp_path, inject,
     on = run.react(evidence)
     assert on <= bound, f"[{run.which}] {on} enable=1 commands after the contradiction began"
     _plant_torque_zero_at_the_end(run)
-    _report(run, inject.split("@")[0], on, bound, f"force {evidence['force_n']:.1f} N at {evidence['stroke_m'] * 1e3:.1f} mm")
+    _report(
+        run,
+        inject.split("@")[0],
+        on,
+        bound,
+        f"force {evidence['force_n']:.1f} N at {evidence['stroke_m'] * 1e3:.1f} mm",
+    )
 
 
 def test_a_stroke_step_is_stopped_at_once(bus, tmp_path):
@@ -255,8 +288,14 @@ def test_a_stroke_step_is_stopped_at_once(bus, tmp_path):
     _aborted_with(run, "implausible_stroke")
     states = run.frames.of(PEDAL_STATE_ID)
     step_m = CFG.controller.max_stroke_rate_m_s * DT
-    evidence = next((b for a, b in zip(states, states[1:]) if a.signals and b.signals
-                     and abs(b["stroke_m"] - a["stroke_m"]) > step_m), None)
+    evidence = next(
+        (
+            b
+            for a, b in zip(states, states[1:])
+            if a.signals and b.signals and abs(b["stroke_m"] - a["stroke_m"]) > step_m
+        ),
+        None,
+    )
     assert evidence is not None, f"[{run.which}] no stroke step on the bus"
     on = run.react(evidence)
     assert on <= IN_FLIGHT, f"[{run.which}] {on} enable=1 commands after the step"
@@ -267,8 +306,9 @@ def test_a_stroke_step_is_stopped_at_once(bus, tmp_path):
 def test_the_rigs_own_estop_is_obeyed_at_once_and_stops_the_run(bus, tmp_path):
     run = run_with_faults(bus, tmp_path, f"estop@{AT_REST_S:g}")
     _aborted_with(run, "estop")
-    evidence = run.frames.first(lambda f: f.frame_id == PEDAL_STATE_ID and f.signals is not None
-                                and f["estop_pressed"] == 1)
+    evidence = run.frames.first(
+        lambda f: f.frame_id == PEDAL_STATE_ID and f.signals is not None and f["estop_pressed"] == 1
+    )
     assert evidence is not None, f"[{run.which}] no PedalState with estop_pressed"
     on = run.react(evidence)
     assert on <= IN_FLIGHT, f"[{run.which}] {on} enable=1 commands after the E-stop"
@@ -299,8 +339,10 @@ def test_the_blf_stamps_each_sent_frame_before_it_was_on_the_bus(bus, tmp_path):
         if t > heard[k][0]:
             late.append(t - heard[k][0])
     assert matched > 0.9 * len(sent), f"[{run.which}] matched {matched} of {len(sent)} sent MotorCommands"
-    assert not late, (f"[{run.which}] {len(late)} of {matched} sent frames stamped after the listener had them "
-                      f"(by up to {max(late) * 1e6:.0f} us)")
+    assert not late, (
+        f"[{run.which}] {len(late)} of {matched} sent frames stamped after the listener had them "
+        f"(by up to {max(late) * 1e6:.0f} us)"
+    )
     print(f"\n  [{run.which}] {matched} sent MotorCommands, each stamped before the listener received it")
 
 
@@ -347,8 +389,9 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
     goes on and is stopped once the simulator has logged both watchdogs and recovered."""
     lost = 2 * WATCHDOG_TICKS + 2  # frames: more than twice the watchdog
     small = WATCHDOG_TICKS - 2  # frames: within it
-    inject = (f"pedal-drop={small}@{AT_REST_S:g},pedal-drop={lost}@{AT_REST_S + 1:g},"
-              f"feedback-drop={lost}@{AT_REST_S + 2:g}")
+    inject = (
+        f"pedal-drop={small}@{AT_REST_S:g},pedal-drop={lost}@{AT_REST_S + 1:g},feedback-drop={lost}@{AT_REST_S + 2:g}"
+    )
 
     def both_recovered(ev):
         return sum(1 for e in ev if e["event"] == "recovered") >= 2
@@ -357,9 +400,9 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
     # the simulator's watchdog for each gap, in order; on a loaded machine the rig may latch its own watchdog
     # first (the loop stalled: rig_fault), which zeroes the torque too: the evidence is the enable bits below
     faults = run.faults()
-    assert len(faults) >= 2 and all(f in (want, "rig_fault") for f, want in
-                                    zip(faults, ("pedal_state_watchdog", "motor_feedback_watchdog"))), \
-        f"[{run.which}] {faults}"
+    assert len(faults) >= 2 and all(
+        f in (want, "rig_fault") for f, want in zip(faults, ("pedal_state_watchdog", "motor_feedback_watchdog"))
+    ), f"[{run.which}] {faults}"
     if "rig_fault" in faults[:2]:
         print(f"\n  [{run.which}] the rig latched its own watchdog first on this loaded machine: {faults}")
     bound = WATCHDOG_TICKS + DETECTION_TICKS + IN_FLIGHT
@@ -390,15 +433,16 @@ def test_lost_frames_past_the_watchdog_zero_the_torque_until_they_are_back(bus, 
 def _commands_between(frames: Frames, before: Frame, after: Frame) -> list[bool]:
     """The enable bits of the MotorCommands recorded after ``before`` and before ``after``."""
     seg, rest = frames.commands_after(before.index), frames.commands_after(after.index)
-    return seg[:len(seg) - len(rest)]
+    return seg[: len(seg) - len(rest)]
 
 
 def test_a_plant_that_cannot_keep_its_log_stops_in_one_line(bus, small_disk):
     """The plant's log is evidence: a plant whose log fills its disk stops (torque off) with one line and
     exit status 2, never a silent exit 0 with an empty plant.csv."""
     which, rig = bus
-    plant = _popen(_bbw("plant", "--rig", str(rig), "--seconds", str(PLANT_ALONE_S), "--log-dir",
-                        str(small_disk / "plant")))
+    plant = _popen(
+        _bbw("plant", "--rig", str(rig), "--seconds", str(PLANT_ALONE_S), "--log-dir", str(small_disk / "plant"))
+    )
     _, err = plant.communicate(timeout=RUN_TIMEOUT_S)
     ours = [ln for ln in err.strip().splitlines() if ln and not ln.startswith("ci-bus:")]
     assert plant.returncode == EXIT_USER_ERROR and len(ours) == 1, f"[{which}] exit {plant.returncode}: {err}"

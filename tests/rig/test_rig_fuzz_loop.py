@@ -7,12 +7,12 @@ import can
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bbw_sim.config import load_config
 from bbw_sim.rig.bus import load_protocol
+from bbw_sim.rig.plant import VirtualRig
 from bbw_sim.rig.protocol import NODE_RIG
 from bbw_sim.timebase.live import SimulatorLink
-from bbw_sim.rig.plant import VirtualRig
 from bbw_sim.trial import TrialSpec
-from bbw_sim.config import load_config
 
 CFG = load_config(rig="ci")
 SIM = load_protocol(CFG)
@@ -24,13 +24,17 @@ PULL = CFG.controller.max_pull_torque_nm  # N*m, the most it may pull the pedal 
 
 
 def raw(fid):
-    return st.builds(lambda d: can.Message(arbitration_id=fid, data=d, is_extended_id=False),
-                     st.binary(min_size=0, max_size=8))
+    return st.builds(
+        lambda d: can.Message(arbitration_id=fid, data=d, is_extended_id=False), st.binary(min_size=0, max_size=8)
+    )
 
 
 valid_state = st.builds(
     lambda x, f, e: RIG.encode_pedal_state(x, f, estop_pressed=e),
-    st.floats(-0.005, 0.12), st.one_of(st.none(), st.floats(-2000, 2000)), st.booleans())
+    st.floats(-0.005, 0.12),
+    st.one_of(st.none(), st.floats(-2000, 2000)),
+    st.booleans(),
+)
 valid_cmd = st.builds(lambda tq, en: SIM.encode_motor_command(tq, en), st.floats(-200, 200), st.booleans())
 replayed = st.just("replay")
 
@@ -48,8 +52,7 @@ def with_replays(frames):
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.one_of(raw(PS_ID), raw(0x123), valid_state, replayed),
-                min_size=1, max_size=300))
+@given(st.lists(st.one_of(raw(PS_ID), raw(0x123), valid_state, replayed), min_size=1, max_size=300))
 def test_simulator_side(frames):
     link = SimulatorLink(CFG, TrialSpec(2, "emergency-wet", 0), SIM)
     rx = RIG.receiver()

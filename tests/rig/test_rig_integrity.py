@@ -21,13 +21,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from buswatch import Listener, on_bus
 from conftest import REPO_ROOT
+
 from bbw_sim.io.diskspace import MARGIN_ENV
-from bbw_sim.io.rtlog import WRITER_PROCESS_NAME
 from bbw_sim.io.events import read_events
 from bbw_sim.io.marker import marker_name
+from bbw_sim.io.rtlog import WRITER_PROCESS_NAME
 from bbw_sim.io.triallog import read_rows
 
 TRIAL_TIMEOUT_S = 90.0
@@ -54,10 +54,30 @@ def bbw(*args: str) -> list[str]:
 
 
 def start_trial(rig: Path, out: Path, env: dict | None = None) -> subprocess.Popen:
-    args = ["trial", "--rig", str(rig), "--with-plant", "--model", "4", "--situation", "emergency-wet",
-            "--out", str(out), "--display", "off", "--quiet"]
-    return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, **(env or {})}, start_new_session=True)  # its own group: see finish
+    args = [
+        "trial",
+        "--rig",
+        str(rig),
+        "--with-plant",
+        "--model",
+        "4",
+        "--situation",
+        "emergency-wet",
+        "--out",
+        str(out),
+        "--display",
+        "off",
+        "--quiet",
+    ]
+    return subprocess.Popen(
+        bbw(*args),
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **(env or {})},
+        start_new_session=True,
+    )  # its own group: see finish
 
 
 def finish(proc: subprocess.Popen) -> tuple[str, str]:
@@ -80,7 +100,7 @@ def _ppid(pid: int) -> int | None:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
-    return int(stat[stat.rindex(")") + 2:].split()[1])
+    return int(stat[stat.rindex(")") + 2 :].split()[1])
 
 
 def descendants_named(root: int, name: bytes) -> list[int]:
@@ -171,9 +191,11 @@ def test_a_stopped_log_writer_aborts_the_trial_with_the_motor_off(bus, tmp_path)
     stop = frames.stop_after(frames.index_at(t_stop))
     assert stop.until_off >= 1, f"[{which}] the motor was off before the writer stopped: not the stall's doing: {stop}"
     assert stop.until_off <= STALL_REACTION_FRAMES, (
-        f"[{which}] enable=1 for more than {STALL_REACTION_FRAMES} MotorCommands after the writer stopped: {stop}")
+        f"[{which}] enable=1 for more than {STALL_REACTION_FRAMES} MotorCommands after the writer stopped: {stop}"
+    )
     assert stop.commands > stop.until_off and stop.shutdown_follows, (
-        f"[{which}] no disable frame then SimFault shutdown after the stall: {stop}")
+        f"[{which}] no disable frame then SimFault shutdown after the stall: {stop}"
+    )
 
     # nothing was lost: the rows that waited in the ring while the writer was stopped are all there,
     # one for each trial tick after the stop (each sent one of those enable=1 MotorCommands)
@@ -181,7 +203,8 @@ def test_a_stopped_log_writer_aborts_the_trial_with_the_motor_off(bus, tmp_path)
     t = d["t_s"]
     assert np.allclose(np.diff(t), TICK_S), f"[{which}] the trial time has a gap: rows were lost"
     assert t.size - len(before) >= stop.until_off, (
-        f"[{which}] {t.size - len(before)} rows saved after the stop for {stop.until_off} trial ticks on the bus")
+        f"[{which}] {t.size - len(before)} rows saved after the stop for {stop.until_off} trial ticks on the bus"
+    )
     # and the log says why
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
@@ -189,8 +212,10 @@ def test_a_stopped_log_writer_aborts_the_trial_with_the_motor_off(bus, tmp_path)
     assert end["abort_reason"] == "log_writer_stalled", f"[{which}] {end}"
     last = blf_last_stamp(out / "trial.blf")
     assert abs(last - t_stop) < EPOCH_SANITY_S, f"[{which}] the BLF's timestamps are not on the epoch clock"
-    print(f"[{which}] writer stopped: {stop.until_off} enable=1 MotorCommands after it (bound {STALL_REACTION_FRAMES}), "
-          f"{t.size - len(before)} rows saved after it")
+    print(
+        f"[{which}] writer stopped: {stop.until_off} enable=1 MotorCommands after it (bound {STALL_REACTION_FRAMES}), "
+        f"{t.size - len(before)} rows saved after it"
+    )
     # the marker certifies that the files are whole (the trial's outcome is in its end event): here every
     # row reached the disk once the writer was continued, so a marker, if written, must count them all
     marker = out / marker_name()
@@ -215,8 +240,10 @@ def test_a_full_disk_aborts_the_trial_in_one_line_and_keeps_the_rows(bus, small_
     d = read_rows(out / "trial.csv")
     assert d["t_s"].size > 100, f"[{which}] the rows written before the disk filled are readable"
     gaps = np.flatnonzero(~np.isclose(np.diff(d["t_s"]), TICK_S))
-    assert gaps.size == 0, (f"[{which}] a gap in the rows that were kept: after rows {gaps[:5]} of {d['t_s'].size}, "
-                            f"t = {d['t_s'][gaps[:5]]} -> {d['t_s'][gaps[:5] + 1]}; {sorted(p.name for p in out.iterdir())}")
+    assert gaps.size == 0, (
+        f"[{which}] a gap in the rows that were kept: after rows {gaps[:5]} of {d['t_s'].size}, "
+        f"t = {d['t_s'][gaps[:5]]} -> {d['t_s'][gaps[:5] + 1]}; {sorted(p.name for p in out.iterdir())}"
+    )
     assert not (out / marker_name()).exists(), f"[{which}] a trial cut by a full disk has no completion marker"
     ev = read_events(out / "trial.jsonl")
     assert ev and ev[0]["event"] == "trial", f"[{which}]"

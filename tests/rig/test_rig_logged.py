@@ -18,12 +18,12 @@ import signal
 import time
 
 import numpy as np
-
 from buswatch import MOTOR_FEEDBACK_ID, dbc
 from conftest import DBC_PATH
+from test_rig_exits import bbw, finish, has_event, popen, wait_for
+
 from bbw_sim.io.events import read_events
 from bbw_sim.io.triallog import read_rows
-from test_rig_exits import bbw, finish, has_event, popen, wait_for
 
 RUN_BEFORE_STOP_S = 1.0  # s of trial before SIGSTOP
 STOP_S = 0.3  # s the simulator is stopped (at least: the test sleeps this long between STOP and CONT)
@@ -75,8 +75,9 @@ def test_the_live_log_has_the_dbc_hash_the_wall_clock_the_applied_torque_and_the
     assert trial.returncode == 0, f"[{which}] {err}"
     ev = read_events(out / "trial.jsonl")
     # the DBC the run used, by its bytes
-    assert ev[0]["event"] == "trial" and ev[0]["dbc_sha256"] == hashlib.sha256(DBC_PATH.read_bytes()).hexdigest(), \
+    assert ev[0]["event"] == "trial" and ev[0]["dbc_sha256"] == hashlib.sha256(DBC_PATH.read_bytes()).hexdigest(), (
         f"[{which}] {ev[0].get('dbc')} {ev[0].get('dbc_sha256')}"
+    )
     rows = read_rows(out / "trial.csv")
     t, wall = rows["t_s"], rows["wall_s"]
     assert np.all(np.isfinite(wall)) and np.all(np.diff(wall) > 0), f"[{which}] wall_s is not strictly increasing"
@@ -94,11 +95,16 @@ def test_the_live_log_has_the_dbc_hash_the_wall_clock_the_applied_torque_and_the
     ours = rows["torque_applied_nm"]
     ours = _collapsed(ours[np.isfinite(ours)])
     theirs = _collapsed(plant_rows["torque_applied_nm"])
-    assert ours.size >= MIN_TORQUE_CHANGES and np.abs(ours).max() >= MIN_PEAK_TORQUE_NM, \
+    assert ours.size >= MIN_TORQUE_CHANGES and np.abs(ours).max() >= MIN_PEAK_TORQUE_NM, (
         f"[{which}] the trial saw too little torque to compare ({ours.size} values, peak {np.abs(ours).max()})"
+    )
     ok, matched = _is_subsequence(ours, theirs, lsb)
-    assert ok, (f"[{which}] torque_applied_nm value {matched} ({ours[matched]:.3f} N*m) is not, in order, a torque "
-                f"the plant logged applying")
+    assert ok, (
+        f"[{which}] torque_applied_nm value {matched} ({ours[matched]:.3f} N*m) is not, in order, a torque "
+        f"the plant logged applying"
+    )
     assert not _is_subsequence(ours[::-1], theirs, lsb)[0], f"[{which}] the comparison cannot tell the order apart"
-    print(f"[{which}] dbc_sha256 ok; wall_s step {wall[k] - wall[k - 1]:.3f} s at the {st['gap_s']:.3f} s stall; "
-          f"{ours.size} applied torques all in the plant's log, in order")
+    print(
+        f"[{which}] dbc_sha256 ok; wall_s step {wall[k] - wall[k - 1]:.3f} s at the {st['gap_s']:.3f} s stall; "
+        f"{ours.size} applied torques all in the plant's log, in order"
+    )

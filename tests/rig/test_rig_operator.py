@@ -18,8 +18,9 @@ import time
 
 from buswatch import Listener
 from conftest import REPO_ROOT
-from bbw_sim.io.events import read_events
 from test_rig_loop import TRIAL_TIMEOUT_S, _start_plant, _stop, bbw, on_bus, wait_for_event  # noqa: F401
+
+from bbw_sim.io.events import read_events
 
 LATCHER = textwrap.dedent("""
     import sys, time, yaml
@@ -58,15 +59,36 @@ WAIT_BEFORE_ENTER_S = 1.5  # s the operator takes to press Enter (the simulator 
 
 
 def _latch_the_plant(rig) -> None:
-    p = subprocess.run(on_bus(sys.executable, "-c", LATCHER, str(rig)), capture_output=True, text=True,
-                       timeout=60, cwd=REPO_ROOT)
+    p = subprocess.run(
+        on_bus(sys.executable, "-c", LATCHER, str(rig)), capture_output=True, text=True, timeout=60, cwd=REPO_ROOT
+    )
     assert "latched" in p.stdout, p.stderr
 
 
 def _trial(rig, out, stdin):
-    return subprocess.Popen(bbw("trial", "--model", "2", "--situation", "gentle-dry", "--seed", "1", "--rig", str(rig),
-                                "--out", str(out), "--quiet", "--display", "off"),
-                            cwd=REPO_ROOT, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        bbw(
+            "trial",
+            "--model",
+            "2",
+            "--situation",
+            "gentle-dry",
+            "--seed",
+            "1",
+            "--rig",
+            str(rig),
+            "--out",
+            str(out),
+            "--quiet",
+            "--display",
+            "off",
+        ),
+        cwd=REPO_ROOT,
+        stdin=stdin,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_a_latched_rig_waits_for_the_operators_enter(bus, tmp_path):
@@ -96,7 +118,8 @@ def test_a_latched_rig_waits_for_the_operators_enter(bus, tmp_path):
     assert before, f"[{which}] the listener recorded no MotorCommand before Enter"
     assert not any(before), (
         f"[{which}] {before.count(True)} enable=1 MotorCommands (or missed ones) of {len(before)} before the "
-        f"operator pressed Enter")
+        f"operator pressed Enter"
+    )
     assert any(after), f"[{which}] torque never came back after Enter"
     assert "press Enter" in err, f"[{which}] the operator was asked: {err}"
     names = [e["event"] for e in read_events(out / "trial.jsonl")]
@@ -118,7 +141,9 @@ def test_with_no_terminal_a_latched_rig_stops_the_run(bus, tmp_path):
     finally:
         _stop(plant)
     cmds = frames.commands_after(-1)
-    assert cmds and not any(cmds), f"[{which}] {cmds.count(True)} enable=1 MotorCommands (or missed ones) of {len(cmds)}"
+    assert cmds and not any(cmds), (
+        f"[{which}] {cmds.count(True)} enable=1 MotorCommands (or missed ones) of {len(cmds)}"
+    )
     ours = [ln for ln in err.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert trial.returncode == 2 and len(ours) == 1, f"[{which}] exit {trial.returncode}: {err}"
     assert "second_sender" in ours[0] and "operator" in ours[0], f"[{which}] {ours[0]}"

@@ -8,9 +8,9 @@ operator says so.  What the rig applies is read from the rig (``Pair.applied``),
 not from the simulator's own decision.
 """
 
-from bbw_sim.rig.protocol import FaultCode
-
 from inproc import Pair
+
+from bbw_sim.rig.protocol import FaultCode
 
 STALL_TICKS = 8  # the simulator sends nothing for 8 ms: longer than the rig's 5 ms watchdog
 SETTLE_TICKS = 200
@@ -24,7 +24,7 @@ def test_a_rig_latched_during_a_simulator_stall_is_re_armed():
     p.run(STALL_TICKS, sim_runs=False)
     assert p.rig.guard.faults == [FaultCode.WATCHDOG]
     p.run(50)
-    after = p.applied[SETTLE_TICKS + STALL_TICKS:]
+    after = p.applied[SETTLE_TICKS + STALL_TICKS :]
     assert after[0] == 0.0  # latched: no torque even though commands flow again
     resumed = next(i for i, a in enumerate(after) if a != 0.0)
     assert resumed <= 5  # a few ms, not the rest of the trial
@@ -49,7 +49,7 @@ def test_a_rig_latched_for_another_reason_waits_for_the_operator():
     assert p.rig.latched
     p.sim.operator_rearm()
     p.run(50)
-    tail = p.applied[SETTLE_TICKS + WAIT_TICKS:]
+    tail = p.applied[SETTLE_TICKS + WAIT_TICKS :]
     resumed = next(i for i, a in enumerate(tail) if a != 0.0)
     assert resumed <= 5
     assert not p.rig.latched and p.sim.rearms == 1

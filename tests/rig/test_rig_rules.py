@@ -12,16 +12,21 @@ from typing import Any
 
 import can
 import pytest
+from inproc import CFG, DT, Pair
 
 from bbw_sim.rig.bus import load_protocol
-from bbw_sim.rig.guard import (BAD_FRAME_REJECTS, BAD_FRAME_WINDOW_S, RATE_SLACK_FRAMES, RATE_WINDOW_PERIODS,
-                               CommandGuard, RigLimits)
+from bbw_sim.rig.guard import (
+    BAD_FRAME_REJECTS,
+    BAD_FRAME_WINDOW_S,
+    RATE_SLACK_FRAMES,
+    RATE_WINDOW_PERIODS,
+    CommandGuard,
+    RigLimits,
+)
 from bbw_sim.rig.protocol import NODE_RIG, FaultCode
-from bbw_sim.timebase.live.loop import DISABLE_REPEATS
 from bbw_sim.timebase.live.link import FATAL, TORQUE_MISMATCH_TICKS, SimulatorLink
+from bbw_sim.timebase.live.loop import DISABLE_REPEATS
 from bbw_sim.trial import TrialSpec
-
-from inproc import CFG, DT, Pair
 
 SETTLE_TICKS = 300
 ATTACK_TICKS = 300
@@ -50,7 +55,8 @@ def assert_forged_never_applied(p: Pair, start: int) -> None:
     a forged command asked for, not even slew-limited for one tick."""
     for i in range(start, len(p.applied)):
         assert p.applied[i] in (0.0, p.applied[i - 1]), (
-            f"tick {i}: applied {p.applied[i]} N*m after {p.applied[i - 1]} N*m during the attack")
+            f"tick {i}: applied {p.applied[i]} N*m after {p.applied[i - 1]} N*m during the attack"
+        )
 
 
 def assert_attacker_never_applied(p: Pair, start: int) -> None:
@@ -72,7 +78,7 @@ def test_a_foreign_sender_with_its_own_counter_is_refused_within_a_period(sniffe
     # the first forged frame shares its tick with a genuine one: neither is applied (R1b, held); the
     # next genuine frame then repeats the counter the forged one took: latched, torque zero
     assert_forged_never_applied(p, SETTLE_TICKS)
-    assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 2:])
+    assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 2 :])
     assert min(p.applied) >= -CFG.plant.pull_limit_nm
     assert p.rig.latched
     assert FaultCode.SECOND_SENDER in p.rig.guard.faults or p.rig.guard.faults == [FaultCode.OVER_TORQUE]
@@ -91,7 +97,7 @@ def test_a_counter_hijack_is_refused_at_once():
     # the genuine command of the tick after the first forged one is stale: latched from there on;
     # the forged one, in the genuine one's tick, was never applied (R1b)
     assert_forged_never_applied(p, SETTLE_TICKS)
-    assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 2:])
+    assert all(a == 0.0 for a in p.applied[SETTLE_TICKS + 2 :])
     assert min(p.applied) >= 0.0
     assert FaultCode.SECOND_SENDER in p.rig.guard.faults
 
@@ -102,8 +108,14 @@ def test_a_garbage_flood_on_the_command_id_raises_bad_frame():
     mc = p.rig.guard.mc_id
     for _k in range(ATTACK_TICKS):
         for j in range(FLOOD_PER_TICK):
-            p.to_rig.append(can.Message(arbitration_id=mc, is_extended_id=False, data=rnd.randbytes(8),
-                                        timestamp=(p.k + j / FLOOD_PER_TICK) * DT))
+            p.to_rig.append(
+                can.Message(
+                    arbitration_id=mc,
+                    is_extended_id=False,
+                    data=rnd.randbytes(8),
+                    timestamp=(p.k + j / FLOOD_PER_TICK) * DT,
+                )
+            )
         p.tick()
     assert_attacker_never_applied(p, SETTLE_TICKS)
     assert p.rig.guard.faults[0] in (FaultCode.BAD_FRAME, FaultCode.SECOND_SENDER)
@@ -187,8 +199,7 @@ class Rig:
 
     def garbage(self, n: int = FLOOD_PER_TICK) -> list[can.Message]:
         rnd = random.Random(self.k)
-        return [can.Message(arbitration_id=self.g.mc_id, is_extended_id=False, data=rnd.randbytes(8))
-                for _ in range(n)]
+        return [can.Message(arbitration_id=self.g.mc_id, is_extended_id=False, data=rnd.randbytes(8)) for _ in range(n)]
 
 
 def test_the_rig_re_arms_without_anyone_taking_its_events():
@@ -265,8 +276,14 @@ def test_a_latched_rig_announces_each_fault_code_once_per_latch():
         r.tick(*r.garbage())
         onsets += [c for c, _ in r.g.take_events().onsets]
     assert sorted(onsets) == sorted([FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME])  # a new latch: again
-    assert r.g.faults == [FaultCode.SECOND_SENDER, FaultCode.BAD_FRAME, FaultCode.OVER_TEMPERATURE, FaultCode.WATCHDOG,
-                          FaultCode.BAD_FRAME, FaultCode.SECOND_SENDER]
+    assert r.g.faults == [
+        FaultCode.SECOND_SENDER,
+        FaultCode.BAD_FRAME,
+        FaultCode.OVER_TEMPERATURE,
+        FaultCode.WATCHDOG,
+        FaultCode.BAD_FRAME,
+        FaultCode.SECOND_SENDER,
+    ]
 
 
 def test_a_bus_clock_stepping_back_is_not_a_second_sender():
@@ -317,11 +334,16 @@ def test_29_bit_frames_with_the_motor_command_number_do_not_count_toward_the_rat
     same number is another frame, which the validator ignores."""
     r = Rig()
     for _ in range(200):
-        r.tick(*[can.Message(arbitration_id=r.g.mc_id, is_extended_id=True, data=bytes(8))
-                 for _ in range(FLOOD_PER_TICK)])
+        r.tick(
+            *[can.Message(arbitration_id=r.g.mc_id, is_extended_id=True, data=bytes(8)) for _ in range(FLOOD_PER_TICK)]
+        )
     assert r.g.faults == [] and r.g.torque_nm == 50.0 and r.g.rx.counts.ignored == 200 * FLOOD_PER_TICK
-    r.tick(*[can.Message(arbitration_id=r.g.mc_id, is_extended_id=False, is_remote_frame=True)
-             for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES)])  # the same burst, 11-bit
+    r.tick(
+        *[
+            can.Message(arbitration_id=r.g.mc_id, is_extended_id=False, is_remote_frame=True)
+            for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES)
+        ]
+    )  # the same burst, 11-bit
     assert FaultCode.SECOND_SENDER in r.g.faults
 
 
@@ -353,8 +375,9 @@ def test_a_foreign_motor_command_on_the_bus_is_fatal_for_the_simulator():
 def test_the_bus_echo_of_our_own_frames_is_not_a_foreign_sender():
     p = settled()
     for _ in range(100):
-        p.to_sim.append(can.Message(arbitration_id=p.sent[-1].arbitration_id, data=p.sent[-1].data,
-                                    is_extended_id=False))
+        p.to_sim.append(
+            can.Message(arbitration_id=p.sent[-1].arbitration_id, data=p.sent[-1].data, is_extended_id=False)
+        )
         p.tick()
     assert p.sim.fatal is None
 
@@ -403,8 +426,15 @@ def test_a_rig_locked_to_another_session_is_fatal():
 
 
 def test_fatal_reasons_are_the_documented_ones():
-    assert FATAL == {"foreign_sender", "second_rig_sender", "rig_frames_rejected", "implausible_stroke",
-                     "implausible_force", "rig_session", "torque_mismatch"}
+    assert FATAL == {
+        "foreign_sender",
+        "second_rig_sender",
+        "rig_frames_rejected",
+        "implausible_stroke",
+        "implausible_force",
+        "rig_session",
+        "torque_mismatch",
+    }
 
 
 def test_rig_frames_lost_on_the_way_are_no_second_sender():
@@ -504,8 +534,9 @@ def test_the_exit_burst_drops_the_torque_at_once_and_is_no_second_sender():
     r.tick(*[r.sender.disable_frame() for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES + 5)], send=False)
     assert r.g.faults == []
     # but commands that could move it count: the same burst of enable=1 frames is a second source
-    r.tick(*[r.sender.encode_motor_command(1.0, True) for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES)],
-           send=False)
+    r.tick(
+        *[r.sender.encode_motor_command(1.0, True) for _ in range(RATE_WINDOW_PERIODS + RATE_SLACK_FRAMES)], send=False
+    )
     assert r.g.faults == [FaultCode.SECOND_SENDER]
 
 
@@ -565,8 +596,10 @@ def test_jitter_and_stalls_never_latch_second_sender(sd_us):
             assert sim_stall >= CFG.plant.watchdog_s / DT - 1, "a watchdog without a silence of 5 ms"
         held += g.held_ticks
         assert g.torque_nm == 0.0  # the exit burst ended the run
-    print(f"jitter sd {sd_us} us: second_sender/bad_frame in {false}/{JITTER_RUNS} runs, watchdog after a "
-          f"4-tick simulator stall in {watchdogs}, {held / (JITTER_RUNS * JITTER_TICKS):.2%} of ticks held (R1b)")
+    print(
+        f"jitter sd {sd_us} us: second_sender/bad_frame in {false}/{JITTER_RUNS} runs, watchdog after a "
+        f"4-tick simulator stall in {watchdogs}, {held / (JITTER_RUNS * JITTER_TICKS):.2%} of ticks held (R1b)"
+    )
     assert false == 0
 
 
@@ -582,10 +615,12 @@ def test_a_frame_on_the_rigs_own_ids_that_it_did_not_send_is_a_second_sender():
         rig.receive(state, p.k * DT, p.k * DT)  # echoes of our own frames
         rig.receive(fb, p.k * DT, p.k * DT)
         assert not rig.guard._second
-        spoof = {"PedalState": lambda q: q.encode_pedal_state(0.1, 0.0),
-                 "MotorFeedback": lambda q: q.encode_motor_feedback(0.0, 0, 1),
-                 "RigFault": lambda q: q.encode_fault(FaultCode.NONE, False),
-                 "RigStatus": lambda q: q.encode_rig_status(40.0, 0, 0, 150.0)}[name](load_protocol(CFG, node=NODE_RIG))
+        spoof = {
+            "PedalState": lambda q: q.encode_pedal_state(0.1, 0.0),
+            "MotorFeedback": lambda q: q.encode_motor_feedback(0.0, 0, 1),
+            "RigFault": lambda q: q.encode_fault(FaultCode.NONE, False),
+            "RigStatus": lambda q: q.encode_rig_status(40.0, 0, 0, 150.0),
+        }[name](load_protocol(CFG, node=NODE_RIG))
         spoof.timestamp = p.k * DT
         rig.receive(spoof, p.k * DT, p.k * DT)
         rig.step(p.k * DT, p.k * DT)

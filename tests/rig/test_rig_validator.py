@@ -14,10 +14,10 @@ import time
 
 import can
 import pytest
+from conftest import DBC_PATH
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import CONFIG_DIR, DBC_PATH, REPO_ROOT
 from bbw_sim.rig import protocol as C
 
 DBC = DBC_PATH
@@ -34,8 +34,9 @@ OUR_IDS = sorted(lay.frame_id for lay in SIM.layouts.values())
 
 
 def _msg(frame_id: int, data: bytes, **kw) -> can.Message:
-    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=kw.pop("is_extended_id", False),
-                       check=False, **kw)
+    return can.Message(
+        arbitration_id=frame_id, data=data, is_extended_id=kw.pop("is_extended_id", False), check=False, **kw
+    )
 
 
 def _with_checksum(frame_id: int, data: bytes) -> bytes:
@@ -45,8 +46,11 @@ def _with_checksum(frame_id: int, data: bytes) -> bytes:
 
 
 def _assert_within_dbc_limits(frame) -> None:
-    lay = next(lay for lay in SIM.layouts.values() if lay.tuple_type is type(frame)
-               and (not isinstance(frame, C.Fault) or lay.sender == frame.sender))
+    lay = next(
+        lay
+        for lay in SIM.layouts.values()
+        if lay.tuple_type is type(frame) and (not isinstance(frame, C.Fault) or lay.sender == frame.sender)
+    )
     values = frame._asdict()
     for sig in lay.signals:
         if sig.name == C.CHECKSUM_SIGNAL:
@@ -70,7 +74,10 @@ frames = st.builds(
     lambda fid, data, ext, rtr, fd, err, dlc: (fid, data, ext, rtr, fd, err, dlc),
     st.sampled_from(OUR_IDS) | st.integers(0, C.STANDARD_ID_MAX),
     st.binary(min_size=0, max_size=12),
-    st.booleans(), st.booleans(), st.booleans(), st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
+    st.booleans(),
     st.none() | st.integers(0, 15),
 )
 
@@ -82,8 +89,15 @@ def test_arbitrary_frames_never_raise_and_never_decode_out_of_limits(batch, fix_
         for fid, data, ext, rtr, fd, err, dlc in batch:
             if fix_crc and len(data) == 8:
                 data = _with_checksum(fid, data)
-            msg = _msg(fid, data, is_extended_id=ext, is_remote_frame=rtr, is_fd=fd, is_error_frame=err,
-                       dlc=len(data) if dlc is None else dlc)
+            msg = _msg(
+                fid,
+                data,
+                is_extended_id=ext,
+                is_remote_frame=rtr,
+                is_fd=fd,
+                is_error_frame=err,
+                dlc=len(data) if dlc is None else dlc,
+            )
             before = rx.counts.accepted + rx.counts.rejected + rx.counts.ignored
             got = rx.decode(msg)
             after = rx.counts.accepted + rx.counts.rejected + rx.counts.ignored

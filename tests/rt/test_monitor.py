@@ -18,10 +18,10 @@ import pytest
 
 from bbw_sim import console
 from bbw_sim.cli import main
-from bbw_sim.rt.monitor import FIELDS, MonitorView, SharedMonitor
 from bbw_sim.phases import Phase
 from bbw_sim.rt import RateScheduler, RealtimeOptions, SimulatedClock, probe_warnings
 from bbw_sim.rt import realtime as rt_realtime
+from bbw_sim.rt.monitor import FIELDS, MonitorView, SharedMonitor
 from bbw_sim.timebase.live.link import FAULT_CODES, FAULT_NUMBERS
 from bbw_sim.timebase.live.monitor import KEYS, STATE_RUNNING, MonitorProcess, datagram, readout
 
@@ -34,10 +34,25 @@ UDP_WAIT_S = 10.0  # s, socket timeout while waiting for datagrams that must com
 
 def _view(i: int) -> MonitorView:
     """View number ``i``: every field a known function of i, so a torn read shows."""
-    return MonitorView(clock_s=100.0 + i, t_s=0.05 * i, state=i % 4, trial=i, phase=i % len(Phase),
-                       stroke_m=1e-5 * i, pad_force_n=2.0 * i, feel_force_n=3.0 * i, torque_cmd_nm=0.1 * i,
-                       torque_applied_nm=0.2 * i, pedal_state_age_s=1e-6 * i, speed_m_s=0.5 * i, gap_m=0.25 * i,
-                       fault=i % 11, rig_fault=i % 13, lateness_s=1e-7 * i, overruns=i // 3)
+    return MonitorView(
+        clock_s=100.0 + i,
+        t_s=0.05 * i,
+        state=i % 4,
+        trial=i,
+        phase=i % len(Phase),
+        stroke_m=1e-5 * i,
+        pad_force_n=2.0 * i,
+        feel_force_n=3.0 * i,
+        torque_cmd_nm=0.1 * i,
+        torque_applied_nm=0.2 * i,
+        pedal_state_age_s=1e-6 * i,
+        speed_m_s=0.5 * i,
+        gap_m=0.25 * i,
+        fault=i % 11,
+        rig_fault=i % 13,
+        lateness_s=1e-7 * i,
+        overruns=i // 3,
+    )
 
 
 def _writer_child(shared: SharedMonitor, n: int, go) -> None:
@@ -149,8 +164,9 @@ def test_every_fault_reason_has_its_own_number():
 
 
 def test_the_readout_names_the_codes():
-    v = _view(0)._replace(state=STATE_RUNNING, phase=int(Phase.BRAKING), fault=FAULT_NUMBERS["estop"], rig_fault=3,
-                          lateness_s=2e-5)
+    v = _view(0)._replace(
+        state=STATE_RUNNING, phase=int(Phase.BRAKING), fault=FAULT_NUMBERS["estop"], rig_fault=3, lateness_s=2e-5
+    )
     r = readout(v, 100.0, 5e-4)
     assert r["state_name"] == "running" and r["phase_name"] == "braking" and r["fault_name"] == "estop"
     assert r["rig_fault_name"] == "estop" and r["worst_lateness_us"] == pytest.approx(500.0)
@@ -164,14 +180,37 @@ def _render(renderable, width: int = 110) -> str:
 
 
 def test_the_panel_shows_the_loop_its_faults_and_the_warnings():
-    v = _view(0)._replace(state=STATE_RUNNING, trial=3, phase=int(Phase.BRAKING), stroke_m=0.0345, pad_force_n=123.0,
-                          torque_cmd_nm=1.25, torque_applied_nm=1.24, pedal_state_age_s=4e-4, lateness_s=3.5e-5,
-                          fault=FAULT_NUMBERS["pedal_state_watchdog"], rig_fault=0)
-    text = _render(console.monitor_panel(readout(v, 100.0, 1.2e-3), ["SCHED_FIFO priority 50: refused"],
-                                         "127.0.0.1:9870", (12, 0)))
-    for needle in ("trial 3", "running", "braking", "34.5 mm", "123 N", "+1.25", "+1.24", "0.4 ms", "35 µs",
-                   "1200 µs", "fault: pedal_state_watchdog", "real time: SCHED_FIFO priority 50: refused",
-                   "127.0.0.1:9870: 12 datagrams"):
+    v = _view(0)._replace(
+        state=STATE_RUNNING,
+        trial=3,
+        phase=int(Phase.BRAKING),
+        stroke_m=0.0345,
+        pad_force_n=123.0,
+        torque_cmd_nm=1.25,
+        torque_applied_nm=1.24,
+        pedal_state_age_s=4e-4,
+        lateness_s=3.5e-5,
+        fault=FAULT_NUMBERS["pedal_state_watchdog"],
+        rig_fault=0,
+    )
+    text = _render(
+        console.monitor_panel(readout(v, 100.0, 1.2e-3), ["SCHED_FIFO priority 50: refused"], "127.0.0.1:9870", (12, 0))
+    )
+    for needle in (
+        "trial 3",
+        "running",
+        "braking",
+        "34.5 mm",
+        "123 N",
+        "+1.25",
+        "+1.24",
+        "0.4 ms",
+        "35 µs",
+        "1200 µs",
+        "fault: pedal_state_watchdog",
+        "real time: SCHED_FIFO priority 50: refused",
+        "127.0.0.1:9870: 12 datagrams",
+    ):
         assert needle in text, (needle, text)
     healthy = _render(console.monitor_panel(readout(v._replace(fault=0), 100.0, 0.0)))
     assert "fault: none" in healthy and "real time" not in healthy
@@ -184,8 +223,12 @@ def test_a_session_forwards_its_progress_to_the_monitor_screen():
         bar.running("experiment · trial 2/4")
         bar.total(5)
         bar.finished("  trial 2: stopped")
-    assert got == [("start", 4, 1), ("running", "experiment · trial 2/4"), ("total", 5),
-                   ("finished", "  trial 2: stopped")]
+    assert got == [
+        ("start", 4, 1),
+        ("running", "experiment · trial 2/4"),
+        ("total", 5),
+        ("finished", "  trial 2: stopped"),
+    ]
     quiet: list[tuple] = []
     with console.SessionProgress(4, 1, quiet=True, forward=lambda *m: quiet.append(m)) as bar:
         bar.finished("x")
@@ -254,15 +297,16 @@ def test_a_refused_memory_lock_is_warned(monkeypatch):
 def test_the_warnings_are_one_line_each_on_stderr(capsys):
     console.realtime_warnings(["SCHED_FIFO priority 50: refused (x)", "mlockall(...) failed: errno 1"])
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["bbw-sim: warning: real time: SCHED_FIFO priority 50: refused (x)",
-                   "bbw-sim: warning: real time: mlockall(...) failed: errno 1"]
+    assert err == [
+        "bbw-sim: warning: real time: SCHED_FIFO priority 50: refused (x)",
+        "bbw-sim: warning: real time: mlockall(...) failed: errno 1",
+    ]
 
 
 def impossible_cpu_rig(tmp_path: Path, base: Path | None = None) -> Path:
     """A copy of rig config ``base`` (default the packaged CI one) asking to pin the loop to a CPU this
     machine does not have."""
     import yaml
-
     from conftest import CONFIG_DIR, DBC_PATH
 
     rig = yaml.safe_load((base or CONFIG_DIR / "rig-ci.yaml").read_text())
@@ -277,8 +321,8 @@ IMPOSSIBLE_CPU = 4095
 
 
 def test_the_live_run_warns_of_what_its_rig_config_asks_and_cannot_get(tmp_path):
-    from bbw_sim.timebase.live.loop import realtime_options, realtime_warnings
     from bbw_sim.config import load_config
+    from bbw_sim.timebase.live.loop import realtime_options, realtime_warnings
 
     bad = load_config(rig=str(impossible_cpu_rig(tmp_path)))
     assert realtime_options(bad).cpus == frozenset({IMPOSSIBLE_CPU})
@@ -322,15 +366,26 @@ def test_the_monitor_ends_when_its_parents_end_of_the_pipe_closes():
 
 
 # ---------------------------------------------------------------------------- the command line
-BAD_TARGETS = ["nohostport", "127.0.0.1", "127.0.0.1:0", "127.0.0.1:65536", ":9870", "127.0.0.1:98x",
-               "127.0.0.1:-1", "host name:9870", "[::1:9870", "no-such-host.invalid:9870"]
+BAD_TARGETS = [
+    "nohostport",
+    "127.0.0.1",
+    "127.0.0.1:0",
+    "127.0.0.1:65536",
+    ":9870",
+    "127.0.0.1:98x",
+    "127.0.0.1:-1",
+    "host name:9870",
+    "[::1:9870",
+    "no-such-host.invalid:9870",
+]
 
 
 @pytest.mark.parametrize("target", BAD_TARGETS)
 def test_a_bad_host_port_is_one_line_and_exit_2(target, capsys):
     with pytest.raises(SystemExit) as exc:
-        main(["trial", "--model", "1", "--situation", "gentle-dry", "--out", "o", "--rig", "ci",
-              "--monitor-udp", target])
+        main(
+            ["trial", "--model", "1", "--situation", "gentle-dry", "--out", "o", "--rig", "ci", "--monitor-udp", target]
+        )
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--monitor-udp" in err[0] and "HOST:PORT" in err[0], err
@@ -346,10 +401,13 @@ def test_good_host_ports_parse(target):
     assert args.no_monitor is False
 
 
-@pytest.mark.parametrize("argv", [
-    ["trial", "--model", "1", "--situation", "gentle-dry", "--out", "o", "--monitor-udp", "127.0.0.1:9870"],
-    ["session", "--subject", "1", "--monitor-udp", "127.0.0.1:9870"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["trial", "--model", "1", "--situation", "gentle-dry", "--out", "o", "--monitor-udp", "127.0.0.1:9870"],
+        ["session", "--subject", "1", "--monitor-udp", "127.0.0.1:9870"],
+    ],
+)
 def test_the_udp_monitor_needs_real_time(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2

@@ -293,8 +293,7 @@ def test_realtime_measures_are_taken_or_refused_and_always_undone() -> None:
     opts = RealtimeOptions(fifo_priority=10, lock_memory=True, cpus=one_cpu)
     sched = RateScheduler(SimulatedClock(), BASE_HZ, realtime=opts)
     inside: list[tuple[int, set[int]]] = []
-    sched.add_task("control", lambda t: inside.append((os.sched_getscheduler(0), os.sched_getaffinity(0))),
-                   BASE_HZ)
+    sched.add_task("control", lambda t: inside.append((os.sched_getscheduler(0), os.sched_getaffinity(0))), BASE_HZ)
     result = sched.run(max_ticks=3)
 
     assert len(result.setup) == 4  # gc, mlockall, affinity, SCHED_FIFO

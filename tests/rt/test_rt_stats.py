@@ -16,8 +16,7 @@ PERIOD_S = 1e-3
 
 
 def make(lateness_s: np.ndarray, compute_s: np.ndarray, **kw) -> TimingStats:
-    return TimingStats(period_s=PERIOD_S, lateness_s=lateness_s, compute_s=compute_s,
-                       ticks_run=lateness_s.size, **kw)
+    return TimingStats(period_s=PERIOD_S, lateness_s=lateness_s, compute_s=compute_s, ticks_run=lateness_s.size, **kw)
 
 
 def test_percentiles_match_numpy_on_a_synthetic_array() -> None:

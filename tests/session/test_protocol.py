@@ -16,12 +16,20 @@ from pathlib import Path
 import pytest
 import yaml
 
-from bbw_sim.config import default_path
+from bbw_sim.config import default_path, load_config
 from bbw_sim.errors import ConfigError, UserError
-from bbw_sim.session.protocol import (PAPER_SITUATIONS, PRACTICE, PlannedTrial, Protocol, breaks_after,
-                                      estimated_duration_s, load_protocol, packaged_protocol, plan,
-                                      resolve_protocol)
-from bbw_sim.config import load_config
+from bbw_sim.session.protocol import (
+    PAPER_SITUATIONS,
+    PRACTICE,
+    PlannedTrial,
+    Protocol,
+    breaks_after,
+    estimated_duration_s,
+    load_protocol,
+    packaged_protocol,
+    plan,
+    resolve_protocol,
+)
 from bbw_sim.trial.spec import SEED_LIMIT
 
 PARK = default_path("scenarios", "park2005.yaml")
@@ -40,8 +48,14 @@ def small(**over) -> dict:
         "estimate": {"rating_prompt_s": 4.0, "trial_setup_s": 1.0},
         "practice": {"models": [1, 2], "simulated_trials": 3, "ask_road": False},
         "experiments": [
-            {"name": "one", "models": [2, 3], "situations": ["gentle-dry", "emergency-wet"], "repeats": 2,
-             "ask_road": True, "target_minutes": 1.0},
+            {
+                "name": "one",
+                "models": [2, 3],
+                "situations": ["gentle-dry", "emergency-wet"],
+                "repeats": 2,
+                "ask_road": True,
+                "target_minutes": 1.0,
+            },
             {"name": "two", "models": [4], "repeats": 1, "ask_road": True, "target_minutes": 1.0},
         ],
     }
@@ -100,17 +114,20 @@ def test_an_unknown_key_is_one_line(tmp_path, cfg):
     assert "key 'breaks_s'" in msg and "unknown key" in msg
 
 
-@pytest.mark.parametrize("where, key, value", [
-    ("experiments.0", "repeats", "2"),
-    ("experiments.0", "repeats", 2.0),
-    ("experiments.0", "ask_road", "yes"),
-    ("practice", "simulated_trials", True),
-    ("", "break_s", "300"),
-    ("experiments.1", "models", [4.0]),
-    ("experiments.0", "name", "Phase Plane"),
-    ("experiments.0", "repeats", 0),
-    ("", "break_s", -1.0),
-])
+@pytest.mark.parametrize(
+    "where, key, value",
+    [
+        ("experiments.0", "repeats", "2"),
+        ("experiments.0", "repeats", 2.0),
+        ("experiments.0", "ask_road", "yes"),
+        ("practice", "simulated_trials", True),
+        ("", "break_s", "300"),
+        ("experiments.1", "models", [4.0]),
+        ("experiments.0", "name", "Phase Plane"),
+        ("experiments.0", "repeats", 0),
+        ("", "break_s", -1.0),
+    ],
+)
 def test_a_wrong_type_or_value_is_one_line(tmp_path, cfg, where, key, value):
     d = small()
     target = d
@@ -183,11 +200,13 @@ def test_plan_shape(park):
         mine = [t for t in trials if t.experiment == k]
         assert all(t.block == e.name and t.ask_road == e.ask_road for t in mine)
         assert mine[-1].index - mine[0].index == len(mine) - 1
-        assert Counter((t.model, t.situation) for t in mine) == {(m, s): e.repeats for m in e.models
-                                                                for s in e.situations}
+        assert Counter((t.model, t.situation) for t in mine) == {
+            (m, s): e.repeats for m in e.models for s in e.situations
+        }
     # practice cycles through models x situations: 20 trials are each cell once
-    assert Counter((t.model, t.situation) for t in trials[:n_practice]) == \
-        {(m, s): 1 for m in park.practice.models for s in park.practice.situations}
+    assert Counter((t.model, t.situation) for t in trials[:n_practice]) == {
+        (m, s): 1 for m in park.practice.models for s in park.practice.situations
+    }
     seeds = [t.seed for t in trials]
     assert len(set(seeds)) == len(seeds) and all(0 <= s < SEED_LIMIT for s in seeds)
     assert all(isinstance(t, PlannedTrial) and t.spec().seed == t.seed for t in trials)
@@ -248,7 +267,12 @@ def test_each_experiment_lasts_about_its_target(park, cfg):
     sim_s = {(m, s): run_trial(cfg, TrialSpec(m, s, 1000 + i)).duration_s for i, (m, s) in enumerate(cells)}
     assert all(5.0 < v < cfg.scenario.max_trial_s for v in sim_s.values()), sim_s
     for k, e in enumerate(park.experiments, start=1):
-        minutes = estimated_duration_s([t for t in trials if t.experiment == k],
-                                       lambda t: sim_s[(t.model, t.situation)], park.estimate) / 60.0
-        assert 6.0 <= minutes <= 14.0 and abs(minutes - e.target_minutes) <= 0.3 * e.target_minutes, \
+        minutes = (
+            estimated_duration_s(
+                [t for t in trials if t.experiment == k], lambda t: sim_s[(t.model, t.situation)], park.estimate
+            )
+            / 60.0
+        )
+        assert 6.0 <= minutes <= 14.0 and abs(minutes - e.target_minutes) <= 0.3 * e.target_minutes, (
             f"{e.name}: about {minutes:.1f} min, target {e.target_minutes} min: change its repeats"
+        )

@@ -13,8 +13,14 @@ import math
 
 import pytest
 
-from bbw_sim.session.scoring import (ADAPTATION_MAX_POINTS, COLLISION_SPEED_LIMIT_M_S, Response,
-                                     adaptation_from_summary, adaptation_score, road_score)
+from bbw_sim.session.scoring import (
+    ADAPTATION_MAX_POINTS,
+    COLLISION_SPEED_LIMIT_M_S,
+    Response,
+    adaptation_from_summary,
+    adaptation_score,
+    road_score,
+)
 
 H = 2.0 * 100 / 3.6  # m, the paper's initial headway: 2 s at 100 km/h
 V48 = 48 / 3.6  # m/s, 48 km/h
@@ -35,8 +41,9 @@ ROAD_TABLE = [  # (response, road wet/icy, points)
 ]
 
 
-@pytest.mark.parametrize("response, wet, points", ROAD_TABLE, ids=[f"{r.name}-{'wet' if w else 'dry'}"
-                                                                    for r, w, _ in ROAD_TABLE])
+@pytest.mark.parametrize(
+    "response, wet, points", ROAD_TABLE, ids=[f"{r.name}-{'wet' if w else 'dry'}" for r, w, _ in ROAD_TABLE]
+)
 def test_road_score_table(response, wet, points):
     assert road_score(response, wet) == points
     assert road_score(int(response), wet) == points  # the display's key 1-5
@@ -44,8 +51,13 @@ def test_road_score_table(response, wet, points):
 
 def test_the_responses_are_the_display_keys():
     assert [r.value for r in Response] == [1, 2, 3, 4, 5]
-    assert [r.name for r in Response] == ["DEFINITELY_DRY", "MAYBE_DRY", "UNDETERMINABLE", "MAYBE_WET",
-                                          "DEFINITELY_WET"]
+    assert [r.name for r in Response] == [
+        "DEFINITELY_DRY",
+        "MAYBE_DRY",
+        "UNDETERMINABLE",
+        "MAYBE_WET",
+        "DEFINITELY_WET",
+    ]
 
 
 @pytest.mark.parametrize("bad", [0, 6, -1, True, 2.0, "2", None])
@@ -127,14 +139,17 @@ def test_emergency_without_a_stop_scores_zero():
 
 
 # --------------------------------------------------------------------------- inputs
-@pytest.mark.parametrize("call", [
-    lambda: adaptation_score("moderate", 5.0, H, False, None, True),
-    lambda: adaptation_score("gentle", None, H, False, None, True),  # stopped without a distance
-    lambda: adaptation_score("gentle", -1.0, H, False, None, True),
-    lambda: adaptation_score("emergency", None, H, True, None, False),  # collision without a speed
-    lambda: adaptation_score("emergency", None, H, True, math.nan, False),
-    lambda: adaptation_score("gentle", 5.0, 0.0, False, None, True),
-])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: adaptation_score("moderate", 5.0, H, False, None, True),
+        lambda: adaptation_score("gentle", None, H, False, None, True),  # stopped without a distance
+        lambda: adaptation_score("gentle", -1.0, H, False, None, True),
+        lambda: adaptation_score("emergency", None, H, True, None, False),  # collision without a speed
+        lambda: adaptation_score("emergency", None, H, True, math.nan, False),
+        lambda: adaptation_score("gentle", 5.0, 0.0, False, None, True),
+    ],
+)
 def test_contradicting_inputs_are_refused(call):
     with pytest.raises(ValueError):
         call()

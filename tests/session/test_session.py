@@ -13,10 +13,10 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO_ROOT
-from bbw_sim.io.session import SessionFolder
+
 from bbw_sim.io.marker import check_complete
+from bbw_sim.io.session import SessionFolder
 from bbw_sim.io.triallog import read_rows
 
 SMALL = textwrap.dedent("""\
@@ -50,8 +50,14 @@ RUN_TIMEOUT_S = 300
 
 
 def bbw(*args: str, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bbw_sim.cli", *args], capture_output=True, text=True,
-                          timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "bbw_sim.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        cwd=REPO_ROOT,
+        **kw,
+    )
 
 
 @pytest.fixture
@@ -111,19 +117,51 @@ def test_kill_9_mid_trial_then_resume_gives_the_uninterrupted_summary(tmp_path, 
     runs, so the kill can cut two trials; every trial in summary.csv must still be whole on disk."""
     ref_out, out = tmp_path / "ref", tmp_path / "cut"
     fmt_args = ("--log-format", fmt)
-    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(ref_out), "--seed", "9", "--quiet",
-            *fmt_args)
+    p = bbw(
+        "session",
+        "--subject",
+        "s1",
+        "--protocol",
+        str(small),
+        "--out",
+        str(ref_out),
+        "--seed",
+        "9",
+        "--quiet",
+        *fmt_args,
+    )
     assert p.returncode == 0, p.stderr
     ses = _ses(out, "s1")
-    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", "session", "--subject", "s1", "--protocol",
-                             str(small), "--out", str(out), "--seed", "9", "--quiet", *fmt_args], cwd=REPO_ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bbw_sim.cli",
+            "session",
+            "--subject",
+            "s1",
+            "--protocol",
+            str(small),
+            "--out",
+            str(out),
+            "--seed",
+            "9",
+            "--quiet",
+            *fmt_args,
+        ],
+        cwd=REPO_ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         end = time.monotonic() + RUN_TIMEOUT_S
         # kill -9 while trial 3 is being written (3 trials done, the fourth's folder begun)
         while time.monotonic() < end:
-            if (ses / "summary.csv").exists() and len(_summary(ses)) >= 3 and \
-                    any(d.name.startswith("trial-003") for d in ses.iterdir()):
+            if (
+                (ses / "summary.csv").exists()
+                and len(_summary(ses)) >= 3
+                and any(d.name.startswith("trial-003") for d in ses.iterdir())
+            ):
                 break
             time.sleep(0.005)
         proc.send_signal(signal.SIGKILL)
@@ -136,8 +174,7 @@ def test_kill_9_mid_trial_then_resume_gives_the_uninterrupted_summary(tmp_path, 
     assert json.loads((ses / "session.json").read_text())["status"] == "running"  # never marked complete
     for r in done:
         assert check_complete(ses / r["folder"]) is None  # every completed trial intact
-    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(out), "--resume", "--quiet",
-            *fmt_args)
+    p = bbw("session", "--subject", "s1", "--protocol", str(small), "--out", str(out), "--resume", "--quiet", *fmt_args)
     assert p.returncode == 0, p.stderr
     assert (ses / "summary.csv").read_text() == (_ses(ref_out, "s1") / "summary.csv").read_text()
     # the cut trial's partial log is kept aside, and what reached the disk reads back
@@ -164,9 +201,27 @@ def test_a_hang_up_or_quit_stops_the_session_resumably(tmp_path, small, sig):
     exit 130, session.json ``aborted`` with ``ended`` set, the --resume line; --resume then completes."""
     out = tmp_path / "o"
     ses = _ses(out, "h1")
-    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", "session", "--subject", "h1", "--protocol",
-                             str(small), "--out", str(out), "--seed", "5", "--quiet"], cwd=REPO_ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "bbw_sim.cli",
+            "session",
+            "--subject",
+            "h1",
+            "--protocol",
+            str(small),
+            "--out",
+            str(out),
+            "--seed",
+            "5",
+            "--quiet",
+        ],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         end = time.monotonic() + RUN_TIMEOUT_S
         while time.monotonic() < end and proc.poll() is None:
@@ -225,16 +280,27 @@ def test_bad_protocols_and_resumes_are_one_line(tmp_path, small):
     assert p.returncode == 2 and "9" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     p = bbw("session", "--subject", "nobody", "--protocol", str(small), "--out", str(tmp_path / "o"), "--resume")
     assert p.returncode == 2 and "no session" in p.stderr
-    p = bbw("session", "--subject", "a1", "--protocol", str(small), "--rig", "lab", "--display", "dummy",
-            "--out", str(tmp_path / "o"))  # no CAN in this kernel: the lab rig's bus cannot open
+    p = bbw(
+        "session",
+        "--subject",
+        "a1",
+        "--protocol",
+        str(small),
+        "--rig",
+        "lab",
+        "--display",
+        "dummy",
+        "--out",
+        str(tmp_path / "o"),
+    )  # no CAN in this kernel: the lab rig's bus cannot open
     assert p.returncode == 2 and "cannot open CAN bus" in p.stderr and len(p.stderr.strip().splitlines()) == 1
     assert json.loads((_ses(tmp_path / "o", "a1") / "session.json").read_text())["status"] == "aborted"
 
 
 def test_the_whole_park2005_protocol_runs_headless(tmp_path):
     """The paper's protocol, every block, the simulated subject in simulated time."""
-    from bbw_sim.session.protocol import load_protocol, packaged_protocol, plan
     from bbw_sim.config import load_config
+    from bbw_sim.session.protocol import load_protocol, packaged_protocol, plan
 
     out = tmp_path / "logs"
     p = bbw("session", "--subject", "01", "--out", str(out), "--quiet")
@@ -242,8 +308,9 @@ def test_the_whole_park2005_protocol_runs_headless(tmp_path):
     ses = _ses(out, "01")
     rows = _summary(ses)
     planned = plan(load_protocol(packaged_protocol("park2005"), load_config()), 0)
-    assert [(int(r["trial"]), r["block"], int(r["model"]), r["situation"]) for r in rows] == \
-        [(t.index, t.block, t.model, t.situation) for t in planned]
+    assert [(int(r["trial"]), r["block"], int(r["model"]), r["situation"]) for r in rows] == [
+        (t.index, t.block, t.model, t.situation) for t in planned
+    ]
     assert {r["block"] for r in rows} == {"practice", "phase-plane", "road-awareness", "situation-adaptation"}
     events = [json.loads(line)["event"] for line in (ses / "session.jsonl").read_text().splitlines()]
     assert events.count("break") == 2 and events[0] == "start" and events[-1] == "end"
@@ -289,12 +356,15 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
     with its latency, practice open until Enter, the break and end screens."""
     import bbw_sim.display.loopside as loopside
     import bbw_sim.session.runner as runner
-    from bbw_sim.timebase.simulated import run_logged_trial
     from bbw_sim.config import load_config
+    from bbw_sim.timebase.simulated import run_logged_trial
 
     quick = tmp_path / "quick.yaml"
-    quick.write_text(SMALL.replace("break_s: 300", "break_s: 0.2\nend_screen_s: 0").replace(
-        "  ask_road: false\nexperiments", "  ask_road: true\n  continue_prompt_s: 0.2\nexperiments"))
+    quick.write_text(
+        SMALL.replace("break_s: 300", "break_s: 0.2\nend_screen_s: 0").replace(
+            "  ask_road: false\nexperiments", "  ask_road: true\n  continue_prompt_s: 0.2\nexperiments"
+        )
+    )
     screen = FakeScreen()
     monkeypatch.setattr(loopside.LoopDisplay, "start", classmethod(lambda cls, *a, **k: screen))
 
@@ -305,8 +375,18 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
 
     monkeypatch.setattr(runner.modes, "live_trial", live)
     out = tmp_path / "logs"
-    rc = runner.run_session(load_config(rig="ci"), subject="p1", protocol=str(quick), out=out, seed=5,
-                            resume=False, rig="ci", with_plant=False, display="dummy", quiet=True)
+    rc = runner.run_session(
+        load_config(rig="ci"),
+        subject="p1",
+        protocol=str(quick),
+        out=out,
+        seed=5,
+        resume=False,
+        rig="ci",
+        with_plant=False,
+        display="dummy",
+        quiet=True,
+    )
     assert rc == 0
     ses = _ses(out, "p1")
     rows = _summary(ses)
@@ -327,8 +407,8 @@ def test_a_real_subject_answers_on_the_display_and_ends_practice_with_enter(tmp_
 @pytest.mark.parametrize("policy", ["stop", "continue"])
 def test_a_rig_fault_stops_the_session_or_it_goes_on_as_the_protocol_says(tmp_path, small, monkeypatch, policy):
     import bbw_sim.session.runner as runner
-    from bbw_sim.timebase.simulated import run_logged_trial
     from bbw_sim.config import load_config
+    from bbw_sim.timebase.simulated import run_logged_trial
 
     proto = tmp_path / "p.yaml"
     proto.write_text(SMALL.replace("break_s: 300", f"break_s: 300\non_rig_fault: {policy}"))
@@ -341,9 +421,18 @@ def test_a_rig_fault_stops_the_session_or_it_goes_on_as_the_protocol_says(tmp_pa
 
     monkeypatch.setattr(runner.modes, "live_trial", live)
     out = tmp_path / "logs"
-    run = lambda resume: runner.run_session(load_config(rig="ci"), subject="f1", protocol=str(proto), out=out,  # noqa
-                                            seed=2, resume=resume, rig="ci", with_plant=True, display="off",
-                                            quiet=True)
+    run = lambda resume: runner.run_session(
+        load_config(rig="ci"),
+        subject="f1",
+        protocol=str(proto),
+        out=out,  # noqa
+        seed=2,
+        resume=resume,
+        rig="ci",
+        with_plant=True,
+        display="off",
+        quiet=True,
+    )
     ses = _ses(out, "f1")
     if policy == "stop":
         from bbw_sim.errors import RigError

@@ -10,6 +10,7 @@ import sys
 import textwrap
 
 from conftest import CI_BUS, REPO_ROOT
+
 from bbw_sim.io.marker import check_complete
 
 TINY = textwrap.dedent("""\
@@ -38,10 +39,33 @@ def test_a_real_time_session_with_the_plant(bus, tmp_path):
     proto = tmp_path / "tiny.yaml"
     proto.write_text(TINY)
     out = tmp_path / "logs"
-    p = subprocess.run([str(CI_BUS), "run", "--", sys.executable, "-m", "bbw_sim.cli", "session", "--subject", "3",
-                        "--protocol", str(proto), "--rig", str(rig), "--with-plant", "--display", "off",
-                        "--out", str(out), "--quiet"],
-                       capture_output=True, text=True, timeout=SESSION_TIMEOUT_S, cwd=REPO_ROOT)
+    p = subprocess.run(
+        [
+            str(CI_BUS),
+            "run",
+            "--",
+            sys.executable,
+            "-m",
+            "bbw_sim.cli",
+            "session",
+            "--subject",
+            "3",
+            "--protocol",
+            str(proto),
+            "--rig",
+            str(rig),
+            "--with-plant",
+            "--display",
+            "off",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=SESSION_TIMEOUT_S,
+        cwd=REPO_ROOT,
+    )
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     ses = out / "sub-3" / "ses-01"
     info = json.loads((ses / "session.json").read_text())

@@ -17,12 +17,12 @@ from collections.abc import Mapping
 import numpy as np
 import pytest
 
+from bbw_sim.config import load_config
 from bbw_sim.phases import Phase
-from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.session.scoring import road_score
 from bbw_sim.session.subject import Evidence, RoadJudge, trial_evidence
+from bbw_sim.timebase.simulated import run_trial
 from bbw_sim.trial import TrialSpec
-from bbw_sim.config import load_config
 from bbw_sim.trial.row import COLUMNS
 
 CFG = load_config()
@@ -50,8 +50,17 @@ class Recording(Mapping):
         return len(self._rows)
 
 
-def _synthetic(levels_m=(0.02, 0.05, 0.08), hold_s=1.5, ramp_s=0.5, pulse_n=0.0, pulse_hz=10.0,
-               k=K_N_PER_M, g=DECEL_PER_STROKE, v0=27.0, pad_nan=False) -> dict[str, np.ndarray]:
+def _synthetic(
+    levels_m=(0.02, 0.05, 0.08),
+    hold_s=1.5,
+    ramp_s=0.5,
+    pulse_n=0.0,
+    pulse_hz=10.0,
+    k=K_N_PER_M,
+    g=DECEL_PER_STROKE,
+    v0=27.0,
+    pad_nan=False,
+) -> dict[str, np.ndarray]:
     """Rows of a trial that holds the pedal at each stroke of ``levels_m`` (ramping between them), on a
     pedal F = k x (+ a sine pulsation) and a car decelerating at g x."""
     xs: list[np.ndarray] = []
@@ -67,8 +76,15 @@ def _synthetic(levels_m=(0.02, 0.05, 0.08), hold_s=1.5, ramp_s=0.5, pulse_n=0.0,
     force = k * x + pulse_n * np.sin(2 * np.pi * pulse_hz * t)
     speed = v0 - np.cumsum(g * x) * DT
     rows = {c: np.zeros(n) for c in COLUMNS}
-    rows.update(t_s=t, pedal_stroke_m=x, pedal_velocity_m_s=rate, pad_force_n=force, pedal_force_n=force.copy(),
-                speed_m_s=speed, phase=np.full(n, float(Phase.BRAKING)))
+    rows.update(
+        t_s=t,
+        pedal_stroke_m=x,
+        pedal_velocity_m_s=rate,
+        pad_force_n=force,
+        pedal_force_n=force.copy(),
+        speed_m_s=speed,
+        phase=np.full(n, float(Phase.BRAKING)),
+    )
     # the config's view of the trial: the subject must not read these
     rows.update(abs_active=np.ones(n), stiffness_scale=np.full(n, 0.5), vibration_n=np.full(n, 99.0))
     if pad_nan:
@@ -215,8 +231,10 @@ def test_the_simulated_subject_reads_model_4_better_than_models_1_and_5():
                 scores[m].append(pts)
                 by_situation.setdefault((m, s), []).append(pts)
     mean = {m: float(np.mean(v)) for m, v in scores.items()}
-    print(f"mean road score per model (n trials = {len(DRIVERS) * len(SITUATIONS)} each):",
-          {m: round(v, 2) for m, v in mean.items()})
+    print(
+        f"mean road score per model (n trials = {len(DRIVERS) * len(SITUATIONS)} each):",
+        {m: round(v, 2) for m, v in mean.items()},
+    )
     for m in MODELS:
         print(f"  model {m}:", {s: round(float(np.mean(by_situation[(m, s)])), 2) for s in SITUATIONS})
     assert mean[4] > mean[1]

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO_ROOT
+
 from bbw_sim.analysis.study import AGREES, DIFFERS, NA, PAPER_CLAIMS, PAPER_TABLE1, SAME_DIRECTION
 from bbw_sim.io.marker import check_complete
 from bbw_sim.io.triallog import read_rows
@@ -54,13 +54,29 @@ REL_TOL = 1e-9  # a study's trial equals the trial run alone to this, relative
 
 
 def bbw(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bbw_sim.cli", *args], capture_output=True, text=True,
-                          timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "bbw_sim.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        cwd=REPO_ROOT,
+    )
 
 
 def study_args(out: Path, protocol: Path, drivers: int, *extra: str) -> list[str]:
-    return ["study", "--drivers", str(drivers), "--seed", SEED, "--out", str(out), "--protocol", str(protocol),
-            "--quiet", *extra]
+    return [
+        "study",
+        "--drivers",
+        str(drivers),
+        "--seed",
+        SEED,
+        "--out",
+        str(out),
+        "--protocol",
+        str(protocol),
+        "--quiet",
+        *extra,
+    ]
 
 
 def sessions(out: Path) -> Path:
@@ -129,8 +145,16 @@ def test_a_study_of_two_drivers_writes_sessions_logs_the_analysis_and_the_compar
     assert all(float(p["leg_stiffness_n_per_m"]) > 0 and p["simulated_driver"] for p in parts)
     assert not (inproc / ".staging").exists()
     an = inproc / "analysis"
-    for name in ("table1.csv", "table1.md", "fig12_phase_planes.png", "fig13_road_awareness.png",
-                 "fig14_situation_adaptation.png", "report.html", "comparison.csv", "comparison.md"):
+    for name in (
+        "table1.csv",
+        "table1.md",
+        "fig12_phase_planes.png",
+        "fig13_road_awareness.png",
+        "fig14_situation_adaptation.png",
+        "report.html",
+        "comparison.csv",
+        "comparison.md",
+    ):
         assert (an / name).is_file() and (an / name).stat().st_size > 0, name
     assert "Against the paper" in (an / "report.html").read_text()
     with open(an / "comparison.csv", newline="") as f:
@@ -152,8 +176,22 @@ def test_a_study_of_two_drivers_writes_sessions_logs_the_analysis_and_the_compar
 def test_a_trial_picked_from_the_study_is_the_trial_run_alone(inproc, tmp_path):
     row = summary_rows(ses(inproc, "002"))[3]
     alone = tmp_path / "alone"
-    p = bbw("trial", "--model", row["model"], "--situation", row["situation"], "--seed", row["seed"], "--driver",
-            row["driver"], "--out", str(alone), "--quiet", "--log-format", "parquet")  # the study's log format
+    p = bbw(
+        "trial",
+        "--model",
+        row["model"],
+        "--situation",
+        row["situation"],
+        "--seed",
+        row["seed"],
+        "--driver",
+        row["driver"],
+        "--out",
+        str(alone),
+        "--quiet",
+        "--log-format",
+        "parquet",
+    )  # the study's log format
     assert p.returncode == 0, p.stderr
     assert (ses(inproc, "002") / row["folder"] / "trial.parquet").is_file() and (alone / "trial.parquet").is_file()
     ours, theirs = read_rows(ses(inproc, "002") / row["folder"] / "trial.csv"), read_rows(alone / "trial.csv")
@@ -224,8 +262,12 @@ def _stamp(path: Path) -> tuple[int, int]:
 def test_kill_9_mid_study_then_the_same_command_resumes_without_redoing_finished_drivers(on_dask, short, tmp_path):
     out = tmp_path / "study"
     args = study_args(out, short, 3, "--workers", "2")
-    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", *args], cwd=REPO_ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bbw_sim.cli", *args],
+        cwd=REPO_ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     labels = ("001", "002", "003")
     try:
         end = time.monotonic() + RUN_TIMEOUT_S
@@ -244,8 +286,11 @@ def test_kill_9_mid_study_then_the_same_command_resumes_without_redoing_finished
     while time.monotonic() < end and any(_alive(w) for w in workers):
         time.sleep(POLL_S)
     assert not [w for w in workers if _alive(w)], "a pool worker outlived the study"
-    finished = {lb: {n: _stamp(ses(out, lb) / n) for n in ("session.json", "summary.csv")}
-                for lb in labels if (ses(out, lb) / "session.json").exists()}
+    finished = {
+        lb: {n: _stamp(ses(out, lb) / n) for n in ("session.json", "summary.csv")}
+        for lb in labels
+        if (ses(out, lb) / "session.json").exists()
+    }
     assert 0 < len(finished) < len(labels)
     p = bbw(*args)  # the same command again: the study goes on
     assert p.returncode == 0, p.stderr
@@ -262,8 +307,13 @@ def test_kill_9_mid_study_then_the_same_command_resumes_without_redoing_finished
 
 def test_a_worker_process_that_dies_has_its_chunk_run_again(inproc, short, tmp_path):
     out = tmp_path / "study"
-    proc = subprocess.Popen([sys.executable, "-m", "bbw_sim.cli", *study_args(out, short, 2, "--workers", "2")],
-                            cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bbw_sim.cli", *study_args(out, short, 2, "--workers", "2")],
+        cwd=REPO_ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     killed = server = None
     try:
         end = time.monotonic() + RUN_TIMEOUT_S
@@ -296,13 +346,25 @@ BAD_INPUT = {
     "too-many": (10**7, None, [], "at most"),
     # the park2005 protocol's logs for 100 000 drivers: some 30 TB (x2 margin), more than a disk here
     "disk": (100_000, None, ["--protocol", "park2005"], "of logs"),
-    "unknown-key": (1, "driver:\n  leg:\n    stifness_n_per_m: {mean: 1500}\n", [],
-                    "unknown key 'driver.leg.stifness_n_per_m'"),
+    "unknown-key": (
+        1,
+        "driver:\n  leg:\n    stifness_n_per_m: {mean: 1500}\n",
+        [],
+        "unknown key 'driver.leg.stifness_n_per_m'",
+    ),
     "unknown-part": (1, "drivers: {}\n", [], "unknown key 'drivers'"),
-    "negative-leg-stiffness": (1, "driver:\n  leg:\n    stiffness_n_per_m: {mean: -1000, min: -2000}\n", [],
-                               "driver.leg.stiffness_n_per_m"),
-    "negative-contact-stiffness": (1, "driver:\n  contact:\n    stiffness_n_per_m: -30000\n", [],
-                                   "driver.contact.stiffness_n_per_m"),
+    "negative-leg-stiffness": (
+        1,
+        "driver:\n  leg:\n    stiffness_n_per_m: {mean: -1000, min: -2000}\n",
+        [],
+        "driver.leg.stiffness_n_per_m",
+    ),
+    "negative-contact-stiffness": (
+        1,
+        "driver:\n  contact:\n    stiffness_n_per_m: -30000\n",
+        [],
+        "driver.contact.stiffness_n_per_m",
+    ),
     "bad-dask": (1, None, ["--dask", "my-cluster"], "--dask"),
     "unreachable-dask": (1, None, ["--dask", "tcp://127.0.0.1:1"], "no Dask scheduler answers"),  # port 1: nobody
 }
@@ -341,13 +403,35 @@ def test_the_study_benchmark_prints_its_figures(short, tmp_path):
     the values are this machine's and never asserted."""
     from bbw_sim.rt.procstat import usable_cpus
 
-    p = subprocess.run([sys.executable, "-m", "bbw_sim.bench.study", "--drivers", "2", "--one-core-drivers", "1",
-                        "--protocol", str(short), "--keep", str(tmp_path / "bench")], capture_output=True, text=True,
-                       timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT, env={**os.environ, "COLUMNS": "200"})
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "bbw_sim.bench.study",
+            "--drivers",
+            "2",
+            "--one-core-drivers",
+            "1",
+            "--protocol",
+            str(short),
+            "--keep",
+            str(tmp_path / "bench"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        cwd=REPO_ROOT,
+        env={**os.environ, "COLUMNS": "200"},
+    )
     assert p.returncode == 0, p.stderr
     text = p.stdout + p.stderr
-    for figure in ("one trial alone: trial-steps/s", "study on one core", f"study on {usable_cpus()} cores",
-                   "2-driver study: wall time", "CPU per trial-step: core"):
+    for figure in (
+        "one trial alone: trial-steps/s",
+        "study on one core",
+        f"study on {usable_cpus()} cores",
+        "2-driver study: wall time",
+        "CPU per trial-step: core",
+    ):
         assert figure in text, (figure, text[-2000:])
     assert (tmp_path / "bench" / "all-cores" / "analysis" / "report.html").is_file()
 
@@ -382,8 +466,9 @@ def test_a_worker_forked_from_the_server_has_the_cycle_collector_on():
     """The server warms up with Python's cycle collector off (studyworkers_preload); a worker runs drivers for as
     long as the study lasts and must collect its garbage.  Asked of a real worker, over the pool, in a process of
     its own (here the server would have pytest's environment of another test, and the pool would spawn)."""
-    p = subprocess.run([sys.executable, "-c", GC_IN_A_WORKER], capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
-                       cwd=REPO_ROOT)
+    p = subprocess.run(
+        [sys.executable, "-c", GC_IN_A_WORKER], capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT
+    )
     assert p.returncode == 0, p.stderr
     method, enabled, frozen = p.stdout.split()
     if not sys.platform.startswith("linux"):  # no server elsewhere: spawned workers, never warmed up
@@ -407,8 +492,14 @@ def test_a_workers_server_that_dies_warming_up_leaves_the_workers_to_start_on_th
     (tmp_path / "crashing_preload.py").write_text("import os\nos._exit(1)\n")
     out = tmp_path / "study"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(REPO_ROOT)])}
-    p = subprocess.run([sys.executable, "-c", CRASHING_SERVER, *study_args(out, short, 2, "--workers", "2")],
-                       capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=REPO_ROOT, env=env)
+    p = subprocess.run(
+        [sys.executable, "-c", CRASHING_SERVER, *study_args(out, short, 2, "--workers", "2")],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        cwd=REPO_ROOT,
+        env=env,
+    )
     assert p.returncode == 0, p.stderr
     if sys.platform.startswith("linux"):  # (elsewhere there is no server: spawned workers from the start)
         assert "the workers' server failed" in p.stderr and "Traceback" not in p.stderr, p.stderr

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import json
 import random
-from collections import Counter
 import sys
 import time
+from collections import Counter
 
 import yaml
 
@@ -35,8 +35,13 @@ SPOOF_STROKE_M = 0.100
 
 
 def main() -> int:
-    mode, rig_path, seconds, torque, record_path = sys.argv[1], sys.argv[2], float(sys.argv[3]), float(sys.argv[4]), \
-        sys.argv[5]
+    mode, rig_path, seconds, torque, record_path = (
+        sys.argv[1],
+        sys.argv[2],
+        float(sys.argv[3]),
+        float(sys.argv[4]),
+        sys.argv[5],
+    )
     rig = RigConfig.model_validate(yaml.safe_load(open(rig_path)))
     dbc = rig.dbc
     sim = RigProtocol.from_dbc(dbc, node=NODE_SIMULATOR)

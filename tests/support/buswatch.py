@@ -21,10 +21,10 @@ import sys
 import textwrap
 import time
 from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
 
 from conftest import CI_BUS, DBC_PATH, REPO_ROOT
 
@@ -121,8 +121,9 @@ class Frames(list):
         as after, so a stamp out of order can only add frames to a bound, never hide one."""
         return next((f.index for f in self if f.t > t), len(self)) - 1
 
-    def numbered(self, frame_id: int, keep: Callable[[Frame], bool] | None = None,
-                 start: int = -1) -> list[tuple[int, Frame]]:
+    def numbered(
+        self, frame_id: int, keep: Callable[[Frame], bool] | None = None, start: int = -1
+    ) -> list[tuple[int, Frame]]:
         """(n, frame) for each frame on ``frame_id`` after record position ``start`` (``keep``: of one
         sender): n is its place in that sender's sequence from the first of them recorded, counting
         the frames a gap in the counter says the listener missed, so that frame n lines up with row n
@@ -141,7 +142,9 @@ class Frames(list):
             out.append((n, f))
         return out
 
-    def command_stream(self, index: int, keep: Callable[[Frame], bool] | None = None) -> list[tuple[Frame | None, bool]]:
+    def command_stream(
+        self, index: int, keep: Callable[[Frame], bool] | None = None
+    ) -> list[tuple[Frame | None, bool]]:
         """(frame, enable) of every MotorCommand after record position ``index``, in order: the frames
         recorded, plus ``(None, True)`` for each command a gap in their counter says the listener
         missed.  ``keep`` selects which MotorCommands are the simulator's (default: all of them)."""
@@ -178,18 +181,23 @@ class Frames(list):
         """:meth:`commands_after` of the record up to and including position ``index``."""
         return Frames(self[: index + 1]).commands_after(-1, keep)
 
-    def stop_after(self, index: int, keep: Callable[[Frame], bool] | None = None) -> "Stop":
+    def stop_after(self, index: int, keep: Callable[[Frame], bool] | None = None) -> Stop:
         """How the simulator's MotorCommands after record position ``index`` went to enable=0 (:class:`Stop`)."""
         stream = self.command_stream(index, keep)
         first_off = next((i for i, (_, e) in enumerate(stream) if not e), None)
         last_on = max((i for i, (_, e) in enumerate(stream) if e), default=-1)
         # after the last enable=1 every command was recorded (a missed one counts as enable=1)
         disable = stream[last_on + 1][0] if last_on + 1 < len(stream) else None
-        return Stop(commands=len(stream), until_off=last_on + 1,
-                    before_first_off=len(stream) if first_off is None else first_off,
-                    on_after_first_off=0 if first_off is None else sum(e for _, e in stream[first_off + 1:]),
-                    last_on=stream[last_on][0] if last_on >= 0 else None, disable=disable,
-                    last_command=stream[-1][0] if stream else None, shutdown=self.first(is_shutdown, index + 1))
+        return Stop(
+            commands=len(stream),
+            until_off=last_on + 1,
+            before_first_off=len(stream) if first_off is None else first_off,
+            on_after_first_off=0 if first_off is None else sum(e for _, e in stream[first_off + 1 :]),
+            last_on=stream[last_on][0] if last_on >= 0 else None,
+            disable=disable,
+            last_command=stream[-1][0] if stream else None,
+            shutdown=self.first(is_shutdown, index + 1),
+        )
 
     def off_runs(self, keep: Callable[[Frame], bool] | None = None) -> list[list[Frame]]:
         """The runs of consecutive disable frames (enable=0, torque 0) with an enable=1 MotorCommand
@@ -249,9 +257,11 @@ class Stop:
         last = self.last_command.signals if self.last_command is not None else None
         shut = f"record #{self.shutdown.index}" if self.shutdown else "none"
         off = f"record #{self.disable.index}" if self.disable else "none"
-        return (f"{self.commands} MotorCommands after it, the last enable=1 one #{self.until_off} of them, "
-                f"{self.before_first_off} before the first enable=0 one, {self.on_after_first_off} enable=1 after "
-                f"that; disable frame {off}, SimFault shutdown {shut}; the last {last}")
+        return (
+            f"{self.commands} MotorCommands after it, the last enable=1 one #{self.until_off} of them, "
+            f"{self.before_first_off} before the first enable=0 one, {self.on_after_first_off} enable=1 after "
+            f"that; disable frame {off}, SimFault shutdown {shut}; the last {last}"
+        )
 
 
 #: enable=1 MotorCommands after a stop signal has been sent (its moment taken once kill() returned):
@@ -280,11 +290,13 @@ def assert_stopped_by_signal(frames: Frames, sent: tuple[float, float], where: s
     assert stop.on_after_first_off == 0, f"{where}: enable=1 after the first disable frame after the signal: {stop}"
     reaction = frames.stop_after(frames.index_at(after))
     assert reaction.before_first_off <= SIGNAL_REACTION_FRAMES, (
-        f"{where}: more than {SIGNAL_REACTION_FRAMES} enable=1 MotorCommands after the signal: {reaction}")
+        f"{where}: more than {SIGNAL_REACTION_FRAMES} enable=1 MotorCommands after the signal: {reaction}"
+    )
     assert stop.shutdown_follows, f"{where}: no SimFault shutdown after the disable frame: {stop}"
     last = stop.last_command
-    assert last is not None and last["enable"] == 0 and last["torque_nm"] == 0.0, \
+    assert last is not None and last["enable"] == 0 and last["torque_nm"] == 0.0, (
         f"{where}: the last MotorCommand is no disable frame: {stop}"
+    )
     return stop
 
 
@@ -293,9 +305,13 @@ class Listener:
 
     def __init__(self, rig: Path, out: Path, max_s: float = RECORD_MAX_S) -> None:
         self.out = out
-        self.proc = subprocess.Popen(on_bus(sys.executable, "-c", LISTENER, str(rig), str(out), str(max_s),
-                                            str(RCVBUF_BYTES)),
-                                     cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            on_bus(sys.executable, "-c", LISTENER, str(rig), str(out), str(max_s), str(RCVBUF_BYTES)),
+            cwd=REPO_ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         line = self.proc.stdout.readline().strip()
         if line != "ready":
             self.proc.kill()
@@ -310,9 +326,11 @@ class Listener:
             self.proc.kill()
             _, err = self.proc.communicate()
         assert self.out.exists(), f"the listener wrote nothing: {err}"
-        return Frames(Frame(i, t, fid, bytes.fromhex(d)) for i, (t, fid, d) in enumerate(json.loads(self.out.read_text())))
+        return Frames(
+            Frame(i, t, fid, bytes.fromhex(d)) for i, (t, fid, d) in enumerate(json.loads(self.out.read_text()))
+        )
 
-    def __enter__(self) -> "Listener":
+    def __enter__(self) -> Listener:
         return self
 
     def __exit__(self, *exc) -> None:

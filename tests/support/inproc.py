@@ -4,12 +4,12 @@ kernel timestamps set to the tick time.  Tests add their own frames (an attacker
 
 from __future__ import annotations
 
+from bbw_sim.config import load_config
 from bbw_sim.rig.bus import load_protocol
 from bbw_sim.rig.plant import VirtualRig
 from bbw_sim.rig.protocol import NODE_RIG, new_session
 from bbw_sim.timebase.live.link import SimulatorLink
 from bbw_sim.trial import TrialSpec
-from bbw_sim.config import load_config
 
 CFG = load_config(rig="ci")
 DT = CFG.dt

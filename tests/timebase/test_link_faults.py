@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from inproc import CFG, DT, Pair
 
 from bbw_sim.errors import UserError
 from bbw_sim.rig.faults import Injection, parse_injections
 from bbw_sim.rig.plant import PLANT_COLUMNS
-from bbw_sim.timebase.live.link import HOLD_TICKS, PEDAL_STATE_ODD_FRAMES, TORQUE_MISMATCH_TICKS
+from bbw_sim.timebase.live.link import PEDAL_STATE_ODD_FRAMES, TORQUE_MISMATCH_TICKS
 from bbw_sim.trial import TrialSpec
-
-from inproc import CFG, DT, Pair
 
 #: An emergency trial (the simulated driver 0 reaches for the pedal at about 9.0 s of trial time)
 EMERGENCY = TrialSpec(4, "emergency-dry", 0)
@@ -73,12 +72,15 @@ def test_a_drive_stuck_at_its_torque_is_a_torque_mismatch_within_the_stated_comm
     beyond = next(k for k in range(k0, len(cmds)) if abs(cmds[k].torque_nm - stuck) > TOLERANCE_NM)
     enabled_after = [k for k in range(beyond + 1, len(cmds)) if cmds[k].enable]
     assert len(enabled_after) <= STUCK_DETECTION_COMMANDS, (
-        f"{len(enabled_after)} enable=1 commands after the first beyond the tolerance (tick {beyond})")
+        f"{len(enabled_after)} enable=1 commands after the first beyond the tolerance (tick {beyond})"
+    )
     off = beyond + 1 + len(enabled_after)
     assert not any(c.enable for c in cmds[off:]), "enable=1 came back"
     assert p.applied[-1] == 0.0, "the rig's torque after the disable frames"
-    print(f"stuck at {stuck:.2f} N*m from tick {k0}; first command beyond {TOLERANCE_NM} N*m at tick {beyond}; "
-          f"{len(enabled_after)} enable=1 commands after it (bound {STUCK_DETECTION_COMMANDS})")
+    print(
+        f"stuck at {stuck:.2f} N*m from tick {k0}; first command beyond {TOLERANCE_NM} N*m at tick {beyond}; "
+        f"{len(enabled_after)} enable=1 commands after it (bound {STUCK_DETECTION_COMMANDS})"
+    )
 
 
 def test_the_same_trial_without_the_fault_has_no_mismatch():
@@ -101,7 +103,7 @@ def test_an_inverted_drive_is_a_torque_mismatch_within_the_mismatch_ticks():
     # the report of the onset tick is read in the next tick: it and TORQUE_MISMATCH_TICKS - 1 more are
     # mismatches, each before that tick's command; the command after the last is enable=0
     assert len(enabled_after) <= TORQUE_MISMATCH_TICKS, enabled_after
-    assert np.all(np.array(p.applied[k0 + len(enabled_after) + 2:]) == 0.0)
+    assert np.all(np.array(p.applied[k0 + len(enabled_after) + 2 :]) == 0.0)
 
 
 @pytest.mark.parametrize("frames", [3, 8])
@@ -153,8 +155,10 @@ def test_a_report_frozen_while_the_commands_leave_is_a_mismatch():
     left = next(k for k in range(k0, len(cmds)) if abs(cmds[k].torque_nm - torque) > HOLD_TOLERANCE_NM)
     stop = next(k for k in range(k0, len(cmds)) if not cmds[k].enable)
     assert stop - left <= TORQUE_MISMATCH_TICKS + 1, (left, stop)
-    print(f"frozen report {torque:.2f} N*m: the commands left it by {HOLD_TOLERANCE_NM} N*m at tick {left}, "
-          f"disable at tick {stop}")
+    print(
+        f"frozen report {torque:.2f} N*m: the commands left it by {HOLD_TOLERANCE_NM} N*m at tick {left}, "
+        f"disable at tick {stop}"
+    )
 
 
 class LatePair(Pair):
@@ -203,7 +207,7 @@ def test_a_long_hold_on_a_loaded_machine_is_no_mismatch():
         p.tick()
     assert p.sim.fault_log == [], (p.sim.fault_log, p.sim.fatal_detail)
     assert p.rig.guard.held_ticks - held0 >= LOADED_TICKS // 2 - 1, "the rig read two commands every other period"
-    assert len(set(p.applied[start + 1:])) == 1, "the rig did not hold all along: the test tests nothing"
+    assert len(set(p.applied[start + 1 :])) == 1, "the rig did not hold all along: the test tests nothing"
     cmds = _commands(p)[start:]
     moved = max(c.torque_nm for c in cmds) - min(c.torque_nm for c in cmds)
     assert moved > TOLERANCE_NM, f"the commands moved {moved:.2f} N*m only: the test tests nothing"
@@ -226,16 +230,29 @@ def _odd(row, cfg=CFG) -> bool:
     true_x, x, force = row[PLANT["pedal_stroke_m"]], row[PLANT["reported_stroke_m"]], row[PLANT["reported_force_n"]]
     stop = true_x <= 0.0 or true_x >= x_max
     push = max(row[PLANT["torque_applied_nm"]], 0.0) / ctl.lever_arm_m
-    return (stop and ctl.end_stop_margin_m < x < x_max - ctl.end_stop_margin_m) or force < -ctl.force_margin_n \
+    return (
+        (stop and ctl.end_stop_margin_m < x < x_max - ctl.end_stop_margin_m)
+        or force < -ctl.force_margin_n
         or (stop and x < x_max / 2 and force > push + ctl.force_margin_n)
+    )
 
 
-@pytest.mark.parametrize("injection, reason", [
-    (Injection("stroke-freeze", BEFORE_BRAKING_S), "implausible_force"),  # frozen at rest: the foot pushes it to the floor
-    (Injection("stroke-freeze", DURING_THE_REACH_S), "implausible_stroke"),  # frozen mid-travel: it hits the floor stop
-    (Injection("force-offset", BEFORE_BRAKING_S, force_n=FORCE_STEP_N), "implausible_force"),
-    (Injection("force-offset", BEFORE_BRAKING_S, force_n=-FORCE_STEP_N), "implausible_force"),
-], ids=lambda v: v.text() if isinstance(v, Injection) else v)
+@pytest.mark.parametrize(
+    "injection, reason",
+    [
+        (
+            Injection("stroke-freeze", BEFORE_BRAKING_S),
+            "implausible_force",
+        ),  # frozen at rest: the foot pushes it to the floor
+        (
+            Injection("stroke-freeze", DURING_THE_REACH_S),
+            "implausible_stroke",
+        ),  # frozen mid-travel: it hits the floor stop
+        (Injection("force-offset", BEFORE_BRAKING_S, force_n=FORCE_STEP_N), "implausible_force"),
+        (Injection("force-offset", BEFORE_BRAKING_S, force_n=-FORCE_STEP_N), "implausible_force"),
+    ],
+    ids=lambda v: v.text() if isinstance(v, Injection) else v,
+)
 def test_a_sensor_that_no_longer_says_what_the_pedal_does_is_fatal(injection, reason):
     """A frozen stroke or a force sensor's offset shows as PedalStates that contradict themselves (judged
     here from the plant's log: the truth beside what it reported); after PEDAL_STATE_ODD_FRAMES of them in
@@ -246,13 +263,15 @@ def test_a_sensor_that_no_longer_says_what_the_pedal_does_is_fatal(injection, re
     assert p.sim.fatal == reason, (p.sim.fault_log, p.sim.fatal_detail)
     odd = [_odd(row) for row in p.rows]
     n = PEDAL_STATE_ODD_FRAMES
-    first = next(k for k in range(len(odd)) if all(odd[k:k + n]))  # the first run of n (an impact is 1-2)
+    first = next(k for k in range(len(odd)) if all(odd[k : k + n]))  # the first run of n (an impact is 1-2)
     assert first >= _onset_tick(p, injection.at_s), "contradictions before the fault: the control fails"
     cmds = _commands(p)
     enabled_after = [k for k in range(first, len(cmds)) if cmds[k].enable]
     assert len(enabled_after) <= PEDAL_STATE_ODD_FRAMES - 1, (first, enabled_after)
-    print(f"{injection.text()}: {reason} {p.sim.fatal_detail}; first contradicting frame at tick {first}, "
-          f"{len(enabled_after)} enable=1 commands from it")
+    print(
+        f"{injection.text()}: {reason} {p.sim.fatal_detail}; first contradicting frame at tick {first}, "
+        f"{len(enabled_after)} enable=1 commands from it"
+    )
 
 
 def test_a_stroke_sensor_step_is_an_implausible_stroke_at_once():
@@ -264,8 +283,9 @@ def test_a_stroke_sensor_step_is_an_implausible_stroke_at_once():
     assert not any(c.enable for c in cmds[k0:]), "the command answering the jumped stroke is enable=0"
 
 
-@pytest.mark.parametrize("driver, seed, situation", [(9, 2, "emergency-dry"), (3, 1, "emergency-wet"),
-                                                     (15, 1, "emergency-wet")])
+@pytest.mark.parametrize(
+    "driver, seed, situation", [(9, 2, "emergency-dry"), (3, 1, "emergency-wet"), (15, 1, "emergency-wet")]
+)
 def test_the_hardest_impacts_at_the_rest_stop_are_no_implausible_force(driver, seed, situation):
     """The control of the force rule: the simulated drivers whose foot hits the pedal at rest hardest (the
     contact force runs up to 33 N ahead of the motor's push for a frame or two, more than the 20 N margin:
@@ -341,21 +361,38 @@ def test_a_pedal_state_delay_within_the_watchdog_is_not_seen():
 
 # --------------------------------------------------------------------------- the --inject syntax
 def test_the_inject_option_reads_every_kind():
-    got = parse_injections("torque-stuck@9.05,pedal-drop=8@3,pedal-drop=12ms@4,pedal-delay=10ms@5,"
-                           "stroke-jump=20mm@6,force-offset=-50N@7,feedback-drop@8,estop@1.5")
-    assert got == (Injection("torque-stuck", 9.05), Injection("pedal-drop", 3.0, frames=8),
-                   Injection("pedal-drop", 4.0, duration_s=0.012), Injection("pedal-delay", 5.0, duration_s=0.01),
-                   Injection("stroke-jump", 6.0, stroke_m=0.02), Injection("force-offset", 7.0, force_n=-50.0),
-                   Injection("feedback-drop", 8.0), Injection("estop", 1.5))
+    got = parse_injections(
+        "torque-stuck@9.05,pedal-drop=8@3,pedal-drop=12ms@4,pedal-delay=10ms@5,"
+        "stroke-jump=20mm@6,force-offset=-50N@7,feedback-drop@8,estop@1.5"
+    )
+    assert got == (
+        Injection("torque-stuck", 9.05),
+        Injection("pedal-drop", 3.0, frames=8),
+        Injection("pedal-drop", 4.0, duration_s=0.012),
+        Injection("pedal-delay", 5.0, duration_s=0.01),
+        Injection("stroke-jump", 6.0, stroke_m=0.02),
+        Injection("force-offset", 7.0, force_n=-50.0),
+        Injection("feedback-drop", 8.0),
+        Injection("estop", 1.5),
+    )
     assert [i.text() for i in got][:3] == ["torque-stuck@9.05", "pedal-drop=8@3", "pedal-drop=12ms@4"]
 
 
-@pytest.mark.parametrize("bad, why", [
-    ("stuck@5", "unknown kind"), ("torque-stuck", "not KIND"), ("torque-stuck=3@5", "takes no value"),
-    ("stroke-jump@5", "needs a value"), ("stroke-jump=20@5", "mm"), ("pedal-drop=2.5@5", "whole count"),
-    ("pedal-drop=0@5", "positive"), ("estop@-1", "negative"), ("estop@soon", "seconds"),
-    ("force-offset=nanN@5", "not a force"),
-])
+@pytest.mark.parametrize(
+    "bad, why",
+    [
+        ("stuck@5", "unknown kind"),
+        ("torque-stuck", "not KIND"),
+        ("torque-stuck=3@5", "takes no value"),
+        ("stroke-jump@5", "needs a value"),
+        ("stroke-jump=20@5", "mm"),
+        ("pedal-drop=2.5@5", "whole count"),
+        ("pedal-drop=0@5", "positive"),
+        ("estop@-1", "negative"),
+        ("estop@soon", "seconds"),
+        ("force-offset=nanN@5", "not a force"),
+    ],
+)
 def test_a_bad_inject_option_is_one_line_naming_it(bad, why):
     with pytest.raises(UserError) as e:
         parse_injections(f"estop@1,{bad}")

@@ -12,14 +12,14 @@ import textwrap
 import time
 
 import numpy as np
-
 from conftest import CI_BUS, DBC_PATH, REPO_ROOT
+from test_monitor import IMPOSSIBLE_CPU, impossible_cpu_rig
+
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.phases import Phase
 from bbw_sim.rig.protocol import NODE_RIG, RigProtocol
 from bbw_sim.timebase.live.link import FAULT_NUMBERS
 from bbw_sim.timebase.live.monitor import KEYS, STATE_ARMING, STATE_IDLE, STATE_NAMES, STATE_RUNNING
-from test_monitor import IMPOSSIBLE_CPU, impossible_cpu_rig
 
 TRIAL_TIMEOUT_S = 120
 SESSION_TIMEOUT_S = 300
@@ -61,10 +61,13 @@ class Listener:
         self.script.write_text(LISTENER)
         self.out, self.ready, self.stop_file = tmp_path / "got.jsonl", tmp_path / "ready", tmp_path / "stop"
 
-    def __enter__(self) -> "Listener":
-        self.proc = subprocess.Popen(on_bus(sys.executable, str(self.script), str(self.out), str(self.ready),
-                                            str(self.stop_file)),
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    def __enter__(self) -> Listener:
+        self.proc = subprocess.Popen(
+            on_bus(sys.executable, str(self.script), str(self.out), str(self.ready), str(self.stop_file)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         deadline = time.monotonic() + READY_TIMEOUT_S
         while not self.ready.exists():
             assert self.proc.poll() is None, f"the listener died: {self.proc.communicate()}"
@@ -113,10 +116,30 @@ def test_a_trial_streams_its_live_monitor_as_udp_json(bus, tmp_path):
     which, rig = bus
     out = tmp_path / "rt"
     with Listener(tmp_path) as ear:
-        p = subprocess.run(bbw("trial", "--model", "2", "--situation", "emergency-dry", "--seed", "1", "--rig",
-                               str(rig), "--with-plant", "--display", "off", "--out", str(out),
-                               "--monitor-udp", f"127.0.0.1:{ear.port}"),
-                           capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+        p = subprocess.run(
+            bbw(
+                "trial",
+                "--model",
+                "2",
+                "--situation",
+                "emergency-dry",
+                "--seed",
+                "1",
+                "--rig",
+                str(rig),
+                "--with-plant",
+                "--display",
+                "off",
+                "--out",
+                str(out),
+                "--monitor-udp",
+                f"127.0.0.1:{ear.port}",
+            ),
+            capture_output=True,
+            text=True,
+            timeout=TRIAL_TIMEOUT_S,
+            cwd=REPO_ROOT,
+        )
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     got = ear.datagrams()
     running = check_stream(got, which)
@@ -151,10 +174,29 @@ def test_a_session_streams_all_its_trials_on_one_time_axis(bus, tmp_path):
     proto = tmp_path / "tiny.yaml"
     proto.write_text(TINY)
     with Listener(tmp_path) as ear:
-        p = subprocess.run(bbw("session", "--subject", "5", "--protocol", str(proto), "--rig", str(rig),
-                               "--with-plant", "--display", "off", "--out", str(tmp_path / "logs"), "--quiet",
-                               "--monitor-udp", f"127.0.0.1:{ear.port}"),
-                           capture_output=True, text=True, timeout=SESSION_TIMEOUT_S, cwd=REPO_ROOT)
+        p = subprocess.run(
+            bbw(
+                "session",
+                "--subject",
+                "5",
+                "--protocol",
+                str(proto),
+                "--rig",
+                str(rig),
+                "--with-plant",
+                "--display",
+                "off",
+                "--out",
+                str(tmp_path / "logs"),
+                "--quiet",
+                "--monitor-udp",
+                f"127.0.0.1:{ear.port}",
+            ),
+            capture_output=True,
+            text=True,
+            timeout=SESSION_TIMEOUT_S,
+            cwd=REPO_ROOT,
+        )
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     got = ear.datagrams()
     running = check_stream(got, which)  # t_s increases across the trials: one monitor for the session
@@ -167,14 +209,35 @@ def test_refused_real_time_measures_are_warned_on_the_terminal_before_the_trial(
     which, _ = bus
     out = tmp_path / "rt"
     rig = impossible_cpu_rig(tmp_path, base=bus[1])  # this module's bus, the loop pinned to no CPU there is
-    p = subprocess.run(bbw("trial", "--model", "2", "--situation", "emergency-dry", "--rig", str(rig),
-                           "--with-plant", "--display", "off", "--out", str(out), "--quiet"),
-                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=TRIAL_TIMEOUT_S,
-                       cwd=REPO_ROOT)
+    p = subprocess.run(
+        bbw(
+            "trial",
+            "--model",
+            "2",
+            "--situation",
+            "emergency-dry",
+            "--rig",
+            str(rig),
+            "--with-plant",
+            "--display",
+            "off",
+            "--out",
+            str(out),
+            "--quiet",
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=TRIAL_TIMEOUT_S,
+        cwd=REPO_ROOT,
+    )
     assert p.returncode == 0, f"[{which}] {p.stdout}"
     lines = p.stdout.splitlines()
-    warned = [i for i, line in enumerate(lines)
-              if line.startswith("bbw-sim: warning: real time: CPU affinity") and str(IMPOSSIBLE_CPU) in line]
+    warned = [
+        i
+        for i, line in enumerate(lines)
+        if line.startswith("bbw-sim: warning: real time: CPU affinity") and str(IMPOSSIBLE_CPU) in line
+    ]
     outcome = [i for i, line in enumerate(lines) if line.startswith("model 2 emergency-dry")]
     assert len(warned) == 1 and outcome and warned[0] < outcome[0], f"[{which}] {p.stdout}"
     ev = [json.loads(line) for line in (out / "trial.jsonl").read_text().splitlines()]

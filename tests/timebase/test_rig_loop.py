@@ -23,17 +23,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from buswatch import (MOTOR_COMMAND_ID, MOTOR_FEEDBACK_ID, PEDAL_STATE_ID, VISUAL_CUE_ID, Listener,
-                      assert_stopped_by_signal, dbc, on_bus, send_signal)
+from buswatch import (
+    MOTOR_COMMAND_ID,
+    MOTOR_FEEDBACK_ID,
+    PEDAL_STATE_ID,
+    VISUAL_CUE_ID,
+    Listener,
+    assert_stopped_by_signal,
+    dbc,
+    on_bus,
+    send_signal,
+)
 from conftest import REPO_ROOT
+from test_replay import edit
+
+from bbw_sim.config import load_config
 from bbw_sim.io.events import read_events
 from bbw_sim.io.triallog import read_rows
 from bbw_sim.replay.check import check_trial, describe_difference
 from bbw_sim.timebase.simulated import run_trial
-from test_replay import edit
 from bbw_sim.trial import TrialSpec
-from bbw_sim.config import load_config
 
 TRIAL_TIMEOUT_S = 90.0
 WATCHDOG_S = 0.005  # the 5 ms watchdog (config/rig*.yaml controller.watchdog_s, plant.yaml watchdog_s)
@@ -97,16 +106,35 @@ def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
     which, rig = bus
     out = tmp_path / "rt"
     with Listener(rig, tmp_path / "listener.json") as listener:
-        p = subprocess.run(bbw("trial", "--model", "2", "--situation", "emergency-dry", "--seed", "1", "--rig",
-                               str(rig), "--with-plant", "--out", str(out), "--quiet"),
-                           capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+        p = subprocess.run(
+            bbw(
+                "trial",
+                "--model",
+                "2",
+                "--situation",
+                "emergency-dry",
+                "--seed",
+                "1",
+                "--rig",
+                str(rig),
+                "--with-plant",
+                "--out",
+                str(out),
+                "--quiet",
+            ),
+            capture_output=True,
+            text=True,
+            timeout=TRIAL_TIMEOUT_S,
+            cwd=REPO_ROOT,
+        )
         frames = listener.stop()
     # the torque limit, on the bus: every MotorCommand the listener decoded is within it
     limit = load_config().controller.max_torque_nm
     torques = [f["torque_nm"] for f in frames.of(MOTOR_COMMAND_ID)]
     assert len(torques) > MIN_TICKS_AFTER and None not in torques, f"[{which}] {len(torques)} MotorCommands"
     assert max(map(abs, torques)) <= limit, (
-        f"[{which}] a MotorCommand of {max(map(abs, torques)):.2f} N*m on the bus, beyond the {limit:g} N*m limit")
+        f"[{which}] a MotorCommand of {max(map(abs, torques)):.2f} N*m on the bus, beyond the {limit:g} N*m limit"
+    )
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     ev = read_events(out / "trial.jsonl")
     end = ev[-1]
@@ -121,15 +149,16 @@ def test_trial_over_the_bus_matches_simulated_time(bus, tmp_path):
 
     with can.LogReader(str(out / "trial.blf")) as reader:
         ids = {m.arbitration_id for m, _ in zip(reader, range(5000))}
-    assert {MOTOR_COMMAND_ID, PEDAL_STATE_ID, VISUAL_CUE_ID} <= ids, f"[{which}] raw frames logged: {sorted(map(hex, ids))}"
+    assert {MOTOR_COMMAND_ID, PEDAL_STATE_ID, VISUAL_CUE_ID} <= ids, (
+        f"[{which}] raw frames logged: {sorted(map(hex, ids))}"
+    )
     # replay --check: the logged inputs through the core give every column exactly, and the inputs
     # themselves are those of the frames on the bus (trial.blf)
     res = check_trial(out)
     assert set(res.passes) == {"core", "frames"}, f"[{which}] {res.passes.keys()} {res.notes}"
     assert res.exact, f"[{which}] {describe_difference(res)}"
     row = int(np.argmax(d["pedal_stroke_m"]))  # the pedal pressed: the stroke and torque move every tick
-    for column, value in (("pedal_stroke_m", repr(float(d["pedal_stroke_m"][row]) + 1e-4)),
-                          ("enabled", "0")):
+    for column, value in (("pedal_stroke_m", repr(float(d["pedal_stroke_m"][row]) + 1e-4)), ("enabled", "0")):
         bad = edit(out, tmp_path / f"edited-{column}", row, column, value)
         name, first = check_trial(bad).first_difference()
         assert (name, first.column, first.first_row) == ("frames", column, row), f"[{which}] {name} {first}"
@@ -144,8 +173,22 @@ def _start_plant(rig: Path, log_dir: Path | None = None) -> subprocess.Popen:
 
 def _start_trial(rig: Path, out: Path, with_plant: bool = False, display: str = "off") -> subprocess.Popen:
     """A gentle-dry trial (about 22 s); the display is off unless asked for (it is tested on its own)."""
-    args = ["trial", "--model", "2", "--situation", "gentle-dry", "--seed", "1", "--rig", str(rig), "--out", str(out),
-            "--quiet", "--display", display]
+    args = [
+        "trial",
+        "--model",
+        "2",
+        "--situation",
+        "gentle-dry",
+        "--seed",
+        "1",
+        "--rig",
+        str(rig),
+        "--out",
+        str(out),
+        "--quiet",
+        "--display",
+        display,
+    ]
     if with_plant:
         args.append("--with-plant")
     return subprocess.Popen(bbw(*args), cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -190,7 +233,8 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     stop = frames.stop_after(last_ps.index)
     bound = WATCHDOG_TICKS + DETECTION_TICKS + SIM_STAMP_TICKS
     assert stop.commands > MIN_TICKS_AFTER and stop.until_off <= bound, (
-        f"[{which}] after the last PedalState on the bus (bound {bound} enable=1): {stop}")
+        f"[{which}] after the last PedalState on the bus (bound {bound} enable=1): {stop}"
+    )
     assert trial.returncode == 2, f"[{which}] {err}"
     ours = [ln for ln in err.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert len(ours) == 1 and "aborted" in ours[0] and "watchdog" in ours[0], f"[{which}] {err}"
@@ -208,8 +252,10 @@ def test_killing_the_plant_zeroes_the_torque_within_5ms(bus, tmp_path):
     assert stale[first] and np.all(torque[first:] == 0.0), f"[{which}]"
     assert np.all(age[first:] > WATCHDOG_S), f"[{which}] PedalState came back after the kill?"
     assert last["last_pedal_state_age_s"] == pytest.approx(age[first], abs=1e-6)
-    print(f"[{which}] simulator: {stop.until_off} enable=1 commands after the last PedalState on the bus, the last "
-          f"{(stop.last_on.t - last_ps.t) * 1000 if stop.last_on else 0:.2f} ms after it (independent listener)")
+    print(
+        f"[{which}] simulator: {stop.until_off} enable=1 commands after the last PedalState on the bus, the last "
+        f"{(stop.last_on.t - last_ps.t) * 1000 if stop.last_on else 0:.2f} ms after it (independent listener)"
+    )
 
 
 def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
@@ -249,7 +295,8 @@ def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
     bound = WATCHDOG_TICKS + DETECTION_TICKS
     assert len(torques) > MIN_TICKS_AFTER and on <= bound, (
         f"[{which}] the rig applied torque in its first {on} ticks after the last command (bound {bound}), of "
-        f"{len(torques)}: {torques[:on + 2]}")
+        f"{len(torques)}: {torques[: on + 2]}"
+    )
     assert plant.returncode == 0, f"[{which}] plant: {perr}"
     d = read_rows(plant_log / "plant.csv")
     age, applied = d["command_age_s"], d["torque_applied_nm"]
@@ -262,10 +309,13 @@ def test_killing_the_simulator_drops_the_plant_torque_within_5ms(bus, tmp_path):
     # the command stream really stopped: once past the watchdog the command's age stays there, for the
     # plant's ticks to its end (rows, not seconds)
     gone = np.flatnonzero(stale[last_on:])
-    assert gone.size and np.all(stale[last_on + gone[0]:]) and stale.size - last_on - gone[0] > MIN_TICKS_AFTER, \
-        f"[{which}] the command age after the last torque: {age[last_on:last_on + 10]} ... {age[-3:]}"
-    print(f"[{which}] rig: {on} ticks with torque after the last MotorCommand on the bus, then {len(torques) - on} "
-          f"without (independent listener)")
+    assert gone.size and np.all(stale[last_on + gone[0] :]) and stale.size - last_on - gone[0] > MIN_TICKS_AFTER, (
+        f"[{which}] the command age after the last torque: {age[last_on : last_on + 10]} ... {age[-3:]}"
+    )
+    print(
+        f"[{which}] rig: {on} ticks with torque after the last MotorCommand on the bus, then {len(torques) - on} "
+        f"without (independent listener)"
+    )
 
 
 FLOODER = textwrap.dedent("""
@@ -302,8 +352,12 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
     flood = None
     try:
         wait_for_event(out / "trial.jsonl", "armed", TRIAL_TIMEOUT_S)  # the flood overlaps the running trial
-        flood = subprocess.Popen(on_bus(sys.executable, "-c", FLOODER, str(rig), str(FLOOD_RATE_HZ), str(FLOOD_S),
-                                        str(FLOOD_ID)), cwd=REPO_ROOT, stdout=subprocess.PIPE, text=True)
+        flood = subprocess.Popen(
+            on_bus(sys.executable, "-c", FLOODER, str(rig), str(FLOOD_RATE_HZ), str(FLOOD_S), str(FLOOD_ID)),
+            cwd=REPO_ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         fout, _ = flood.communicate(timeout=TRIAL_TIMEOUT_S)
         _, err = trial.communicate(timeout=TRIAL_TIMEOUT_S)
     finally:
@@ -325,8 +379,9 @@ def test_a_10khz_flood_of_unrelated_frames_does_not_break_the_loop(bus, tmp_path
     # the flood never makes one of our frames look corrupt; a stale counter can only follow a stall in
     # which 8 or more PedalStates were lost (the socket's buffer overflowed under the flood), and then
     # the watchdog has fired and resynced the counter
-    assert counts["bad_checksum"] == counts["bad_length"] == counts["bad_format"] == counts["out_of_range"] == 0, \
+    assert counts["bad_checksum"] == counts["bad_length"] == counts["bad_format"] == counts["out_of_range"] == 0, (
         f"[{which}] {counts}"
+    )
     assert counts["stale_counter"] == 0 or "pedal_state_watchdog" in faults, f"[{which}] {counts}; faults {faults}"
     timing = end["timing"]
     print(f"  [{which}] ticks missed {timing['ticks_missed']} of {timing['ticks_run']}; faults {faults}")
@@ -359,8 +414,25 @@ def test_a_stop_signal_sends_the_disable_frame_before_exit(bus, tmp_path, sig):
 
 def test_a_rig_that_never_answers_is_one_line_exit_2(bus, tmp_path):
     which, rig = bus
-    p = subprocess.run(bbw("trial", "--model", "1", "--situation", "gentle-dry", "--rig", str(rig), "--display", "off",
-                           "--out", str(tmp_path / "o")), capture_output=True, text=True, timeout=60, cwd=REPO_ROOT)
+    p = subprocess.run(
+        bbw(
+            "trial",
+            "--model",
+            "1",
+            "--situation",
+            "gentle-dry",
+            "--rig",
+            str(rig),
+            "--display",
+            "off",
+            "--out",
+            str(tmp_path / "o"),
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO_ROOT,
+    )
     ours = [ln for ln in p.stderr.strip().splitlines() if not ln.startswith("ci-bus:")]
     assert p.returncode == 2 and len(ours) == 1 and "no PedalState" in ours[0], f"[{which}] {p.stderr}"
 
@@ -410,8 +482,13 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
     with Listener(rig, tmp_path / "listener.json") as listener:
         try:
             plant = _start_plant(rig, plant_log)
-            p = subprocess.run(on_bus(sys.executable, "-c", PAUSER, str(rig), str(out), *map(str, PAUSE_POLLS)),
-                               capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+            p = subprocess.run(
+                on_bus(sys.executable, "-c", PAUSER, str(rig), str(out), *map(str, PAUSE_POLLS)),
+                capture_output=True,
+                text=True,
+                timeout=TRIAL_TIMEOUT_S,
+                cwd=REPO_ROOT,
+            )
         finally:
             _, perr = _stop(plant)
         frames = listener.stop()
@@ -432,24 +509,31 @@ def test_pause_key_freezes_the_trial_with_the_motor_off(bus, tmp_path):
     runs = frames.off_runs()
     assert any(len(r) >= PAUSE_TICKS for r in runs), (
         f"[{which}] no run of {PAUSE_TICKS} disable frames (enable=0, torque 0) between enabled MotorCommands on "
-        f"the bus; the longest there: {sorted(map(len, runs), reverse=True)[:5]}")
+        f"the bus; the longest there: {sorted(map(len, runs), reverse=True)[:5]}"
+    )
     run = max(runs, key=len)
     # the plant's own log: plant.csv has a row per rig tick, and the rig sends one MotorFeedback per tick,
     # so row n is the tick of the rig's n-th MotorFeedback on the bus (checked: the torques agree)
     applied = read_rows(plant_log / "plant.csv")["torque_applied_nm"]
     fb = frames.numbered(MOTOR_FEEDBACK_ID)
-    off = [(n, f["torque_applied_nm"], applied[n] if n < applied.size else None) for n, f in fb
-           if n >= applied.size or abs(applied[n] - f["torque_applied_nm"]) > FEEDBACK_LSB_NM]
+    off = [
+        (n, f["torque_applied_nm"], applied[n] if n < applied.size else None)
+        for n, f in fb
+        if n >= applied.size or abs(applied[n] - f["torque_applied_nm"]) > FEEDBACK_LSB_NM
+    ]
     assert fb and not off, f"[{which}] plant.csv does not line up with the plant's MotorFeedback: {off[:5]}"
     paused = [n for n, f in fb if run[0].index < f.index < run[-1].index][RIG_IN_FLIGHT_TICKS:]
     assert paused, f"[{which}] no rig tick recorded during the pause"
     torque = applied[paused]
     assert np.all(torque == 0.0), (
         f"[{which}] the plant applied torque in {np.count_nonzero(torque)} of its {len(paused)} ticks during the "
-        f"pause (plant.csv rows {paused[0]}..{paused[-1]}), up to {np.abs(torque).max():.2f} N*m")
+        f"pause (plant.csv rows {paused[0]}..{paused[-1]}), up to {np.abs(torque).max():.2f} N*m"
+    )
     before = [n for n, f in fb if f.index < run[0].index]
-    print(f"[{which}] pause: {len(run)} disable frames in a row on the bus, {len(paused)} rig ticks without torque "
-          f"(just before: {applied[before[-1]] if before else math.nan:+.2f} N*m)")
+    print(
+        f"[{which}] pause: {len(run)} disable frames in a row on the bus, {len(paused)} rig ticks without torque "
+        f"(just before: {applied[before[-1]] if before else math.nan:+.2f} N*m)"
+    )
     res = check_trial(out)  # replay --check: a pause steps no tick, so the paused trial replays exactly
     assert res.exact and "frames" in res.passes, f"[{which}] {describe_difference(res)} {res.notes}"
 
@@ -517,8 +601,13 @@ def test_a_dead_display_or_log_writer_stops_the_trial(bus, tmp_path, what, reaso
     which, rig = bus
     out = tmp_path / what
     with Listener(rig, tmp_path / "listener.json") as listener:
-        p = subprocess.run(on_bus(sys.executable, "-c", DYING, str(rig), str(out), what, str(KILL_AT_M)),
-                           capture_output=True, text=True, timeout=TRIAL_TIMEOUT_S, cwd=REPO_ROOT)
+        p = subprocess.run(
+            on_bus(sys.executable, "-c", DYING, str(rig), str(out), what, str(KILL_AT_M)),
+            capture_output=True,
+            text=True,
+            timeout=TRIAL_TIMEOUT_S,
+            cwd=REPO_ROOT,
+        )
         frames = listener.stop()
     assert p.returncode == 0, f"[{which}] {p.stderr}"
     rep = json.loads(p.stdout.strip().splitlines()[-1])
@@ -527,9 +616,11 @@ def test_a_dead_display_or_log_writer_stops_the_trial(bus, tmp_path, what, reaso
     assert rep["aborted"] == reason, f"[{which}] the run names {rep['aborted']}, not {reason}"
     stop = frames.stop_after(frames.index_at(rep["killed_t"]))
     assert stop.until_off <= DEATH_REACTION_FRAMES, (
-        f"[{which}] {what} killed: enable=1 went on for more than {DEATH_REACTION_FRAMES} MotorCommands: {stop}")
+        f"[{which}] {what} killed: enable=1 went on for more than {DEATH_REACTION_FRAMES} MotorCommands: {stop}"
+    )
     assert stop.commands > stop.until_off and stop.shutdown_follows, (
-        f"[{which}] {what} killed: no disable frame then SimFault shutdown after it: {stop}")
+        f"[{which}] {what} killed: no disable frame then SimFault shutdown after it: {stop}"
+    )
     rows = read_rows(out / "trial.csv")["t_s"]
     assert rows.size > 500, f"[{which}] what was logged before is kept"
     print(f"[{which}] {what} killed: {stop.until_off} enable=1 MotorCommands after it (bound {DEATH_REACTION_FRAMES})")

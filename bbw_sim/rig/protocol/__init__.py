@@ -67,10 +67,34 @@ accepts), :mod:`.protocol` (the facade).
 """
 
 from .crc import CRC8_CHECK_VALUE, CRC8_INIT, CRC8_POLY, CRC8_XOR_OUT, crc8_frame, crc8_sae_j1850
-from .frames import (CHECKSUM_BITS, CHECKSUM_BYTE, CHECKSUM_SIGNAL, CHECKSUM_START_BIT, COUNTER_BITS,
-                     COUNTER_MODULO, COUNTER_SIGNAL, ENUMS, FAULT_FRAME_OF_NODE, FRAME_LENGTH_BYTES, FRAME_TYPES,
-                     LIMIT_SLACK, MAX_COUNTER_STEP, NODE_DISPLAY, NODE_RIG, NODE_SIMULATOR, STANDARD_ID_MAX, Fault,
-                     FaultCode, Frame, MotorCommand, MotorFeedback, PedalState, RigStatus, TrialPhase, VisualCue)
+from .frames import (
+    CHECKSUM_BITS,
+    CHECKSUM_BYTE,
+    CHECKSUM_SIGNAL,
+    CHECKSUM_START_BIT,
+    COUNTER_BITS,
+    COUNTER_MODULO,
+    COUNTER_SIGNAL,
+    ENUMS,
+    FAULT_FRAME_OF_NODE,
+    FRAME_LENGTH_BYTES,
+    FRAME_TYPES,
+    LIMIT_SLACK,
+    MAX_COUNTER_STEP,
+    NODE_DISPLAY,
+    NODE_RIG,
+    NODE_SIMULATOR,
+    STANDARD_ID_MAX,
+    Fault,
+    FaultCode,
+    Frame,
+    MotorCommand,
+    MotorFeedback,
+    PedalState,
+    RigStatus,
+    TrialPhase,
+    VisualCue,
+)
 from .layout import FrameLayout, SignalLayout
 from .protocol import SESSION_MAX, RigProtocol, new_session
 from .validator import FrameCounts, FrameValidator

@@ -20,9 +20,22 @@ import can
 
 from ...errors import RigError
 from .crc import _CRC8_TABLE, CRC8_XOR_OUT, _id_bytes, crc8_sae_j1850
-from .frames import (_DERIVED_FIELDS, CHECKSUM_BITS, CHECKSUM_BYTE, CHECKSUM_SIGNAL, CHECKSUM_START_BIT,
-                     COUNTER_BITS, COUNTER_SIGNAL, ENUMS, FRAME_LENGTH_BYTES, FRAME_TYPES, LIMIT_SLACK,
-                     STANDARD_ID_MAX, Fault, PedalState)
+from .frames import (
+    _DERIVED_FIELDS,
+    CHECKSUM_BITS,
+    CHECKSUM_BYTE,
+    CHECKSUM_SIGNAL,
+    CHECKSUM_START_BIT,
+    COUNTER_BITS,
+    COUNTER_SIGNAL,
+    ENUMS,
+    FRAME_LENGTH_BYTES,
+    FRAME_TYPES,
+    LIMIT_SLACK,
+    STANDARD_ID_MAX,
+    Fault,
+    PedalState,
+)
 
 
 # --------------------------------------------------------------------------- compiled layout
@@ -67,8 +80,10 @@ class SignalLayout:
                 allowed = ", ".join(m.name.lower() for m in self.enum)
                 raise ValueError(f"{frame}.{self.name} = {value!r} is not one of: {allowed}") from None
             if not self.raw_min <= raw <= self.raw_max:
-                raise ValueError(f"{frame}.{self.name} = {value!r} is outside the DBC range "
-                                 f"[{self.raw_min}, {self.raw_max}] (hw/pedal_rig.dbc)")
+                raise ValueError(
+                    f"{frame}.{self.name} = {value!r} is outside the DBC range "
+                    f"[{self.raw_min}, {self.raw_max}] (hw/pedal_rig.dbc)"
+                )
             return raw
         try:
             if isinstance(value, (str, bytes, bytearray)):
@@ -100,12 +115,30 @@ class FrameLayout:
     """One DBC message compiled for fast packing; built only by :meth:`RigProtocol.from_dbc`."""
 
     __slots__ = (
-        "name", "frame_id", "cycle_time_s", "sender", "receivers", "tuple_type",
-        "signals", "_fields", "_decoders", "_counter", "_crc_seed", "_build",
+        "name",
+        "frame_id",
+        "cycle_time_s",
+        "sender",
+        "receivers",
+        "tuple_type",
+        "signals",
+        "_fields",
+        "_decoders",
+        "_counter",
+        "_crc_seed",
+        "_build",
     )
 
-    def __init__(self, name: str, frame_id: int, cycle_time_s: float | None, sender: str,
-                 receivers: frozenset[str], tuple_type: type, signals: tuple[SignalLayout, ...]) -> None:
+    def __init__(
+        self,
+        name: str,
+        frame_id: int,
+        cycle_time_s: float | None,
+        sender: str,
+        receivers: frozenset[str],
+        tuple_type: type,
+        signals: tuple[SignalLayout, ...],
+    ) -> None:
         self.name = name
         self.frame_id = frame_id
         self.cycle_time_s = cycle_time_s
@@ -122,10 +155,16 @@ class FrameLayout:
         # look-up table (bool/enum values indexed by raw - raw_min) or None (linear scaling).
         self._decoders = tuple(
             (
-                sg.start, sg.mask, (1 << (sg.length - 1)) if sg.signed else 0, sg.raw_min, sg.raw_max,
-                sg.scale, sg.offset,
+                sg.start,
+                sg.mask,
+                (1 << (sg.length - 1)) if sg.signed else 0,
+                sg.raw_min,
+                sg.raw_max,
+                sg.scale,
+                sg.offset,
                 tuple(sg.from_raw(r) for r in range(sg.raw_min, sg.raw_max + 1))
-                if sg.kind in ("bool", "enum") else None,
+                if sg.kind in ("bool", "enum")
+                else None,
             )
             for sg in self._fields
         )
@@ -186,8 +225,9 @@ class FrameLayout:
         return self._build(self, out, counter), counter
 
     def message(self, data: bytearray) -> can.Message:
-        return can.Message(arbitration_id=self.frame_id, data=data, is_extended_id=False,
-                           dlc=FRAME_LENGTH_BYTES, check=False)
+        return can.Message(
+            arbitration_id=self.frame_id, data=data, is_extended_id=False, dlc=FRAME_LENGTH_BYTES, check=False
+        )
 
 
 def _build_plain(layout: FrameLayout, values: list[Any], counter: int) -> Any:
@@ -276,8 +316,21 @@ def _compile_signal(msg_name: str, sig: Any, path: Path) -> SignalLayout:
         scale, offset = int(scale), int(offset)
     else:
         kind = "float"
-    return SignalLayout(sig.name, sig.start, sig.length, sig.is_signed, scale, offset,
-                        float(minimum), float(maximum), raw_min, raw_max, sig.unit or "", kind, enum)
+    return SignalLayout(
+        sig.name,
+        sig.start,
+        sig.length,
+        sig.is_signed,
+        scale,
+        offset,
+        float(minimum),
+        float(maximum),
+        raw_min,
+        raw_max,
+        sig.unit or "",
+        kind,
+        enum,
+    )
 
 
 def _compile_message(msg: Any, path: Path) -> FrameLayout:

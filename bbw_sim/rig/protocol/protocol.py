@@ -14,7 +14,6 @@ from .frames import COUNTER_MODULO, FAULT_FRAME_OF_NODE, FRAME_TYPES, NODE_SIMUL
 from .layout import FrameLayout, _compile_message
 from .validator import FrameValidator
 
-
 #: MotorCommand.session is 1..SESSION_MAX (0 means "no session" in MotorFeedback).
 SESSION_MAX = 0xFFFF
 
@@ -50,13 +49,15 @@ class RigProtocol:
         self._fault = layouts[FAULT_FRAME_OF_NODE[node]] if node in FAULT_FRAME_OF_NODE else None
 
     @classmethod
-    def from_dbc(cls, path: str | Path, node: str = NODE_SIMULATOR) -> "RigProtocol":
+    def from_dbc(cls, path: str | Path, node: str = NODE_SIMULATOR) -> RigProtocol:
         """Read and compile the DBC.  Any problem is one :class:`RigError` line naming the file."""
         import cantools  # imported here: only start-up pays for it
 
         p = Path(path)
         if not p.is_file():
-            raise RigError(f"rig DBC not found: {p} (rig config key 'dbc': absolute, or relative to the rig file's folder)")
+            raise RigError(
+                f"rig DBC not found: {p} (rig config key 'dbc': absolute, or relative to the rig file's folder)"
+            )
         try:
             db = cantools.database.load_file(str(p), database_format="dbc", strict=True)
         except Exception as exc:  # cantools raises several parse/format error types
@@ -65,7 +66,9 @@ class RigProtocol:
         try:
             version = int(db.version)
         except (TypeError, ValueError):
-            raise RigError(f"rig DBC invalid: {p}: VERSION must be an integer protocol version, got {db.version!r}") from None
+            raise RigError(
+                f"rig DBC invalid: {p}: VERSION must be an integer protocol version, got {db.version!r}"
+            ) from None
         if not 0 <= version <= 255:
             raise RigError(f"rig DBC invalid: {p}: VERSION {version} does not fit RigStatus.protocol_version")
         nodes = {n.name for n in db.nodes}
@@ -89,13 +92,13 @@ class RigProtocol:
         self._tx_counter[fid] = (self._tx_counter[fid] + 1) % COUNTER_MODULO
         return layout.message(data)
 
-    def encode_motor_command(self, torque_nm: float, enable: bool, pedal_counter: int = 0,
-                             session: int | None = None) -> can.Message:
+    def encode_motor_command(
+        self, torque_nm: float, enable: bool, pedal_counter: int = 0, session: int | None = None
+    ) -> can.Message:
         """MotorCommand; ValueError (nothing to send) if torque is NaN, infinite or beyond the DBC range.
         ``pedal_counter`` echoes the counter of the PedalState this command answers; ``session``
         defaults to :attr:`session`."""
-        return self._encode(self._mc, (torque_nm, enable, pedal_counter,
-                                       self.session if session is None else session))
+        return self._encode(self._mc, (torque_nm, enable, pedal_counter, self.session if session is None else session))
 
     def disable_frame(self) -> can.Message:
         """The frame every exit path sends first: MotorCommand torque 0, enable 0 (next counter)."""
@@ -105,13 +108,23 @@ class RigProtocol:
         """MotorFeedback (rig -> simulator): the torque applied, the command and the session it answers."""
         return self._encode(self._mf, (torque_applied_nm, command_counter, session))
 
-    def encode_pedal_state(self, stroke_m: float, force_n: float | None = None, *, rig_ok: bool = True,
-                           end_stop: bool = False, estop_pressed: bool = False,
-                           motor_enabled: bool = False, fault: bool = False) -> can.Message:
+    def encode_pedal_state(
+        self,
+        stroke_m: float,
+        force_n: float | None = None,
+        *,
+        rig_ok: bool = True,
+        end_stop: bool = False,
+        estop_pressed: bool = False,
+        motor_enabled: bool = False,
+        fault: bool = False,
+    ) -> can.Message:
         """PedalState; ``force_n=None`` sends force_valid=0 and force 0."""
         valid = force_n is not None
-        return self._encode(self._ps, (stroke_m, force_n if valid else 0.0, rig_ok, end_stop,
-                                       estop_pressed, valid, motor_enabled, fault))
+        return self._encode(
+            self._ps,
+            (stroke_m, force_n if valid else 0.0, rig_ok, end_stop, estop_pressed, valid, motor_enabled, fault),
+        )
 
     def encode_visual_cue(self, visual_angle_rad: float, speed_m_s: float, phase: TrialPhase | int) -> can.Message:
         return self._encode(self._vc, (visual_angle_rad, speed_m_s, phase))
@@ -122,8 +135,14 @@ class RigProtocol:
             raise ValueError(f"node '{self.node}' sends no fault frame")
         return self._encode(self._fault, (code, active, detail))
 
-    def encode_rig_status(self, motor_temperature_c: float, can_tx_errors: int, can_rx_errors: int,
-                          torque_limit_nm: float, protocol_version: int | None = None) -> can.Message:
+    def encode_rig_status(
+        self,
+        motor_temperature_c: float,
+        can_tx_errors: int,
+        can_rx_errors: int,
+        torque_limit_nm: float,
+        protocol_version: int | None = None,
+    ) -> can.Message:
         pv = self.version if protocol_version is None else protocol_version
         return self._encode(self._rs, (pv, motor_temperature_c, can_tx_errors, can_rx_errors, torque_limit_nm))
 

@@ -46,8 +46,14 @@ class SenderWatch:
     """Decodes through ``rx`` and notes the signs above; ``watched`` are the IDs of the trusted peer's
     periodic frames, ``periods`` the DBC period of every ID whose counter restarts after a gap."""
 
-    def __init__(self, rx: FrameValidator, dt_s: float, watched: Iterable[int], periods: Mapping[int, float],
-                 exempt: Callable[[Frame], bool] | None = None) -> None:
+    def __init__(
+        self,
+        rx: FrameValidator,
+        dt_s: float,
+        watched: Iterable[int],
+        periods: Mapping[int, float],
+        exempt: Callable[[Frame], bool] | None = None,
+    ) -> None:
         self.rx = rx
         self._exempt = exempt
         self.watched = frozenset(watched)
@@ -83,8 +89,7 @@ class SenderWatch:
         had_reference = fid in self.rx._last_counter  # noqa: SLF001 - the counter reference (no resync)
         f = self.rx.decode(msg)
         if stamps is not None:
-            if (f is not None and self._exempt is not None and had_reference and counts.lost == lost
-                    and self._exempt(f)):
+            if f is not None and self._exempt is not None and had_reference and counts.lost == lost and self._exempt(f):
                 stamps.pop()  # accepted with the counter exactly last + 1, and exempt: not counted
             while stamps and ts - stamps[0] > self._rate_window_s:
                 stamps.popleft()

@@ -35,16 +35,23 @@ from __future__ import annotations
 import signal
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from ... import __version__, console
 from ...analysis.phaseplane import PhasePlane, trial_phase_plane
 from ...config import SimConfig
 from ...errors import UserError
 from ...io.files import now_iso, sha256_file
-from ...io.session import (STATUS_ABORTED, STATUS_COMPLETE, STATUS_RUNNING, SessionFolder, trial_folder_name,
-                           update_participants)
+from ...io.session import (
+    STATUS_ABORTED,
+    STATUS_COMPLETE,
+    STATUS_RUNNING,
+    SessionFolder,
+    trial_folder_name,
+    update_participants,
+)
 from ...io.triallog import CSV_ROWS
 from ...trial import TrialSpec
 from ..protocol import MAX_PRACTICE_TRIALS, Protocol, breaks_after, load_protocol, resolve_protocol
@@ -57,8 +64,19 @@ __all__ = ["run_session", "driver_for_subject", "SUMMARY", "SUMMARY_COLUMNS", "S
 SESSION_PNG = "session.png"  # --plot draws the session's summary here
 
 
-def _open(cfg: SimConfig, proto: Protocol, proto_path: Path, *, subject: str, out: Path, seed: int,
-          resume: bool, rig: str, with_plant: bool, driver: int | None) -> tuple[SessionFolder, dict[str, Any]]:
+def _open(
+    cfg: SimConfig,
+    proto: Protocol,
+    proto_path: Path,
+    *,
+    subject: str,
+    out: Path,
+    seed: int,
+    resume: bool,
+    rig: str,
+    with_plant: bool,
+    driver: int | None,
+) -> tuple[SessionFolder, dict[str, Any]]:
     """The session's folder, locked: the subject's newest one to go on with (``resume``), or a new one;
     and its session.json as it stands now."""
     realtime = cfg.rig is not None
@@ -72,8 +90,10 @@ def _open(cfg: SimConfig, proto: Protocol, proto_path: Path, *, subject: str, ou
             raise UserError(f"--resume: {s.path} is complete; nothing to resume (a new session: drop --resume)")
         if info.get("protocol_sha256") != proto_sha:
             s.unlock()
-            raise UserError(f"--resume: {s.path} ran protocol {info.get('protocol')} with SHA-256 "
-                            f"{str(info.get('protocol_sha256'))[:12]}..., not this one ({proto_sha[:12]}...)")
+            raise UserError(
+                f"--resume: {s.path} ran protocol {info.get('protocol')} with SHA-256 "
+                f"{str(info.get('protocol_sha256'))[:12]}..., not this one ({proto_sha[:12]}...)"
+            )
         info["status"] = STATUS_RUNNING
         info.setdefault("resumed", []).append(now_iso())
         s.write_session(info)
@@ -84,13 +104,25 @@ def _open(cfg: SimConfig, proto: Protocol, proto_path: Path, *, subject: str, ou
     s = SessionFolder.new(out, subject)
     s.lock()
     driver = driver_for_subject(subject) if driver is None else driver
-    info = {"subject": subject, "session": s.label, "protocol": str(proto_path), "protocol_name": proto.name,
-            "protocol_sha256": proto_sha, "seed": seed, "rig": rig,
-            "mode": "real-time" if realtime else "simulated-time", "with_plant": with_plant,
-            "simulated_driver": driver, "bbw_sim_version": __version__, "config_sha256": cfg.digest,
-            "config": {k: str(v) for k, v in sorted(cfg.files.items())},
-            "config_resolved": cfg.resolved,
-            "started": now_iso(), "ended": None, "status": STATUS_RUNNING}
+    info = {
+        "subject": subject,
+        "session": s.label,
+        "protocol": str(proto_path),
+        "protocol_name": proto.name,
+        "protocol_sha256": proto_sha,
+        "seed": seed,
+        "rig": rig,
+        "mode": "real-time" if realtime else "simulated-time",
+        "with_plant": with_plant,
+        "simulated_driver": driver,
+        "bbw_sim_version": __version__,
+        "config_sha256": cfg.digest,
+        "config": {k: str(v) for k, v in sorted(cfg.files.items())},
+        "config_resolved": cfg.resolved,
+        "started": now_iso(),
+        "ended": None,
+        "status": STATUS_RUNNING,
+    }
     s.write_session(info)
     s.write_columns(columns_doc())
     s.start_summary(SUMMARY_COLUMNS)
@@ -99,8 +131,17 @@ def _open(cfg: SimConfig, proto: Protocol, proto_path: Path, *, subject: str, ou
     return s, info
 
 
-def _mode(cfg: SimConfig, seed: int, *, with_plant: bool, display: str, quiet: bool, monitor: bool,
-          monitor_udp: tuple[str, int] | None, rows_name: str) -> Mode:
+def _mode(
+    cfg: SimConfig,
+    seed: int,
+    *,
+    with_plant: bool,
+    display: str,
+    quiet: bool,
+    monitor: bool,
+    monitor_udp: tuple[str, int] | None,
+    rows_name: str,
+) -> Mode:
     if cfg.rig is None:
         return SimulatedSubject(cfg, seed, rows_name)
     if with_plant:
@@ -108,11 +149,25 @@ def _mode(cfg: SimConfig, seed: int, *, with_plant: bool, display: str, quiet: b
     return Person(cfg, display, monitor, monitor_udp, quiet)
 
 
-def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed: int, resume: bool,
-                rig: str = "sim", with_plant: bool = False, display: str = "auto", driver: int | None = None,
-                quiet: bool = False, plot: bool = False, monitor: bool = True,
-                monitor_udp: tuple[str, int] | None = None, rows_name: str = CSV_ROWS,
-                on_trial: Callable[[dict[str, Any], PhasePlane], None] | None = None) -> int:
+def run_session(
+    cfg: SimConfig,
+    *,
+    subject: str,
+    protocol: str,
+    out: Path,
+    seed: int,
+    resume: bool,
+    rig: str = "sim",
+    with_plant: bool = False,
+    display: str = "auto",
+    driver: int | None = None,
+    quiet: bool = False,
+    plot: bool = False,
+    monitor: bool = True,
+    monitor_udp: tuple[str, int] | None = None,
+    rows_name: str = CSV_ROWS,
+    on_trial: Callable[[dict[str, Any], PhasePlane], None] | None = None,
+) -> int:
     """Run (or resume) one subject's session; exit status 0, or 130 when stopped by a signal (any of
     :data:`bbw_sim.timebase.live.loop.STOP_SIGNALS`: SIGINT, SIGTERM, SIGHUP, SIGQUIT, between trials or
     in one: session.json then says ``aborted`` with ``ended`` set, and ``--resume`` goes on).
@@ -126,14 +181,32 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     ``on_trial(row, phase_plane)``: called with each scored trial's summary row and phase plane."""
     proto_path = resolve_protocol(protocol)
     proto = load_protocol(proto_path, cfg)
-    s, info = _open(cfg, proto, proto_path, subject=subject, out=out, seed=seed, resume=resume, rig=rig,
-                    with_plant=with_plant, driver=driver)
+    s, info = _open(
+        cfg,
+        proto,
+        proto_path,
+        subject=subject,
+        out=out,
+        seed=seed,
+        resume=resume,
+        rig=rig,
+        with_plant=with_plant,
+        driver=driver,
+    )
     seed, driver = int(info["seed"]), int(info["simulated_driver"])
     rows_done = s.read_summary()
     done = {int(r["trial"]) for r in rows_done}
     practised = sum(1 for r in rows_done if r["block"] == "practice")
-    mode = _mode(cfg, seed, with_plant=with_plant, display=display, quiet=quiet, monitor=monitor,
-                 monitor_udp=monitor_udp, rows_name=rows_name)
+    mode = _mode(
+        cfg,
+        seed,
+        with_plant=with_plant,
+        display=display,
+        quiet=quiet,
+        monitor=monitor,
+        monitor_udp=monitor_udp,
+        rows_name=rows_name,
+    )
 
     def current_plan() -> list[Any]:
         return mode.plan(proto, seed, info, practised)
@@ -160,8 +233,9 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     trials = current_plan()
     mon = mode.monitor
     try:
-        with console.SessionProgress(len(trials), len(done), quiet,
-                                     forward=mon.send if mon is not None and mon.panel else None) as bar:
+        with console.SessionProgress(
+            len(trials), len(done), quiet, forward=mon.send if mon is not None and mon.panel else None
+        ) as bar:
             while stop["signal"] is None:
                 trials = current_plan()
                 pauses = breaks_after(trials)
@@ -184,12 +258,16 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                     if proto.on_rig_fault == "stop":
                         from ...errors import RigError
 
-                        raise RigError(f"{ran.fault}; the completed trials are kept in {s.path}: check the rig, "
-                                       f"then --resume (it runs this trial again)")
+                        raise RigError(
+                            f"{ran.fault}; the completed trials are kept in {s.path}: check the rig, "
+                            f"then --resume (it runs this trial again)"
+                        )
                     s.append_summary(SUMMARY_COLUMNS, unscored_row(cfg, p, driver, folder, ran.summary))
                     done.add(p.index)
-                    bar.finished(f"  {p.block} {p.index + 1}/{len(trials)}: {ran.fault}; the session goes on "
-                                 f"(protocol on_rig_fault: continue)")
+                    bar.finished(
+                        f"  {p.block} {p.index + 1}/{len(trials)}: {ran.fault}; the session goes on "
+                        f"(protocol on_rig_fault: continue)"
+                    )
                     continue
                 sim_s += ran.duration_s
                 # what was logged: scored and judged from the disk, or from memory when that is the same (Parquet)
@@ -206,10 +284,15 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
                     on_trial(row, pp)
                 mode.record(s, row, ran)
                 done.add(p.index)
-                said = "" if response is None else f", answered {Response(response).name.lower()} " \
-                                                   f"(road score {row['road_score']:+d})"
-                bar.finished(f"  {p.block} {p.index + 1}/{len(trials)} model {p.model} {p.situation}: "
-                             f"{row['outcome']}, adaptation {row['adaptation_score']:.2f}{said}")
+                said = (
+                    ""
+                    if response is None
+                    else f", answered {Response(response).name.lower()} (road score {row['road_score']:+d})"
+                )
+                bar.finished(
+                    f"  {p.block} {p.index + 1}/{len(trials)} model {p.model} {p.situation}: "
+                    f"{row['outcome']}, adaptation {row['adaptation_score']:.2f}{said}"
+                )
                 if p.practice and person is not None and info.get("practice_trials") is None:
                     practised += 1
                     if practised >= MAX_PRACTICE_TRIALS or person.wants_to_go_on(proto.practice.continue_prompt_s):
@@ -241,8 +324,10 @@ def run_session(cfg: SimConfig, *, subject: str, protocol: str, out: Path, seed:
     if status != STATUS_COMPLETE:
         console.warn(f"session stopped; every completed trial is in {s.path}; go on with --resume")
         return EXIT_INTERRUPTED
-    console.info(f"session complete: {len(trials)} trials in {s.path} (summary.csv); this run: "
-                 f"{sim_s / 60:.1f} min of trials in {time.monotonic() - wall0:.1f} s wall")
+    console.info(
+        f"session complete: {len(trials)} trials in {s.path} (summary.csv); this run: "
+        f"{sim_s / 60:.1f} min of trials in {time.monotonic() - wall0:.1f} s wall"
+    )
     if plot:
         from ...analysis.plots import plot_session
 

@@ -12,9 +12,10 @@ background closer of Parquet logs) from :meth:`Mode.start` to :meth:`Mode.close`
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -73,9 +74,12 @@ class SimulatedJudge:
         """What it learned in the practice trials a resumed session has done already."""
         for p in trials:
             if p.practice and p.index in done:
-                self.learn(p, trial_evidence(read_rows(rows_file(folder / trial_folder_name(p.index, p.model,
-                                                                                           p.situation))),
-                                             self.judgement))
+                self.learn(
+                    p,
+                    trial_evidence(
+                        read_rows(rows_file(folder / trial_folder_name(p.index, p.model, p.situation))), self.judgement
+                    ),
+                )
 
     def answer(self, p: PlannedTrial, rows: Any) -> tuple[int | None, float | None]:
         """The road answer (1-5) when the plan asks for one, after learning from a practice trial."""
@@ -178,16 +182,24 @@ def _closing(logged: Any, s: SessionFolder, row: dict[str, Any]) -> Callable[[],
     return job
 
 
-def live_trial(cfg: SimConfig, spec: TrialSpec, folder: Path, screen: Any, with_plant: bool,
-               monitor: Any = None, trial_base: int = 0) -> tuple[dict | None, float, str | None]:
+def live_trial(
+    cfg: SimConfig,
+    spec: TrialSpec,
+    folder: Path,
+    screen: Any,
+    with_plant: bool,
+    monitor: Any = None,
+    trial_base: int = 0,
+) -> tuple[dict | None, float, str | None]:
     """One trial in real time (its own bus session and, with the plant, its own plant process with
     this trial's seed): (the trial's summary, its trial time, None), (None, t, None) when
     interrupted, or (summary, t, the one-line reason) when a fault aborted it (motor off).
     ``monitor``: the live monitor's shared view, numbered from ``trial_base`` + 1."""
     from ...timebase.live.loop import LiveLoop
 
-    rep = LiveLoop(cfg, with_plant=with_plant, display=screen, monitor=monitor,
-                   trial_base=trial_base).run([spec], lambda i, s: folder)
+    rep = LiveLoop(cfg, with_plant=with_plant, display=screen, monitor=monitor, trial_base=trial_base).run(
+        [spec], lambda i, s: folder
+    )
     rec = rep.trials[-1]
     duration = rep.stats.ticks_scheduled * cfg.dt
     if rep.interrupted:
@@ -206,10 +218,16 @@ class _Live(Mode):
     realtime = True
     with_plant = False
 
-    def __init__(self, cfg: SimConfig, display: str, monitor: bool, monitor_udp: tuple[str, int] | None,
-                 quiet: bool) -> None:
-        self.cfg, self.display, self.monitor_panel, self.monitor_udp, self.quiet = cfg, display, monitor, \
-            monitor_udp, quiet
+    def __init__(
+        self, cfg: SimConfig, display: str, monitor: bool, monitor_udp: tuple[str, int] | None, quiet: bool
+    ) -> None:
+        self.cfg, self.display, self.monitor_panel, self.monitor_udp, self.quiet = (
+            cfg,
+            display,
+            monitor,
+            monitor_udp,
+            quiet,
+        )
         self.screen: Any = None
 
     def start(self, stop: dict[str, Any]) -> None:
@@ -224,7 +242,9 @@ class _Live(Mode):
             from ...config.display import display_parts
             from ...display.loopside import LoopDisplay
 
-            self.screen = LoopDisplay.start(*display_parts(self.cfg), None, None if self.display == "auto" else self.display)
+            self.screen = LoopDisplay.start(
+                *display_parts(self.cfg), None, None if self.display == "auto" else self.display
+            )
         self._start_person(stop)
         self.monitor = start_monitor(self.monitor_panel, self.monitor_udp, warnings, self.quiet)
 
@@ -250,8 +270,9 @@ class PlantSubject(_Live):
 
     with_plant = True
 
-    def __init__(self, cfg: SimConfig, seed: int, display: str, monitor: bool,
-                 monitor_udp: tuple[str, int] | None, quiet: bool) -> None:
+    def __init__(
+        self, cfg: SimConfig, seed: int, display: str, monitor: bool, monitor_udp: tuple[str, int] | None, quiet: bool
+    ) -> None:
         super().__init__(cfg, display, monitor, monitor_udp, quiet)
         self.judge = SimulatedJudge(cfg, seed)
 

@@ -16,7 +16,6 @@ PROMPT_POLL_S = 0.02  # s, how often the screens between trials look for a key
 MESSAGE_PRACTICE_CONTINUE = 4  # display.yaml messages: "Practice. Press Enter when you feel confident ..."
 
 
-
 class PersonAtDisplay:
     """A real subject between trials: the display's road question, the practice prompt, the break
     and end screens; the answers are the display's key events (keys 1-5, Enter).  Esc/E (E-stop) or a

@@ -52,21 +52,40 @@ def driver_for_subject(subject: str) -> int:
 
 def columns_doc() -> dict[str, Any]:
     """columns.json: the unit and meaning of every column of summary.csv and trial.csv."""
-    return {"summary.csv": {k: {"unit": u, "description": d} for k, (u, d) in SUMMARY.items()},
-            "trial.csv": {c: {"unit": UNITS.get(c, "-")} for c in COLUMNS}}
+    return {
+        "summary.csv": {k: {"unit": u, "description": d} for k, (u, d) in SUMMARY.items()},
+        "trial.csv": {c: {"unit": UNITS.get(c, "-")} for c in COLUMNS},
+    }
 
 
 def unscored_row(cfg: SimConfig, p: PlannedTrial, driver: int, folder: Path, summary: dict[str, Any]) -> dict:
     """A trial a fault aborted: what it was and that it was aborted; no scores (not the subject's doing)."""
     sit = cfg.scenario.situations[p.situation]
-    return {"trial": p.index, "block": p.block, "experiment": p.experiment, "model": p.model,
-            "situation": p.situation, "road": "dry" if sit.road == "dry" else "wet", "lead_event": sit.lead,
-            "seed": p.seed, "driver": driver, "outcome": summary.get("outcome") or "aborted",
-            "initial_headway_m": cfg.scenario.headway_s * cfg.scenario.initial_speed_m_s, "folder": folder.name}
+    return {
+        "trial": p.index,
+        "block": p.block,
+        "experiment": p.experiment,
+        "model": p.model,
+        "situation": p.situation,
+        "road": "dry" if sit.road == "dry" else "wet",
+        "lead_event": sit.lead,
+        "seed": p.seed,
+        "driver": driver,
+        "outcome": summary.get("outcome") or "aborted",
+        "initial_headway_m": cfg.scenario.headway_s * cfg.scenario.initial_speed_m_s,
+        "folder": folder.name,
+    }
 
 
-def trial_row(cfg: SimConfig, p: PlannedTrial, driver: int, folder: Path, summary: dict[str, Any],
-               response: int | None, pp: PhasePlane) -> dict[str, Any]:
+def trial_row(
+    cfg: SimConfig,
+    p: PlannedTrial,
+    driver: int,
+    folder: Path,
+    summary: dict[str, Any],
+    response: int | None,
+    pp: PhasePlane,
+) -> dict[str, Any]:
     """The trial's summary.csv row; ``pp`` is the phase plane of its rows as logged."""
     sit = cfg.scenario.situations[p.situation]
     wet = sit.road != "dry"
@@ -78,14 +97,32 @@ def trial_row(cfg: SimConfig, p: PlannedTrial, driver: int, folder: Path, summar
         return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
     return {
-        "trial": p.index, "block": p.block, "experiment": p.experiment, "model": p.model,
-        "situation": p.situation, "road": "wet" if wet else "dry", "lead_event": sit.lead, "seed": p.seed,
-        "driver": driver, "outcome": summary["outcome"], "collided": int(collided),
+        "trial": p.index,
+        "block": p.block,
+        "experiment": p.experiment,
+        "model": p.model,
+        "situation": p.situation,
+        "road": "wet" if wet else "dry",
+        "lead_event": sit.lead,
+        "seed": p.seed,
+        "driver": driver,
+        "outcome": summary["outcome"],
+        "collided": int(collided),
         "collision_speed_m_s": finite(summary.get("collision_speed_m_s")),
-        "stop_gap_m": finite(summary.get("stop_gap_m")), "initial_headway_m": headway,
-        "adaptation_score": adaptation_score(sit.lead, finite(summary.get("stop_gap_m")), headway, collided,
-                                             finite(summary.get("collision_speed_m_s")), stopped),
-        "response": response, "road_score": road_score(response, wet) if response is not None else None,
-        "peak_stroke_m": pp.peak_depression_m, "peak_stroke_rate_m_s": pp.peak_speed_m_s,
-        "phase_plane_area_m2_s": pp.area_m2_s, "folder": folder.name,
+        "stop_gap_m": finite(summary.get("stop_gap_m")),
+        "initial_headway_m": headway,
+        "adaptation_score": adaptation_score(
+            sit.lead,
+            finite(summary.get("stop_gap_m")),
+            headway,
+            collided,
+            finite(summary.get("collision_speed_m_s")),
+            stopped,
+        ),
+        "response": response,
+        "road_score": road_score(response, wet) if response is not None else None,
+        "peak_stroke_m": pp.peak_depression_m,
+        "peak_stroke_rate_m_s": pp.peak_speed_m_s,
+        "phase_plane_area_m2_s": pp.area_m2_s,
+        "folder": folder.name,
     }

@@ -10,7 +10,7 @@
 * :mod:`.single`    -- ``bbw-sim trial --rig``: one trial, printed.
 """
 
-from .loop import LiveLoop, LiveReport, TrialRecord
 from .link import SimulatorLink
+from .loop import LiveLoop, LiveReport, TrialRecord
 
 __all__ = ["LiveLoop", "LiveReport", "TrialRecord", "SimulatorLink"]

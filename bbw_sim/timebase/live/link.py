@@ -53,8 +53,14 @@ import math
 from typing import Any
 
 from ...rig.protocol import COUNTER_MODULO, Fault, FaultCode, MotorFeedback, PedalState, RigStatus
-from ...rig.protocol.senders import (BAD_FRAME_WINDOW_S, ECHO_DEPTH, RATE_WINDOW_PERIODS,  # noqa: F401
-                                    RESYNC_GAP_PERIODS, EchoMemory, SenderWatch)
+from ...rig.protocol.senders import (  # noqa: F401
+    BAD_FRAME_WINDOW_S,
+    ECHO_DEPTH,
+    RATE_WINDOW_PERIODS,
+    RESYNC_GAP_PERIODS,
+    EchoMemory,
+    SenderWatch,
+)
 from ...trial import LogRow, SimConfig, SimCore, TrialSpec
 from .reasons import FATAL, FAULT_CODES, FAULT_NUMBERS, LinkFault  # noqa: F401  (the tables, for importers)
 
@@ -77,6 +83,7 @@ SENT_RING = 128
 #: What :meth:`SimulatorLink.receive` returns for the bus's echo of a frame we sent.
 ECHO = object()
 
+
 class SimulatorLink:
     """The simulator's end of one tick, without the clock or the bus (testable in-process)."""
 
@@ -85,8 +92,10 @@ class SimulatorLink:
         self.proto = proto
         self.rx = proto.receiver()
         # the VisualCue ranges are the DBC's: a cue is clamped into them, never refused mid-trial
-        self._cue_ranges = (proto.signal_range("VisualCue", "visual_angle_rad"),
-                            proto.signal_range("VisualCue", "speed_m_s"))
+        self._cue_ranges = (
+            proto.signal_range("VisualCue", "visual_angle_rad"),
+            proto.signal_range("VisualCue", "speed_m_s"),
+        )
         self.mc_id = proto.frame_id("MotorCommand")
         self.own_ids = frozenset(proto.layout(n).frame_id for n in ("MotorCommand", "VisualCue", "SimFault"))
         self._echo = EchoMemory(self.own_ids)  # what we sent, to tell the bus's echo from a foreign frame
@@ -122,8 +131,9 @@ class SimulatorLink:
         self._not_applying = False
         # the rig's rules R1-R3 from our side: its periodic frames watched for a second sender, the
         # counter of every frame we receive restarted after a silence of MAX_COUNTER_STEP - 0.5 of its periods
-        self.watch = SenderWatch(self.rx, cfg.dt, self.rig_ids,
-                                 {proto.frame_id(n): proto.period_s(n) for n in self.rx.frame_names})
+        self.watch = SenderWatch(
+            self.rx, cfg.dt, self.rig_ids, {proto.frame_id(n): proto.period_s(n) for n in self.rx.frame_names}
+        )
         self._contiguous_s = RESYNC_GAP_PERIODS * cfg.dt  # PedalStates closer than this are consecutive
         self._mismatch = 0
         ctl = cfg.controller
@@ -136,8 +146,10 @@ class SimulatorLink:
         #: many before the one it names
         self.lag_ticks = int(math.ceil(ctl.torque_lag_s * cfg.control_rate_hz - 1e-9))
         if self.lag_ticks + HOLD_TICKS + COUNTER_MODULO >= SENT_RING:
-            raise ValueError(f"controller.torque_lag_s = {ctl.torque_lag_s:g} s is {self.lag_ticks} periods at "
-                             f"{cfg.control_rate_hz:g} Hz: more than the torque check remembers")
+            raise ValueError(
+                f"controller.torque_lag_s = {ctl.torque_lag_s:g} s is {self.lag_ticks} periods at "
+                f"{cfg.control_rate_hz:g} Hz: more than the torque check remembers"
+            )
         self._last_applied = 0.0
         self._last_consistent = True  # the last MotorFeedback's torque was one we can account for
         self._last_named = -1  # the sequence number of the command the last MotorFeedback named
@@ -223,9 +235,11 @@ class SimulatorLink:
         odd_stop = bool(f.end_stop) and margin < x < self._max_stroke_m - margin
         self._odd_stop = self._odd_stop + 1 if odd_stop else 0
         if self._odd_stop >= PEDAL_STATE_ODD_FRAMES:
-            self._fatal(LinkFault.IMPLAUSIBLE_STROKE,
-                        f"the rig reports an end stop at a stroke of {x * 1000:.1f} mm, {PEDAL_STATE_ODD_FRAMES} "
-                        f"PedalStates in a row: the stroke sensor does not say where the pedal is")
+            self._fatal(
+                LinkFault.IMPLAUSIBLE_STROKE,
+                f"the rig reports an end stop at a stroke of {x * 1000:.1f} mm, {PEDAL_STATE_ODD_FRAMES} "
+                f"PedalStates in a row: the stroke sensor does not say where the pedal is",
+            )
         force = f.force_n
         if force is None:  # no force sensor (force_valid = 0)
             self._odd_force = 0
@@ -236,11 +250,16 @@ class SimulatorLink:
         odd = force < -self._force_margin_n or (at_rest and force > push_n + self._force_margin_n)
         self._odd_force = self._odd_force + 1 if odd else 0
         if self._odd_force >= PEDAL_STATE_ODD_FRAMES:
-            self._fatal(LinkFault.IMPLAUSIBLE_FORCE,
-                        f"the rig reports a pad force of {force:.1f} N " + (
-                            "(a foot cannot pull the pad)" if force < 0 else
-                            f"with the pedal at its rest stop, where the motor pushes back with {push_n:.1f} N") +
-                        f", {PEDAL_STATE_ODD_FRAMES} PedalStates in a row: a frozen stroke or a force sensor's offset")
+            self._fatal(
+                LinkFault.IMPLAUSIBLE_FORCE,
+                f"the rig reports a pad force of {force:.1f} N "
+                + (
+                    "(a foot cannot pull the pad)"
+                    if force < 0
+                    else f"with the pedal at its rest stop, where the motor pushes back with {push_n:.1f} N"
+                )
+                + f", {PEDAL_STATE_ODD_FRAMES} PedalStates in a row: a frozen stroke or a force sensor's offset",
+            )
 
     def feedback_fresh(self, now: float) -> bool:
         """A MotorFeedback has arrived within ``controller.watchdog_s`` of ``now``."""
@@ -254,8 +273,12 @@ class SimulatorLink:
     def waiting_for_operator(self) -> bool:
         """The rig is latched for a reason other than its watchdog: only the operator re-arms it."""
         last = self.last
-        return (last is not None and bool(last.fault) and self.rig_fault_code is not FaultCode.WATCHDOG
-                and not self._operator_ok)
+        return (
+            last is not None
+            and bool(last.fault)
+            and self.rig_fault_code is not FaultCode.WATCHDOG
+            and not self._operator_ok
+        )
 
     # ------------------------------------------------------------------ per frame
     def sent(self, msg: Any) -> None:
@@ -272,21 +295,33 @@ class SimulatorLink:
         if fid in self.own_ids:
             if self._echo.is_echo(msg):
                 return ECHO  # our own frame, looped back by the bus (udp_multicast does this)
-            self._fatal(LinkFault.FOREIGN_SENDER, f"a frame with CAN ID 0x{fid:03X}, which only this simulator sends, "
-                                          f"came from another sender on the bus")
+            self._fatal(
+                LinkFault.FOREIGN_SENDER,
+                f"a frame with CAN ID 0x{fid:03X}, which only this simulator sends, "
+                f"came from another sender on the bus",
+            )
             return None
         watch = self.watch
         contiguous = msg.timestamp - watch.accepted_ts(fid) <= self._contiguous_s
         f = watch.decode(msg, now)
         if watch.rate:
-            self._fatal(LinkFault.SECOND_RIG_SENDER, f"{watch.rate_frames} frames on CAN ID 0x{fid:03X} within "
-                                             f"{RATE_WINDOW_PERIODS} periods: a second sender")
+            self._fatal(
+                LinkFault.SECOND_RIG_SENDER,
+                f"{watch.rate_frames} frames on CAN ID 0x{fid:03X} within "
+                f"{RATE_WINDOW_PERIODS} periods: a second sender",
+            )
         if watch.stale:
-            self._fatal(LinkFault.SECOND_RIG_SENDER, f"a well-formed frame on CAN ID 0x{fid:03X} repeated an old "
-                                             f"counter: a second sender of the rig's frames")
+            self._fatal(
+                LinkFault.SECOND_RIG_SENDER,
+                f"a well-formed frame on CAN ID 0x{fid:03X} repeated an old "
+                f"counter: a second sender of the rig's frames",
+            )
         if watch.rejected:
-            self._fatal(LinkFault.RIG_FRAMES_REJECTED, f"{watch.rejections} frames on CAN ID 0x{fid:03X} rejected within "
-                                               f"{BAD_FRAME_WINDOW_S * 1000:.0f} ms ({self.rx.counts.as_dict()})")
+            self._fatal(
+                LinkFault.RIG_FRAMES_REJECTED,
+                f"{watch.rejections} frames on CAN ID 0x{fid:03X} rejected within "
+                f"{BAD_FRAME_WINDOW_S * 1000:.0f} ms ({self.rx.counts.as_dict()})",
+            )
         if f is None:
             return None
         t = type(f)
@@ -297,10 +332,12 @@ class SimulatorLink:
                 # most max_stroke_rate_m_s times the periods its counter says have passed
                 step = (f.counter - last.counter) % COUNTER_MODULO
                 if abs(f.stroke_m - last.stroke_m) > self.max_stroke_step_m * step:
-                    self._fatal(LinkFault.IMPLAUSIBLE_STROKE,
-                                f"PedalState stroke jumped {last.stroke_m * 1000:.1f} -> {f.stroke_m * 1000:.1f} mm "
-                                f"in {step} period(s), faster than controller.max_stroke_rate_m_s = "
-                                f"{self.cfg.controller.max_stroke_rate_m_s:g} m/s")
+                    self._fatal(
+                        LinkFault.IMPLAUSIBLE_STROKE,
+                        f"PedalState stroke jumped {last.stroke_m * 1000:.1f} -> {f.stroke_m * 1000:.1f} mm "
+                        f"in {step} period(s), faster than controller.max_stroke_rate_m_s = "
+                        f"{self.cfg.controller.max_stroke_rate_m_s:g} m/s",
+                    )
             self._check_pedal_state(f)
             self.last = f
             off = self.stamp_offset_s
@@ -316,8 +353,11 @@ class SimulatorLink:
             self.feedback_t = now if off is None else min(now, msg.timestamp + off)  # its receive time
             if self.armed:
                 if f.session != self.proto.session and f.session != 0:
-                    self._fatal(LinkFault.RIG_SESSION, f"the rig is locked to session {f.session}, not ours "
-                                               f"({self.proto.session}): another simulator controls it")
+                    self._fatal(
+                        LinkFault.RIG_SESSION,
+                        f"the rig is locked to session {f.session}, not ours "
+                        f"({self.proto.session}): another simulator controls it",
+                    )
                 applied = f.torque_applied_nm
                 consistent, lo, hi, what = self._torque_verdict(f.command_counter, applied)
                 named = self._seq_of[f.command_counter]
@@ -325,11 +365,13 @@ class SimulatorLink:
                 if not consistent:
                     self._mismatch += 1
                     if self._mismatch >= TORQUE_MISMATCH_TICKS:
-                        self._fatal(LinkFault.TORQUE_MISMATCH,
-                                    f"the rig applies {applied:+.2f} N*m naming command #{f.command_counter}, while "
-                                    f"{what} asked for {lo:+.2f} to {hi:+.2f} N*m, {TORQUE_MISMATCH_TICKS} reports "
-                                    f"in a row (a stuck or inverted drive, a foreign command, or a rig whose DBC "
-                                    f"differs)")
+                        self._fatal(
+                            LinkFault.TORQUE_MISMATCH,
+                            f"the rig applies {applied:+.2f} N*m naming command #{f.command_counter}, while "
+                            f"{what} asked for {lo:+.2f} to {hi:+.2f} N*m, {TORQUE_MISMATCH_TICKS} reports "
+                            f"in a row (a stuck or inverted drive, a foreign command, or a rig whose DBC "
+                            f"differs)",
+                        )
                 else:
                     self._mismatch = 0
                 # the rig names the command it holds: an enable=1 one we sent, yet its PedalState says
@@ -337,8 +379,13 @@ class SimulatorLink:
                 # evidence, so a stall of either side, which delays both frames alike, is not mistaken
                 # for it); kept until the trial ends
                 pedal = self.last
-                if (self._sent_enable[f.command_counter] and pedal is not None and not pedal.motor_enabled
-                        and not pedal.fault and pedal.rig_ok):
+                if (
+                    self._sent_enable[f.command_counter]
+                    and pedal is not None
+                    and not pedal.motor_enabled
+                    and not pedal.fault
+                    and pedal.rig_ok
+                ):
                     self._idle_feedback += 1
                     if self._idle_feedback >= self.not_applying_feedbacks:
                         self._not_applying = True
@@ -384,9 +431,16 @@ class SimulatorLink:
             if self._rearm_left == 0 and self._rearm_enable == 0:
                 self._rearm_left = REARM_DISABLE_FRAMES  # a new handshake: enable=0 frames first
                 self.rearms += 1
-                self.events.append(("rearm", {"t_s": t, "after": self.rig_fault_code.name.lower()
-                                              if self.rig_fault_code is not None else None,
-                                              "operator": self._operator_ok}))
+                self.events.append(
+                    (
+                        "rearm",
+                        {
+                            "t_s": t,
+                            "after": self.rig_fault_code.name.lower() if self.rig_fault_code is not None else None,
+                            "operator": self._operator_ok,
+                        },
+                    )
+                )
         else:
             self._rearm_left = 0
             self._rearm_enable = 0
@@ -409,11 +463,20 @@ class SimulatorLink:
         if shown != self.fault:
             if shown is not None:
                 detail = self.fatal_detail if shown == self.fatal else None
-                self.events.append(("fault", {"t_s": t, "reason": shown, "detail": detail,
-                                              "rig_fault_code": self.rig_fault_code.name.lower()
-                                              if self.rig_fault_code is not None else None,
-                                              "last_pedal_state_age_s": now - self.last_t
-                                              if math.isfinite(self.last_t) else None}))
+                self.events.append(
+                    (
+                        "fault",
+                        {
+                            "t_s": t,
+                            "reason": shown,
+                            "detail": detail,
+                            "rig_fault_code": self.rig_fault_code.name.lower()
+                            if self.rig_fault_code is not None
+                            else None,
+                            "last_pedal_state_age_s": now - self.last_t if math.isfinite(self.last_t) else None,
+                        },
+                    )
+                )
                 self.fault_since = t
                 self.fault_log.append(shown)
                 if shown == LinkFault.PEDAL_STATE_WATCHDOG:
@@ -429,8 +492,9 @@ class SimulatorLink:
         force = last.force_n if (last is not None and last.force_n is not None) else NAN
         age = now - self.last_t if last is not None else NAN
         fb = self.feedback
-        row = self.sim.tick(t, stroke, ok, force, NAN, age, fb.torque_applied_nm if fb is not None else NAN,
-                            now - self.wall0)
+        row = self.sim.tick(
+            t, stroke, ok, force, NAN, age, fb.torque_applied_nm if fb is not None else NAN, now - self.wall0
+        )
         return self.command(self.sim.torque_nm, ok, last.counter if last is not None else 0), row
 
     def command(self, torque_nm: float, enable: bool, pedal_counter: int = 0) -> Any:

@@ -34,15 +34,16 @@ from __future__ import annotations
 import math
 import signal
 import time
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any
 
 from ...display.channels import EventKind
 from ...errors import RigError, UserError
 from ...io.diskspace import check_free_space, trial_bytes_estimate
-from ...io.rtlog import RealtimeLog
 from ...io.events import LOG_FORMAT
+from ...io.rtlog import RealtimeLog
 from ...phases import Phase
 from ...rig.bus import drain, load_protocol, open_bus
 from ...rig.protocol import FaultCode, PedalState, new_session
@@ -50,11 +51,11 @@ from ...rt import DEFAULT_FIFO_PRIORITY, STOP, MonotonicClock, RateScheduler, Re
 from ...rt.procstat import cpu_seconds
 from ...trial import COLUMNS, EXACT_COLUMNS, SimConfig, TrialSpec
 from .link import ECHO, SimulatorLink
-from .reasons import FATAL, FAULT_CODES, FAULT_NUMBERS
 from .monitor import STATE_ARMING, STATE_IDLE, STATE_OPERATOR, STATE_PAUSED, STATE_RUNNING, UNKNOWN_FAULT
 from .operator import OperatorInput
 from .phaselock import PhaseLock
 from .plantproc import start_plant, stop_plant
+from .reasons import FATAL, FAULT_CODES, FAULT_NUMBERS
 
 NAN = math.nan
 ABORT_AFTER_S = 1.0  # s, a rig fault lasting this long aborts the trial (torque is zero from the first 5 ms)
@@ -76,9 +77,11 @@ def realtime_options(cfg: SimConfig, fifo: bool = True) -> RealtimeOptions:
     config's ``loop_cpu`` pinning and ``lock_memory``."""
     rig = cfg.rig
     assert rig is not None
-    return RealtimeOptions(fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
-                           cpus=None if rig.loop_cpu is None else frozenset({rig.loop_cpu}),
-                           lock_memory=rig.lock_memory)
+    return RealtimeOptions(
+        fifo_priority=DEFAULT_FIFO_PRIORITY if fifo else None,
+        cpus=None if rig.loop_cpu is None else frozenset({rig.loop_cpu}),
+        lock_memory=rig.lock_memory,
+    )
 
 
 def realtime_warnings(cfg: SimConfig, fifo: bool = True) -> tuple[str, ...]:
@@ -101,8 +104,11 @@ KERNEL_STAMP_INTERFACES = frozenset({"socketcan", "udp_multicast"})
 
 def frame_stamps(interface: str) -> dict[str, str]:
     """The ``frame_stamps`` of a trial's ``trial`` event: what the BLF's timestamps are on ``interface``."""
-    received = ("the kernel's receive time of the socket (SO_TIMESTAMPNS, epoch s)" if interface in
-                KERNEL_STAMP_INTERFACES else f"python-can's {interface} interface's receive timestamp")
+    received = (
+        "the kernel's receive time of the socket (SO_TIMESTAMPNS, epoch s)"
+        if interface in KERNEL_STAMP_INTERFACES
+        else f"python-can's {interface} interface's receive timestamp"
+    )
     return {"received": received, "sent": SENT_STAMP}
 
 
@@ -163,9 +169,19 @@ class LiveLoop:
     experimenter's :class:`~bbw_sim.rt.monitor.SharedMonitor` (or None), written at the display rate;
     ``trial_base`` is added to the run's 1-based trial numbers there (a session's plan index)."""
 
-    def __init__(self, cfg: SimConfig, *, with_plant: bool = False, display: Any = None, fifo: bool = True,
-                 on_tick: Callable[[SimulatorLink], None] | None = None, plant_stats: Path | None = None,
-                 operator: OperatorInput | None = None, monitor: Any = None, trial_base: int = 0) -> None:
+    def __init__(
+        self,
+        cfg: SimConfig,
+        *,
+        with_plant: bool = False,
+        display: Any = None,
+        fifo: bool = True,
+        on_tick: Callable[[SimulatorLink], None] | None = None,
+        plant_stats: Path | None = None,
+        operator: OperatorInput | None = None,
+        monitor: Any = None,
+        trial_base: int = 0,
+    ) -> None:
         if cfg.rig is None:
             raise RigError("real time needs a rig config (--rig CONFIG)")
         self.cfg = cfg
@@ -182,8 +198,10 @@ class LiveLoop:
         self.estop_flag = getattr(display, "estop", None)
         self.where = f"{cfg.rig.bus.interface}:{cfg.rig.bus.channel}"
         if cfg.rig.bus.receive_own_messages:
-            raise RigError(f"rig '{cfg.rig.name}': bus.receive_own_messages must be false for a live run: the "
-                           f"simulator treats any MotorCommand it receives as another sender on the bus")
+            raise RigError(
+                f"rig '{cfg.rig.name}': bus.receive_own_messages must be false for a live run: the "
+                f"simulator treats any MotorCommand it receives as another sender on the bus"
+            )
         self.operator = operator if operator is not None else OperatorInput()
         self.abort_detail = ""
         self.monitor = monitor
@@ -191,8 +209,9 @@ class LiveLoop:
         self.trial_no = trial_base
 
     # ------------------------------------------------------------------ the run
-    def run(self, specs: Iterable[TrialSpec], folder_of: Callable[[int, TrialSpec], Path],
-            seconds: float | None = None) -> LiveReport:
+    def run(
+        self, specs: Iterable[TrialSpec], folder_of: Callable[[int, TrialSpec], Path], seconds: float | None = None
+    ) -> LiveReport:
         """Run ``specs`` one after the other (each armed first), trial i logged in ``folder_of(i, spec)``;
         stop after ``seconds`` if given, on a fault that lasts, or on one of :data:`STOP_SIGNALS`
         (handled from here on: before the log writer, the plant and the wait for the rig)."""
@@ -209,8 +228,7 @@ class LiveLoop:
             for s, h in old.items():
                 signal.signal(s, h)
 
-    def _run(self, first: TrialSpec, folder_of: Callable[[int, TrialSpec], Path],
-             seconds: float | None) -> LiveReport:
+    def _run(self, first: TrialSpec, folder_of: Callable[[int, TrialSpec], Path], seconds: float | None) -> LiveReport:
         cfg, rig = self.cfg, self.cfg.rig
         assert rig is not None
         self._folder_of = folder_of
@@ -218,8 +236,9 @@ class LiveLoop:
         proto.session = new_session()  # this run's session: the rig locks to it (hw/README.md, "One sender")
         self.link = SimulatorLink(cfg, first, proto)
         # the IDs only we send are received too: another sender on them is a fault
-        self.bus = bus = open_bus(rig, source=cfg.files.get("rig"),
-                                  receive_ids=proto.receiver().frame_ids | self.link.own_ids)
+        self.bus = bus = open_bus(
+            rig, source=cfg.files.get("rig"), receive_ids=proto.receiver().frame_ids | self.link.own_ids
+        )
         self.clock = MonotonicClock()
         self.sched = RateScheduler(self.clock, cfg.control_rate_hz, realtime=realtime_options(cfg, self.fifo))
         if self.stop_signal is not None:
@@ -235,8 +254,9 @@ class LiveLoop:
         self._last_t = NAN
         self._prompted = False
         self._latched_ticks = 0
-        self.fault_code_wait_ticks = int(round(FAULT_CODE_WAIT_PERIODS * proto.period_s("RigFault")
-                                               * cfg.control_rate_hz))
+        self.fault_code_wait_ticks = int(
+            round(FAULT_CODE_WAIT_PERIODS * proto.period_s("RigFault") * cfg.control_rate_hz)
+        )
         self.state = "arm"
         self.operator.start()
         plant = None
@@ -244,11 +264,13 @@ class LiveLoop:
         complete = False  # the last trial's log closed in order (its marker written)
         try:
             # bytes one trial's logs may take (the same for every trial of the run)
-            self.trial_bytes = trial_bytes_estimate(COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s,
-                                                    FRAMES_PER_S)
+            self.trial_bytes = trial_bytes_estimate(
+                COLUMNS, cfg.control_rate_hz, cfg.scenario.max_trial_s, FRAMES_PER_S
+            )
             check_free_space(folder_of(0, first), self.trial_bytes)
-            self.log = RealtimeLog(folder_of(0, first), COLUMNS, frames_file=FRAMES_FILE,
-                                   rate_hz=cfg.control_rate_hz, exact=EXACT_COLUMNS)
+            self.log = RealtimeLog(
+                folder_of(0, first), COLUMNS, frames_file=FRAMES_FILE, rate_hz=cfg.control_rate_hz, exact=EXACT_COLUMNS
+            )
             self._begin(first, new_folder=False)
             if self.with_plant and self.stop_signal is None:
                 plant = start_plant(cfg, first, self.plant_stats)
@@ -269,14 +291,28 @@ class LiveLoop:
             wall = time.perf_counter() - wall0
             cpu = (time.process_time() - cpu0) / wall if wall > 0 else NAN
             wcpu = (cpu_seconds(self.log.proc.pid) - wcpu0) / wall if wall > 0 else NAN
-            interrupted = result.stop_reason == "request" and self.aborted is None \
+            interrupted = (
+                result.stop_reason == "request"
+                and self.aborted is None
                 and not (self.state == "tick" and self.link.sim.world.done)
+            )
             self._finish_current(result, interrupted)
             for line in result.warnings:
                 self.log.event("realtime_warning", t_s=0.0, text=line)
             complete = self.state == "tick"  # a trial that never armed has no rows: not complete
-            return LiveReport(self.trials, result, self.sched.stats(), self.link, self.aborted, self.abort_t_s,
-                              self.abort_detail, interrupted, cpu, wall, wcpu)
+            return LiveReport(
+                self.trials,
+                result,
+                self.sched.stats(),
+                self.link,
+                self.aborted,
+                self.abort_t_s,
+                self.abort_detail,
+                interrupted,
+                cpu,
+                wall,
+                wcpu,
+            )
         except Exception:
             send_disable(bus, proto, self.log)
             raise
@@ -303,9 +339,19 @@ class LiveLoop:
         rec = TrialRecord(spec, Path(folder), metadata=self.link.sim.metadata())
         self.trials.append(rec)
         self.trial_no = self.trial_base + len(self.trials)
-        self.log.event("trial", t_s=0.0, mode="real-time", log_format=LOG_FORMAT, rig=self.cfg.rig.name, bus=self.where,
-                       dbc=str(self.proto.path), dbc_sha256=self.proto.sha256,
-                       frames_file=FRAMES_FILE, frame_stamps=frame_stamps(self.cfg.rig.bus.interface), **rec.metadata)
+        self.log.event(
+            "trial",
+            t_s=0.0,
+            mode="real-time",
+            log_format=LOG_FORMAT,
+            rig=self.cfg.rig.name,
+            bus=self.where,
+            dbc=str(self.proto.path),
+            dbc_sha256=self.proto.sha256,
+            frames_file=FRAMES_FILE,
+            frame_stamps=frame_stamps(self.cfg.rig.bus.interface),
+            **rec.metadata,
+        )
         self.state = "arm"
         self.armed_ticks = 0
         self.k = 0  # ticks the world has stepped in this trial
@@ -374,12 +420,16 @@ class LiveLoop:
         if st is None:
             return "no RigStatus from the rig yet"
         if st.protocol_version != self.proto.version:
-            raise RigRefused(f"the rig on {self.where} speaks protocol version {st.protocol_version}, our DBC "
-                             f"{self.proto.path} is VERSION {self.proto.version}: the two sides must use the same DBC")
+            raise RigRefused(
+                f"the rig on {self.where} speaks protocol version {st.protocol_version}, our DBC "
+                f"{self.proto.path} is VERSION {self.proto.version}: the two sides must use the same DBC"
+            )
         limit = self.cfg.controller.max_torque_nm
         if st.torque_limit_nm + 1e-9 < limit:
-            raise RigRefused(f"the rig on {self.where} limits torque to {st.torque_limit_nm:g} N*m, below "
-                             f"controller.max_torque_nm = {limit:g} N*m: lower the config's limit to the rig's")
+            raise RigRefused(
+                f"the rig on {self.where} limits torque to {st.torque_limit_nm:g} N*m, below "
+                f"controller.max_torque_nm = {limit:g} N*m: lower the config's limit to the rig's"
+            )
         return None
 
     def arm(self, t: float, now: float) -> object:
@@ -414,22 +464,35 @@ class LiveLoop:
                 if self.operator.present:
                     from ... import console
 
-                    console.notice(f"the rig has latched fault '{code}': check the rig, then press Enter here "
-                                   f"to re-arm it (Ctrl-C stops)")
+                    console.notice(
+                        f"the rig has latched fault '{code}': check the rig, then press Enter here "
+                        f"to re-arm it (Ctrl-C stops)"
+                    )
             if self.operator.take():
                 link.operator_rearm()
                 self.log.event("operator_rearm", t_s=0.0)
             elif not self.operator.present:
                 code = link.rig_fault_code.name.lower() if link.rig_fault_code is not None else "unknown"
-                return self.abort("rig_fault_needs_operator", 0.0,
-                                  f"the rig has latched fault '{code}' and only the operator may re-arm it, but "
-                                  f"there is no terminal to ask (stdin is closed): fix the rig and start again")
+                return self.abort(
+                    "rig_fault_needs_operator",
+                    0.0,
+                    f"the rig has latched fault '{code}' and only the operator may re-arm it, but "
+                    f"there is no terminal to ask (stdin is closed): fix the rig and start again",
+                )
         rearm = latched and (link.rig_fault_code is FaultCode.WATCHDOG or link._operator_ok)
         # the trial before this one must be whole on disk (fsynced, its marker written) first
         previous_saved = self.log.trial_index == 0 or self.log.settled(self.log.trial_index - 1)
-        healthy = last is not None and now - link.last_t <= link.watchdog_s and not latched \
-            and not link.rig_fault and missing is None and fb is not None and fb.session == self.proto.session \
-            and link.feedback_fresh(now) and previous_saved
+        healthy = (
+            last is not None
+            and now - link.last_t <= link.watchdog_s
+            and not latched
+            and not link.rig_fault
+            and missing is None
+            and fb is not None
+            and fb.session == self.proto.session
+            and link.feedback_fresh(now)
+            and previous_saved
+        )
         self.armed_ticks = self.armed_ticks + 1 if healthy else 0
         if rearm and self.k_arm % 2:
             # the re-arm handshake with zero torque: enable=0 (the other ticks), then enable=1
@@ -439,23 +502,33 @@ class LiveLoop:
         if self.k_arm % self.every == 0:
             self._send(self.proto.encode_visual_cue(0.0, 0.0, Phase.IDLE), now)
             if self.monitor is not None:
-                self._monitor_between(now, STATE_OPERATOR if self._prompted and self.operator.present
-                                      else STATE_ARMING)
+                self._monitor_between(now, STATE_OPERATOR if self._prompted and self.operator.present else STATE_ARMING)
         self.k_arm += 1
         if self.armed_ticks >= self.arm_ticks:
             self.state = "tick"
             link.start()
-            self.log.event("armed", t_s=0.0, session=self.proto.session,
-                           rig_protocol_version=link.status.protocol_version if link.status else None,
-                           rig_torque_limit_nm=link.status.torque_limit_nm if link.status else None)
+            self.log.event(
+                "armed",
+                t_s=0.0,
+                session=self.proto.session,
+                rig_protocol_version=link.status.protocol_version if link.status else None,
+                rig_torque_limit_nm=link.status.torque_limit_nm if link.status else None,
+            )
             self._prompted = False
             self.trials[-1].outcome = "running"
         elif self.k_arm * self.period > CONNECT_TIMEOUT_S and not (self._prompted and self.operator.present):
-            why = missing or ("the previous trial's log is not on disk yet" if not previous_saved else
-                              "the rig is latched" if latched else
-                              f"the rig's MotorFeedback names session {fb.session}, not ours ({self.proto.session}):"
-                              f" is another simulator driving it?" if fb is not None and fb.session != self.proto.session
-                              else "no MotorFeedback" if fb is None else "no healthy PedalState")
+            why = missing or (
+                "the previous trial's log is not on disk yet"
+                if not previous_saved
+                else "the rig is latched"
+                if latched
+                else f"the rig's MotorFeedback names session {fb.session}, not ours ({self.proto.session}):"
+                f" is another simulator driving it?"
+                if fb is not None and fb.session != self.proto.session
+                else "no MotorFeedback"
+                if fb is None
+                else "no healthy PedalState"
+            )
             return self.abort("rig_not_healthy", 0.0, why)
         return None
 
@@ -497,11 +570,25 @@ class LiveLoop:
             mon = self.monitor
             if mon is not None:  # the experimenter's monitor: one shared-memory write of numbers
                 sched = self.sched
-                mon.write(now + self._mon_clock0, tt, STATE_RUNNING, self.trial_no, row.phase, row.pedal_stroke_m,
-                          row.pad_force_n, row.pedal_force_n, row.motor_torque_nm, row.torque_applied_nm,
-                          row.pedal_state_age_s, row.speed_m_s, row.gap_m,
-                          FAULT_NUMBERS.get(link.fault, UNKNOWN_FAULT), link.rig_fault_code or 0,
-                          sched.take_lateness_max(), sched.overruns_so_far)
+                mon.write(
+                    now + self._mon_clock0,
+                    tt,
+                    STATE_RUNNING,
+                    self.trial_no,
+                    row.phase,
+                    row.pedal_stroke_m,
+                    row.pad_force_n,
+                    row.pedal_force_n,
+                    row.motor_torque_nm,
+                    row.torque_applied_nm,
+                    row.pedal_state_age_s,
+                    row.speed_m_s,
+                    row.gap_m,
+                    FAULT_NUMBERS.get(link.fault, UNKNOWN_FAULT),
+                    link.rig_fault_code or 0,
+                    sched.take_lateness_max(),
+                    sched.overruns_so_far,
+                )
         if self.on_tick is not None:
             self.on_tick(link)
         for name, fields in link.events:
@@ -543,14 +630,25 @@ class LiveLoop:
         PedalState and MotorFeedback, no torque commanded."""
         link, sched = self.link, self.sched
         last, fb, w = link.last, link.feedback, link.sim.world
-        self.monitor.write(now + self._mon_clock0, self.k * self.period, state, self.trial_no,
-                           Phase.IDLE if state in (STATE_ARMING, STATE_OPERATOR) else w.phase,
-                           last.stroke_m if last is not None else NAN,
-                           last.force_n if last is not None and last.force_n is not None else NAN, NAN, 0.0,
-                           fb.torque_applied_nm if fb is not None else NAN,
-                           now - link.last_t if last is not None else NAN, w.w.v_m_s, w.gap_m,
-                           FAULT_NUMBERS.get(link.fault, UNKNOWN_FAULT), link.rig_fault_code or 0,
-                           sched.take_lateness_max(), sched.overruns_so_far)
+        self.monitor.write(
+            now + self._mon_clock0,
+            self.k * self.period,
+            state,
+            self.trial_no,
+            Phase.IDLE if state in (STATE_ARMING, STATE_OPERATOR) else w.phase,
+            last.stroke_m if last is not None else NAN,
+            last.force_n if last is not None and last.force_n is not None else NAN,
+            NAN,
+            0.0,
+            fb.torque_applied_nm if fb is not None else NAN,
+            now - link.last_t if last is not None else NAN,
+            w.w.v_m_s,
+            w.gap_m,
+            FAULT_NUMBERS.get(link.fault, UNKNOWN_FAULT),
+            link.rig_fault_code or 0,
+            sched.take_lateness_max(),
+            sched.overruns_so_far,
+        )
 
     def _control(self, t: float) -> object:
         now = self.clock.now()
@@ -589,8 +687,9 @@ class LiveLoop:
             if self.stop_signal is not None:
                 return  # the caller's exit path sends the disable frames and ends the trial
             if plant is not None and plant.poll() is not None:
-                raise RigError(f"the plant process exited with status {plant.returncode} before answering "
-                               f"on {self.where}")
+                raise RigError(
+                    f"the plant process exited with status {plant.returncode} before answering on {self.where}"
+                )
             msg = link.disable()
             link.sent(msg)
             send_logged(bus, msg, log)
@@ -601,5 +700,7 @@ class LiveLoop:
                 if type(got) is PedalState:
                     return
             time.sleep(CONNECT_POLL_S)
-        raise RigError(f"no PedalState from the rig on {self.where} within {timeout_s:.0f} s: is it powered, "
-                       f"connected and on the same bitrate? (hw/README.md)")
+        raise RigError(
+            f"no PedalState from the rig on {self.where} within {timeout_s:.0f} s: is it powered, "
+            f"connected and on the same bitrate? (hw/README.md)"
+        )

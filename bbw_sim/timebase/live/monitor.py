@@ -31,16 +31,21 @@ import socket
 import time
 from typing import Any
 
-from ...rt.monitor import MonitorView, SharedMonitor
 from ...phases import Phase
+from ...rt.monitor import MonitorView, SharedMonitor
 from .reasons import FAULT_NUMBERS
 
 #: What the loop is doing (MonitorView.state, the stream's "state"); OPERATOR: arming, the rig latched for
 #: a reason only the operator may clear (the panel says to press Enter: the loop's own notice of it
 #: would be drawn over by the panel)
 STATE_IDLE, STATE_ARMING, STATE_RUNNING, STATE_PAUSED, STATE_OPERATOR = 0, 1, 2, 3, 4
-STATE_NAMES = {STATE_IDLE: "idle", STATE_ARMING: "arming", STATE_RUNNING: "running", STATE_PAUSED: "paused",
-               STATE_OPERATOR: "waiting for the operator"}
+STATE_NAMES = {
+    STATE_IDLE: "idle",
+    STATE_ARMING: "arming",
+    STATE_RUNNING: "running",
+    STATE_PAUSED: "paused",
+    STATE_OPERATOR: "waiting for the operator",
+}
 #: MonitorView.fault of a reason missing from FAULT_NUMBERS (never expected; the loop must not raise for it)
 UNKNOWN_FAULT = 99
 FAULT_NAMES = {n: reason for reason, n in FAULT_NUMBERS.items() if reason is not None}
@@ -76,12 +81,25 @@ KEYS = {
 def datagram(v: MonitorView, t0: float) -> dict[str, float | int]:
     """The flat JSON object of one view (units in the key names), ``t0`` the monitor's start on the
     same clock as ``v.clock_s``; non-finite values are left out."""
-    raw = (("t_s", v.clock_s - t0), ("trial_t_s", v.t_s), ("trial", v.trial), ("state", v.state),
-           ("phase", v.phase), ("stroke_mm", v.stroke_m * MM_PER_M), ("pad_force_n", v.pad_force_n),
-           ("feel_force_n", v.feel_force_n), ("torque_cmd_nm", v.torque_cmd_nm),
-           ("torque_applied_nm", v.torque_applied_nm), ("pedal_state_age_ms", v.pedal_state_age_s * MS_PER_S),
-           ("speed_m_s", v.speed_m_s), ("gap_m", v.gap_m), ("fault", v.fault), ("rig_fault", v.rig_fault),
-           ("lateness_us", v.lateness_s * US_PER_S), ("overruns", v.overruns))
+    raw = (
+        ("t_s", v.clock_s - t0),
+        ("trial_t_s", v.t_s),
+        ("trial", v.trial),
+        ("state", v.state),
+        ("phase", v.phase),
+        ("stroke_mm", v.stroke_m * MM_PER_M),
+        ("pad_force_n", v.pad_force_n),
+        ("feel_force_n", v.feel_force_n),
+        ("torque_cmd_nm", v.torque_cmd_nm),
+        ("torque_applied_nm", v.torque_applied_nm),
+        ("pedal_state_age_ms", v.pedal_state_age_s * MS_PER_S),
+        ("speed_m_s", v.speed_m_s),
+        ("gap_m", v.gap_m),
+        ("fault", v.fault),
+        ("rig_fault", v.rig_fault),
+        ("lateness_us", v.lateness_s * US_PER_S),
+        ("overruns", v.overruns),
+    )
     return {k: x for k, x in raw if not (isinstance(x, float) and not math.isfinite(x))}
 
 
@@ -114,9 +132,17 @@ def udp_target(host: str, port: int) -> tuple[int, Any]:
 
 
 # ---------------------------------------------------------------------------- the monitor process
-def run_monitor(shared: SharedMonitor, conn: Any, *, t0: float, panel: bool, udp: tuple[str, int] | None,
-                warnings: tuple[str, ...] = (), parent_pid: int | None = None,
-                read_period_s: float = READ_PERIOD_S) -> int:
+def run_monitor(
+    shared: SharedMonitor,
+    conn: Any,
+    *,
+    t0: float,
+    panel: bool,
+    udp: tuple[str, int] | None,
+    warnings: tuple[str, ...] = (),
+    parent_pid: int | None = None,
+    read_period_s: float = READ_PERIOD_S,
+) -> int:
     """The monitor's loop (in the child): read, send, draw, until told to stop; the datagrams sent."""
     sock, addr = None, None
     if udp is not None:
@@ -201,8 +227,9 @@ class MonitorProcess:
     ``send(...)`` forwards a session's progress to the panel (between trials only: a pipe write).
     """
 
-    def __init__(self, *, panel: bool, udp: tuple[str, int] | None, warnings: tuple[str, ...] = (),
-                 start_method: str = "spawn") -> None:
+    def __init__(
+        self, *, panel: bool, udp: tuple[str, int] | None, warnings: tuple[str, ...] = (), start_method: str = "spawn"
+    ) -> None:
         self.shared = SharedMonitor()
         self.panel = bool(panel)
         self.udp = udp
@@ -212,10 +239,11 @@ class MonitorProcess:
         self._kwargs = {"t0": self.t0, "panel": self.panel, "udp": udp, "warnings": tuple(warnings)}
         self._process: Any = None
 
-    def start(self) -> "MonitorProcess":
+    def start(self) -> MonitorProcess:
         self._kwargs["parent_pid"] = os.getpid()
-        self._process = self.ctx.Process(target=_child_main, name="bbw-monitor",
-                                         args=(self.shared, self._recv, self._kwargs), daemon=True)
+        self._process = self.ctx.Process(
+            target=_child_main, name="bbw-monitor", args=(self.shared, self._recv, self._kwargs), daemon=True
+        )
         self._process.start()
         self._recv.close()  # only the child reads; its end sees EOF when ours closes
         return self
@@ -248,7 +276,7 @@ class MonitorProcess:
         self._send.close()
         return p.exitcode
 
-    def __enter__(self) -> "MonitorProcess":
+    def __enter__(self) -> MonitorProcess:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -24,7 +24,7 @@ class OperatorInput:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
 
-    def start(self) -> "OperatorInput":
+    def start(self) -> OperatorInput:
         if not self._eof and self._thread is None:
             self._thread = threading.Thread(target=self._read, name="bbw-operator", daemon=True)
             self._thread.start()

@@ -25,8 +25,13 @@ class PhaseLock:
     It also follows a rig whose clock drifts against ours.
     """
 
-    def __init__(self, period_s: float, margin_s: float = PHASE_MARGIN_S, tolerance_s: float = PHASE_TOLERANCE_S,
-                 window: int = PHASE_WINDOW_TICKS) -> None:
+    def __init__(
+        self,
+        period_s: float,
+        margin_s: float = PHASE_MARGIN_S,
+        tolerance_s: float = PHASE_TOLERANCE_S,
+        window: int = PHASE_WINDOW_TICKS,
+    ) -> None:
         self.period_s = period_s
         self.margin_s = margin_s
         self.tolerance_s = tolerance_s

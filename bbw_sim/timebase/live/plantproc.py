@@ -12,14 +12,29 @@ from ...trial import SimConfig, TrialSpec
 PLANT_STOP_TIMEOUT_S = 5.0  # s, for the plant to stop after SIGTERM before it is killed
 
 
-def start_plant(cfg: SimConfig, spec: TrialSpec, stats_path: Path | None = None,
-                log_dir: Path | None = None) -> subprocess.Popen:
+def start_plant(
+    cfg: SimConfig, spec: TrialSpec, stats_path: Path | None = None, log_dir: Path | None = None
+) -> subprocess.Popen:
     """Start ``bbw-sim plant`` as its own process on the same bus, with the same config files."""
-    cmd = [sys.executable, "-m", "bbw_sim", "--config-dir", str(cfg.files["vehicle"].parent),
-           "--scenario", str(cfg.files["scenario"]),
-           "plant", "--rig", str(cfg.files["rig"]), "--model", str(spec.model), "--seed", str(spec.seed),
-           "--driver", str(spec.driver),
-           "--exit-with-parent"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "bbw_sim",
+        "--config-dir",
+        str(cfg.files["vehicle"].parent),
+        "--scenario",
+        str(cfg.files["scenario"]),
+        "plant",
+        "--rig",
+        str(cfg.files["rig"]),
+        "--model",
+        str(spec.model),
+        "--seed",
+        str(spec.seed),
+        "--driver",
+        str(spec.driver),
+        "--exit-with-parent",
+    ]
     if stats_path is not None:
         cmd += ["--stats", str(stats_path)]
     if log_dir is not None:

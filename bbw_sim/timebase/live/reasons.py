@@ -21,7 +21,7 @@ class LinkFault(StrEnum):
     code: FaultCode
     fatal: bool
 
-    def __new__(cls, value: str, number: int, code: FaultCode, fatal: bool) -> "LinkFault":
+    def __new__(cls, value: str, number: int, code: FaultCode, fatal: bool) -> LinkFault:
         member = str.__new__(cls, value)
         member._value_ = value
         member.number, member.code, member.fatal = number, code, fatal

@@ -10,14 +10,14 @@ from ... import console
 from ...errors import RigError, UserError
 from ...io.rtlog import HEALTH_REASONS, start_resource_tracker
 from ...trial import SimConfig, TrialSpec
+from ..stopping import EXIT_INTERRUPTED  # noqa: E402  (exit status after Ctrl-C / SIGTERM)
 from .loop import LiveLoop, realtime_warnings
 from .monitor import MonitorProcess
 
-from ..stopping import EXIT_INTERRUPTED  # noqa: E402  (exit status after Ctrl-C / SIGTERM)
 
-
-def start_monitor(panel: bool, udp: tuple[str, int] | None, warnings: tuple[str, ...],
-                  quiet: bool = False) -> MonitorProcess | None:
+def start_monitor(
+    panel: bool, udp: tuple[str, int] | None, warnings: tuple[str, ...], quiet: bool = False
+) -> MonitorProcess | None:
     """The experimenter's live monitor for a real-time run: its panel when asked (``panel``), stdout is a
     terminal and the run is not quiet; its UDP JSON stream when ``udp`` is given; None if neither."""
     panel = panel and not quiet and sys.stdout.isatty()
@@ -26,9 +26,18 @@ def start_monitor(panel: bool, udp: tuple[str, int] | None, warnings: tuple[str,
     return MonitorProcess(panel=panel, udp=udp, warnings=warnings).start()
 
 
-def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bool, quiet: bool,
-                   display: str = "auto", record_frames: Path | None = None, monitor: bool = True,
-                   monitor_udp: tuple[str, int] | None = None) -> int:
+def run_trial_live(
+    cfg: SimConfig,
+    spec: TrialSpec,
+    out: Path,
+    *,
+    with_plant: bool,
+    quiet: bool,
+    display: str = "auto",
+    record_frames: Path | None = None,
+    monitor: bool = True,
+    monitor_udp: tuple[str, int] | None = None,
+) -> int:
     out = Path(out)
     if (out / "trial.csv").exists():
         raise UserError(f"{out / 'trial.csv'} already exists; logs are never overwritten: choose another --out")
@@ -45,8 +54,9 @@ def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bo
             screen = LoopDisplay.start(*display_parts(cfg), record_frames, None if display == "auto" else display)
         mon = start_monitor(monitor, monitor_udp, warnings, quiet)
         t0 = time.perf_counter()
-        rep = LiveLoop(cfg, with_plant=with_plant, display=screen,
-                         monitor=mon.shared if mon is not None else None).run([spec], lambda i, s: out)
+        rep = LiveLoop(cfg, with_plant=with_plant, display=screen, monitor=mon.shared if mon is not None else None).run(
+            [spec], lambda i, s: out
+        )
     finally:
         if mon is not None:
             mon.stop()
@@ -55,17 +65,28 @@ def run_trial_live(cfg: SimConfig, spec: TrialSpec, out: Path, *, with_plant: bo
     wall = time.perf_counter() - t0
     rec = rep.trials[-1]
     if rep.interrupted:
-        console.notice(f"interrupted after {rep.stats.ticks_run * cfg.dt:.1f} s: torque zeroed, "
-                       f"disable frame sent; logs kept in {out}")
+        console.notice(
+            f"interrupted after {rep.stats.ticks_run * cfg.dt:.1f} s: torque zeroed, "
+            f"disable frame sent; logs kept in {out}"
+        )
         return EXIT_INTERRUPTED
     if rep.aborted:
         if rep.aborted in HEALTH_REASONS and rep.abort_detail:
-            raise RigError(f"{rep.abort_detail}: trial aborted at t={rep.abort_t_s:.3f} s (motor off); "
-                           f"the rows written so far are kept in {out}")
-        why = rep.aborted.replace('_', ' ') + (f": {rep.abort_detail}" if rep.abort_detail else "")
+            raise RigError(
+                f"{rep.abort_detail}: trial aborted at t={rep.abort_t_s:.3f} s (motor off); "
+                f"the rows written so far are kept in {out}"
+            )
+        why = rep.aborted.replace("_", " ") + (f": {rep.abort_detail}" if rep.abort_detail else "")
         raise RigError(f"trial aborted at t={rep.abort_t_s:.3f} s: {why} (torque zeroed); logs kept in {out}")
     timing = rep.stats.format().splitlines()
-    console.print_outcome(rec.summary, rec.metadata, out, wall, rep.stats.ticks_scheduled * cfg.dt, quiet,
-                          extra=f"real time over {cfg.rig.bus.interface}; frames rejected "
-                                f"{rep.link.rx.counts.rejected}; {timing[0] if timing else ''}")
+    console.print_outcome(
+        rec.summary,
+        rec.metadata,
+        out,
+        wall,
+        rep.stats.ticks_scheduled * cfg.dt,
+        quiet,
+        extra=f"real time over {cfg.rig.bus.interface}; frames rejected "
+        f"{rep.link.rx.counts.rejected}; {timing[0] if timing else ''}",
+    )
     return 0
