@@ -110,6 +110,10 @@ TIMING_MODULES = frozenset(
         "test_rig_bus",
         "test_microbench",
         "test_ring",
+        # many processes at once (a study's worker pool and Dask cluster, a wheel built and installed): beside
+        # a bus test they starve its log writer and plant, so they wait their turn in the same queue
+        "test_study",
+        "test_packaging",
     }
 )
 TIMING_GROUP = "timing"
