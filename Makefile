@@ -21,10 +21,12 @@ DEMO_OUT ?= runs/demo-$(shell date +%Y%m%d-%H%M%S)
 demo: $(STAMP)
 	$(VENV)/bin/bbw-sim session --subject 01 --out $(DEMO_OUT) --plot
 
-# both cores: the timing-sensitive tests (the CI bus, schedulers, heartbeats) run one after the other on
-# one worker (tests/conftest.py TIMING_MODULES), the rest of the suite on the other
+# first everything that needs no CI bus, on both cores (the timing-sensitive modules, tests/conftest.py
+# TIMING_MODULES, one after the other on one worker); then the bus tests alone, one at a time: a real-time
+# trial beside the rest of the suite starves its log writer and plant, as a loaded rig PC would
 test: $(STAMP) lint
-	$(PY) -m pytest -q -n 2 --dist loadgroup
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "not bus"
+	$(PY) -m pytest -q -m bus
 
 # ruff (pyproject.toml [tool.ruff]): lint, and the code formatted as ruff format writes it
 lint: $(STAMP)
