@@ -287,7 +287,7 @@ class SimulatorLink:
 
     def _fatal(self, reason: LinkFault, detail: str) -> None:
         if self.fatal is None:
-            self.fatal = reason
+            self.fatal = str(reason)  # a plain str (see step)
             self.fatal_detail = detail
 
     def receive(self, msg: Any, now: float) -> Any:
@@ -460,6 +460,9 @@ class SimulatorLink:
             shown = reason
             if ok:
                 self._operator_ok = False
+        # the reason leaves here as a plain str: an event is pickled to the log writer's process, and a
+        # LinkFault member would make that process import this package's rig protocol (cantools) to read it
+        shown = None if shown is None else str(shown)
         if shown != self.fault:
             if shown is not None:
                 detail = self.fatal_detail if shown == self.fatal else None
