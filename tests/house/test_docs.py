@@ -30,8 +30,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[2]
 ROOTS = ("bbw_sim", "docs", "hw", "tools", "tests", "config", "scenarios")
 TOP_FILES = ("README.md", "CHANGELOG.md", "mkdocs.yml", "pyproject.toml", "Makefile", ".gitignore")
@@ -125,9 +123,9 @@ def test_mkdocs_build_strict(tmp_path):
         import mkdocs_gen_files  # noqa: F401
         import mkdocs_include_markdown_plugin  # noqa: F401
     except ImportError as exc:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"mkdocs or a plugin is missing under CI ({exc}): pip install -e '.[test]'")
-        pytest.skip(f"mkdocs or a plugin is not installed ({exc})")
+        from conftest import _skip_or_fail  # under CI (CI=1, true or yes) a required part fails, never skips
+
+        _skip_or_fail(f"mkdocs or a plugin is not installed ({exc}): pip install -e '.[test]'")
     env = {
         **os.environ,
         "PYTHONPATH": os.pathsep.join(filter(None, [str(REPO), os.environ.get("PYTHONPATH")])),
